@@ -1,0 +1,1 @@
+"""The `selftof` command line: thin click commands over the selftof library."""

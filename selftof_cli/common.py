@@ -1,0 +1,66 @@
+"""Helpers the commands share: progress bars and output-path checks."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import click
+
+from selftof.errors import UsageError
+from selftof.types import ProgressCallback
+
+__all__ = ["check_output_path", "progress_bar"]
+
+
+@contextmanager
+def progress_bar(label: str, unit: str = "it") -> Iterator[ProgressCallback]:
+    """Yield a `progress(done, total)` callback that draws a bar (or a counter) on stderr.
+
+    Draws nothing when stderr is not a terminal except a final line, so logs stay readable.
+    """
+    start = time.monotonic()
+    state = {"done": 0, "total": None, "last": 0.0}
+    tty = sys.stderr.isatty()
+
+    def draw(final: bool = False) -> None:
+        done, total = state["done"], state["total"]
+        elapsed = max(time.monotonic() - start, 1e-9)
+        rate = done / elapsed
+        if total:
+            frac = min(done / total, 1.0)
+            bar = "#" * int(frac * 30)
+            eta = (total - done) / rate if rate > 0 else float("inf")
+            eta_txt = f"ETA {eta:4.0f}s" if eta != float("inf") else "ETA   ?"
+            text = f"{label} [{bar:<30}] {done}/{total} {rate:6.1f} {unit}/s {eta_txt}"
+        else:
+            text = f"{label} {done} {unit} {rate:6.1f} {unit}/s"
+        if tty:
+            click.echo("\r" + text, nl=final, err=True)
+        elif final:
+            click.echo(text, err=True)
+
+    def callback(done: int, total: int | None) -> None:
+        state["done"], state["total"] = done, total
+        now = time.monotonic()
+        if now - float(state["last"] or 0.0) > 0.1:
+            state["last"] = now
+            draw()
+
+    try:
+        yield callback
+    finally:
+        draw(final=True)
+
+
+def check_output_path(path: Path, force: bool, inputs: tuple[Path, ...] = ()) -> None:
+    """Refuse to write over an input, or over an existing output without `--force`."""
+    resolved = path.resolve()
+    for inp in inputs:
+        if inp.resolve() == resolved:
+            raise UsageError(f"output {path} is one of the inputs; refusing to overwrite it")
+    if path.exists() and not force:
+        raise UsageError(f"{path} already exists; pass --force to replace it")

@@ -1,0 +1,84 @@
+"""The `selftof` click group: discovers subcommands, sets logging, turns errors into exit codes."""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import pkgutil
+import sys
+from typing import Any
+
+import click
+
+import selftof_cli.commands
+from selftof import __version__
+from selftof.errors import SelftofError
+
+__all__ = ["cli", "main"]
+
+_HELP = """\
+Dense metric depth from an RGB camera and an 8x8 ToF sensor (SelfToF / SelfToF*).
+
+A typical session, from recordings to enhanced depth:
+
+\b
+  selftof simulate -o demo.mcap            # or bring your own log
+  selftof inspect demo.mcap                # topics, rates, sync, intrinsics
+  selftof ingest demo.mcap -o ds/          # synced frames and triplets
+  selftof train ds/ -o runs/a              # self-supervised training
+  selftof enhance demo.mcap -o out.mcap    # the log plus dense metric depth
+  selftof view out.mcap --save out.rrd     # Rerun playback
+"""
+
+
+class _SelftofGroup(click.Group):
+    """A group whose commands are the modules of `selftof_cli.commands`, and which reports
+    `SelftofError` as one line and its exit code instead of a traceback."""
+
+    def _modules(self) -> list[str]:
+        return sorted(m.name for m in pkgutil.iter_modules(selftof_cli.commands.__path__))
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        names = set(self.commands)
+        names.update(m.replace("_", "-") for m in self._modules() if not m.startswith("_"))
+        return sorted(names)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name in self.commands:
+            return self.commands[cmd_name]
+        module_name = cmd_name.replace("-", "_")
+        if module_name not in self._modules() or module_name.startswith("_"):
+            return None
+        module = importlib.import_module(f"selftof_cli.commands.{module_name}")
+        command: click.Command = module.command
+        return command
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except SelftofError as err:
+            if ctx.find_root().params.get("verbose", 0):
+                raise
+            click.echo(f"error: {err}", err=True)
+            ctx.exit(err.exit_code)
+
+
+@click.group(
+    cls=_SelftofGroup, help=_HELP, context_settings={"help_option_names": ["-h", "--help"]}
+)
+@click.version_option(__version__, "--version", prog_name="selftof")
+@click.option(
+    "-v", "--verbose", count=True, help="More log output (-vv for debug); show tracebacks on error."
+)
+def cli(verbose: int) -> None:
+    level = logging.WARNING if verbose == 0 else logging.INFO if verbose == 1 else logging.DEBUG
+    logging.basicConfig(
+        level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr
+    )
+    # Library warnings (e.g. a salvaged truncated log) are always shown.
+    logging.getLogger("selftof").setLevel(min(level, logging.WARNING))
+
+
+def main() -> None:
+    """Run the CLI (console-script entry point)."""
+    cli(prog_name="selftof")

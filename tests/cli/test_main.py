@@ -1,0 +1,56 @@
+"""The click group: help, version, error reporting."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import click
+import pytest
+from click.testing import CliRunner
+
+from selftof import __version__
+from selftof.errors import InputError, UsageError
+from selftof_cli.main import cli
+
+
+def test_version() -> None:
+    result = CliRunner().invoke(cli, ["--version"])
+    assert result.exit_code == 0
+    assert __version__ in result.output
+
+
+def test_every_command_has_help_with_an_example() -> None:
+    runner = CliRunner()
+    top = runner.invoke(cli, ["--help"])
+    assert top.exit_code == 0
+    ctx = click.Context(cli)
+    for name in cli.list_commands(ctx):
+        assert name in top.output
+        result = runner.invoke(cli, [name, "--help"])
+        assert result.exit_code == 0, (name, result.output)
+        assert "Example" in result.output, f"`selftof {name} --help` has no Example"
+
+
+@pytest.mark.parametrize(("error", "code"), [(InputError("bad log"), 1), (UsageError("which?"), 2)])
+def test_selftof_error_is_one_line_and_exit_code(error: Exception, code: int) -> None:
+    @click.command("boom")
+    def boom() -> None:
+        raise error
+
+    cli.add_command(boom)
+    try:
+        result = CliRunner().invoke(cli, ["boom"])
+        assert result.exit_code == code
+        assert result.output.strip().splitlines() == [f"error: {error}"]
+        verbose = CliRunner().invoke(cli, ["-v", "boom"])
+        assert verbose.exception is error
+    finally:
+        cli.commands.pop("boom")
+
+
+def test_console_script_runs() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "selftof_cli", "--help"], capture_output=True, text=True, check=True
+    )
+    assert "Usage" in out.stdout
