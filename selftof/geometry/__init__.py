@@ -1,0 +1,42 @@
+"""Camera model, rigid transforms, inverse warping, the zone tiling and metric scale recovery.
+
+Everything here is torch, batch-size agnostic and takes its device and dtype from its inputs.
+`selftof.geometry.tof_histogram` (the DELTAR zone histogram) is imported on its own.
+"""
+
+from selftof.geometry.camera import backproject, pixel_grid, project, scale_intrinsics
+from selftof.geometry.errors import ShapeError
+from selftof.geometry.pose import axis_angle_to_rotation, compose, invert_se3, se3_from_axis_angle
+from selftof.geometry.scale import ScaleResult, apply_scale, disp_to_depth, mms_scale, ms_scale
+from selftof.geometry.warp import WarpResult, inverse_warp
+from selftof.geometry.zones import (
+    upsample_zones,
+    zone_blocks,
+    zone_mean,
+    zone_median,
+    zone_size,
+)
+
+__all__ = [
+    "ScaleResult",
+    "ShapeError",
+    "WarpResult",
+    "apply_scale",
+    "axis_angle_to_rotation",
+    "backproject",
+    "compose",
+    "disp_to_depth",
+    "inverse_warp",
+    "invert_se3",
+    "mms_scale",
+    "ms_scale",
+    "pixel_grid",
+    "project",
+    "scale_intrinsics",
+    "se3_from_axis_angle",
+    "upsample_zones",
+    "zone_blocks",
+    "zone_mean",
+    "zone_median",
+    "zone_size",
+]
