@@ -1,0 +1,81 @@
+"""The networks' config and its named presets: `selftof`, `selftof-star`, `monodepth2`."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Literal
+
+from selftof.errors import UsageError
+
+__all__ = ["MODEL_PRESETS", "ModelConfig", "model_preset"]
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """What the DepthNet and the PoseNet are made of."""
+
+    name: str = "selftof"
+    """Preset the config came from (for the record; the fields below decide)."""
+    tof_encoder: Literal["none", "dense", "submanifold"] = "dense"
+    """ToF encoder: none (Monodepth2), dense (SelfToF) or submanifold (SelfToF*)."""
+    fusion: Literal["none", "add", "gff"] = "add"
+    """RGB/ToF fusion: addition (SelfToF) or guided feature fusion (SelfToF*); none without ToF."""
+    pose_uses_tof: bool = True
+    """Feed the ToF zones to the PoseNet too ("TP" in the paper's Table I; a large gain)."""
+    tof_backend: Literal["dense", "spconv"] = "dense"
+    """How the submanifold encoder runs: masked dense convs (exact, default) or spconv."""
+    grid: tuple[int, int] = (8, 8)
+    """Zone grid (rows, cols) the nets expect: 8x8 for the VL53L5CX's 8x8 mode, 4x4 for its 4x4."""
+    decoder_channels: tuple[int, int, int, int, int] = (16, 32, 64, 128, 256)
+    """Monodepth2's depth decoder channels, finest scale first."""
+    gff_scale_logits: bool = False
+    """Divide GFF's affinity logits by sqrt(C); the published code does not."""
+    gff_mask_invalid_keys: bool = False
+    """Let GFF gather only from valid zones; the published code does not mask keys."""
+    pose_scale: float = 0.01
+    """Monodepth2's pose decoder output scale (axis-angle and translation x 0.01)."""
+    min_depth: float = 0.1
+    """Depth at disparity 1 (Monodepth2's disp-to-depth bounds; MMS rescales, so relative)."""
+    max_depth: float = 100.0
+    """Depth at disparity 0."""
+
+    def __post_init__(self) -> None:
+        """Reject combinations that do not make a network."""
+        if (self.tof_encoder == "none") != (self.fusion == "none"):
+            raise UsageError(
+                f"model: tof_encoder={self.tof_encoder!r} needs a fusion (and fusion needs a ToF "
+                f"encoder); got fusion={self.fusion!r}"
+            )
+        if self.tof_encoder == "none" and self.pose_uses_tof:
+            raise UsageError("model: pose_uses_tof needs a ToF encoder")
+        if self.tof_backend == "spconv" and self.tof_encoder != "submanifold":
+            raise UsageError("model: tof_backend='spconv' runs the submanifold encoder only")
+        if min(self.grid) < 1:
+            raise UsageError(f"model: grid must be positive, got {self.grid}")
+        if not 0 < self.min_depth < self.max_depth:
+            raise UsageError("model: need 0 < min_depth < max_depth")
+
+    @property
+    def uses_tof(self) -> bool:
+        """Return whether the DepthNet takes ToF zones."""
+        return self.tof_encoder != "none"
+
+
+MODEL_PRESETS: dict[str, ModelConfig] = {
+    # SelfToF: dense ToF encoder, additive fusion, ToF into the PoseNet.
+    "selftof": ModelConfig(name="selftof", tof_encoder="dense", fusion="add"),
+    # SelfToF*: submanifold ToF encoder + guided feature fusion.
+    "selftof-star": ModelConfig(name="selftof-star", tof_encoder="submanifold", fusion="gff"),
+    # The paper's baseline: single-scale Monodepth2, no ToF anywhere.
+    "monodepth2": ModelConfig(
+        name="monodepth2", tof_encoder="none", fusion="none", pose_uses_tof=False
+    ),
+}
+
+
+def model_preset(name: str, **changes: object) -> ModelConfig:
+    """Return the named preset, with optional field changes."""
+    if name not in MODEL_PRESETS:
+        raise UsageError(f"unknown model preset {name!r}; choose from {', '.join(MODEL_PRESETS)}")
+    return dataclasses.replace(MODEL_PRESETS[name], **changes)  # type: ignore[arg-type]

@@ -1,0 +1,123 @@
+"""DepthNet: RGB encoder + ToF encoder + fusion + Monodepth2-style decoder -> sigmoid disparity."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from selftof.geometry import disp_to_depth
+from selftof.models._checks import check_image, check_tof
+from selftof.models.config import ModelConfig
+from selftof.models.fusion import AddFusion, GuidedFeatureFusion
+from selftof.models.resnet import ResNetEncoder
+from selftof.models.tof_encoder import ToFEncoder
+
+__all__ = ["ConvBlock", "DepthDecoder", "DepthNet", "build_depth_net", "make_fusion"]
+
+
+class ConvBlock(nn.Module):
+    """Reflection-padded 3x3 conv, optionally followed by ELU (Monodepth2's decoder block)."""
+
+    def __init__(self, in_channels: int, out_channels: int, elu: bool = True) -> None:
+        super().__init__()
+        self.conv = nn.Conv2d(in_channels, out_channels, 3)
+        self.elu = elu
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Apply the block, keeping the spatial size."""
+        y = self.conv(F.pad(x, (1, 1, 1, 1), mode="reflect"))
+        return F.elu(y) if self.elu else y
+
+
+class DepthDecoder(nn.Module):
+    """Monodepth2's depth decoder with a single (full-resolution) sigmoid disparity head.
+
+    For scale i = 4..0: block, nearest x2 upsampling, concatenation with encoder feature i - 1
+    (for i > 0), block. The encoder features are at strides 2..32, so the output is at stride 1.
+    """
+
+    def __init__(
+        self, encoder_channels: tuple[int, ...], channels: tuple[int, ...] = (16, 32, 64, 128, 256)
+    ) -> None:
+        super().__init__()
+        if len(encoder_channels) != len(channels):
+            raise ValueError("the decoder needs one channel count per encoder scale")
+        n = len(channels)
+        self.first = nn.ModuleList()
+        self.second = nn.ModuleList()
+        for i in range(n):
+            c_in = encoder_channels[-1] if i == n - 1 else channels[i + 1]
+            self.first.append(ConvBlock(c_in, channels[i]))
+            skip = encoder_channels[i - 1] if i > 0 else 0
+            self.second.append(ConvBlock(channels[i] + skip, channels[i]))
+        self.head = ConvBlock(channels[0], 1, elu=False)
+
+    def forward(self, features: list[torch.Tensor]) -> torch.Tensor:
+        """Decode encoder features (finest first) into disparity (B, 1, H, W) in (0, 1)."""
+        x = features[-1]
+        for i in reversed(range(len(self.first))):
+            x = F.interpolate(self.first[i](x), scale_factor=2.0, mode="nearest")
+            if i > 0:
+                x = torch.cat([x, features[i - 1]], dim=1)
+            x = self.second[i](x)
+        return torch.sigmoid(self.head(x))
+
+
+def make_fusion(cfg: ModelConfig, channels: int) -> nn.Module:
+    """Return the fusion module the config names, for features of `channels` channels."""
+    if cfg.fusion == "gff":
+        return GuidedFeatureFusion(channels, cfg.gff_scale_logits, cfg.gff_mask_invalid_keys)
+    return AddFusion()
+
+
+class DepthNet(nn.Module):
+    """Predict disparity from an RGB image and (unless Monodepth2) the ToF zones."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.encoder = ResNetEncoder(n_input_images=1)
+        self.tof_encoder: ToFEncoder | None = None
+        self.fusions = nn.ModuleList()
+        if cfg.uses_tof:
+            self.tof_encoder = ToFEncoder(
+                in_channels=1,
+                channels=self.encoder.channels,
+                submanifold=cfg.tof_encoder == "submanifold",
+                backend=cfg.tof_backend,
+            )
+            self.fusions.extend(make_fusion(cfg, c) for c in self.encoder.channels)
+        self.decoder = DepthDecoder(self.encoder.channels, cfg.decoder_channels)
+
+    def forward(
+        self,
+        image: torch.Tensor,
+        tof_depth_m: torch.Tensor | None = None,
+        tof_valid: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Return disparity (B, 1, H, W) in (0, 1).
+
+        `image` (B, 3, H, W) in [0, 1], H and W multiples of 32; `tof_depth_m` (B, 1, R, C)
+        metres, 0 where invalid, and `tof_valid` (B, 1, R, C) bool (default: depth > 0); the ToF
+        arguments are ignored by the Monodepth2 preset.
+        """
+        check_image(image, 3, self.cfg.grid if self.tof_encoder is not None else None)
+        features = self.encoder(image)
+        if self.tof_encoder is not None:
+            depth, valid = check_tof(tof_depth_m, tof_valid, image.shape[0], self.cfg.grid)
+            tof_features = self.tof_encoder(depth.to(image.dtype), valid)
+            features = [
+                fuse(rgb, tof, valid)
+                for fuse, rgb, tof in zip(self.fusions, features, tof_features, strict=True)
+            ]
+        return self.decoder(features)
+
+    def disp_to_depth(self, disp: torch.Tensor) -> torch.Tensor:
+        """Map this net's disparity to (relative) depth with the config's bounds."""
+        return disp_to_depth(disp, self.cfg.min_depth, self.cfg.max_depth)
+
+
+def build_depth_net(cfg: ModelConfig) -> DepthNet:
+    """Build the DepthNet the config describes (random init; see `load_pretrained`)."""
+    return DepthNet(cfg)

@@ -1,0 +1,112 @@
+"""Fusion of RGB and ToF features: addition (SelfToF) and guided feature fusion (SelfToF*).
+
+ToF features live at the zone grid (R x C); RGB features at their encoder scale. Addition
+nearest-upsamples the ToF features to the RGB size. Guided feature fusion (SelfToF* Sec. III-D,
+Fig. 6) first lets every zone gather ToF features from the zones whose RGB content (and position)
+resembles its own:
+
+1. average-pool the RGB feature to the zone grid (the paper's ablation, Table VI: average pooling
+   beats a strided conv or a depthwise conv) and flatten to R*C tokens;
+2. add a fixed sinusoidal position encoding (Vaswani et al.) of the token index to the RGB tokens;
+3. Q = W_q rgb, K = W_k rgb, V = W_v tof (linear, no bias);
+4. affinity = softmax(Q K^T) over keys, one head;
+5. propagated = affinity V, back on the grid; output = rgb + tof + propagated, both upsampled.
+
+The published code scales the logits by neither 1/sqrt(C) nor masks the invalid zones' keys; both
+are options here, off by default.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+__all__ = ["AddFusion", "GuidedFeatureFusion", "resize_grid", "sinusoidal_encoding"]
+
+POSITION_BASE = 10000.0
+"""Wavelength base of the sinusoidal position encoding (Vaswani et al. 2017)."""
+
+
+def resize_grid(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """Resize grid features (B, C, r, c) to `size`: nearest when enlarging, area when shrinking."""
+    if tuple(x.shape[-2:]) == tuple(size):
+        return x
+    big = (max(size[0], x.shape[-2]), max(size[1], x.shape[-1]))
+    if tuple(x.shape[-2:]) != big:
+        x = F.interpolate(x, size=big, mode="nearest")
+    # Feature maps coarser than the zone grid (small inputs): average the zones they cover.
+    return x if big == tuple(size) else F.adaptive_avg_pool2d(x, size)
+
+
+def sinusoidal_encoding(
+    n_tokens: int, channels: int, *, dtype: torch.dtype, device: torch.device
+) -> torch.Tensor:
+    """Return the (n_tokens, channels) encoding: sin on even channels, cos on odd ones."""
+    pos = torch.arange(n_tokens, dtype=torch.float32, device=device).unsqueeze(1)
+    pair = torch.arange(0, channels, 2, dtype=torch.float32, device=device)
+    freq = torch.exp(-math.log(POSITION_BASE) * pair / channels)
+    enc = torch.zeros(n_tokens, channels, dtype=torch.float32, device=device)
+    enc[:, 0::2] = torch.sin(pos * freq)
+    enc[:, 1::2] = torch.cos(pos * freq[: channels // 2])
+    return enc.to(dtype)
+
+
+class AddFusion(nn.Module):
+    """Fuse by element-wise addition of the upsampled ToF feature (SelfToF)."""
+
+    def forward(
+        self, rgb: torch.Tensor, tof: torch.Tensor, tof_valid: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Return rgb (B, C, H, W) + tof (B, C, R, C) upsampled to (H, W)."""
+        return rgb + resize_grid(tof, (rgb.shape[-2], rgb.shape[-1]))
+
+
+class GuidedFeatureFusion(nn.Module):
+    """SelfToF*'s guided feature fusion at one scale of `channels` channels."""
+
+    def __init__(
+        self, channels: int, scale_logits: bool = False, mask_invalid_keys: bool = False
+    ) -> None:
+        super().__init__()
+        self.channels = channels
+        self.scale_logits = scale_logits
+        self.mask_invalid_keys = mask_invalid_keys
+        self.query = nn.Linear(channels, channels, bias=False)
+        self.key = nn.Linear(channels, channels, bias=False)
+        self.value = nn.Linear(channels, channels, bias=False)
+
+    def affinity(
+        self, rgb: torch.Tensor, grid: tuple[int, int], tof_valid: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Return the zone-to-zone affinity (B, N, N), N = R*C, rows sum to 1 (or 0: no key)."""
+        pooled = F.adaptive_avg_pool2d(rgb, grid)  # (B, C, R, C)
+        tokens = pooled.flatten(2).transpose(1, 2)  # (B, N, C)
+        tokens = tokens + sinusoidal_encoding(
+            tokens.shape[1], self.channels, dtype=tokens.dtype, device=tokens.device
+        )
+        logits = (self.query(tokens) @ self.key(tokens).transpose(1, 2)).float()
+        if self.scale_logits:
+            logits = logits / math.sqrt(self.channels)
+        if self.mask_invalid_keys and tof_valid is not None:
+            keys = tof_valid.flatten(1).bool()  # (B, N)
+            masked = logits.masked_fill(~keys.unsqueeze(1), float("-inf"))
+            # A frame without any valid zone has nothing to gather: its affinity is all zero.
+            has_key = keys.any(dim=1).reshape(-1, 1, 1)
+            attn = torch.softmax(torch.where(has_key, masked, logits), dim=-1)
+            return (attn * has_key).to(rgb.dtype)
+        # Softmax in float32: without 1/sqrt(C) the logits are large and bf16 would saturate.
+        return torch.softmax(logits, dim=-1).to(rgb.dtype)
+
+    def forward(
+        self, rgb: torch.Tensor, tof: torch.Tensor, tof_valid: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Fuse rgb (B, C, H, W) with tof (B, C, R, C); tof_valid (B, 1, R, C) masks keys."""
+        batch, chans, rows, cols = tof.shape
+        attn = self.affinity(rgb, (rows, cols), tof_valid)
+        values = self.value(tof.flatten(2).transpose(1, 2))  # (B, N, C)
+        propagated = (attn @ values).transpose(1, 2).reshape(batch, chans, rows, cols)
+        size = (rgb.shape[-2], rgb.shape[-1])
+        return rgb + resize_grid(tof + propagated, size)
