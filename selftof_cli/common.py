@@ -7,6 +7,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -18,12 +19,12 @@ __all__ = ["check_output_path", "progress_bar"]
 
 @contextmanager
 def progress_bar(label: str, unit: str = "it") -> Iterator[ProgressCallback]:
-    """Yield a `progress(done, total)` callback that draws a bar (or a counter) on stderr.
+    """Yield a `progress(done, total, info="")` callback that draws a bar (or a counter) on stderr.
 
     Draws nothing when stderr is not a terminal except a final line, so logs stay readable.
     """
     start = time.monotonic()
-    state = {"done": 0, "total": None, "last": 0.0}
+    state: dict[str, Any] = {"done": 0, "total": None, "last": 0.0, "info": ""}
     tty = sys.stderr.isatty()
 
     def draw(final: bool = False) -> None:
@@ -38,13 +39,15 @@ def progress_bar(label: str, unit: str = "it") -> Iterator[ProgressCallback]:
             text = f"{label} [{bar:<30}] {done}/{total} {rate:6.1f} {unit}/s {eta_txt}"
         else:
             text = f"{label} {done} {unit} {rate:6.1f} {unit}/s"
+        if state["info"]:
+            text += f" {state['info']}"
         if tty:
             click.echo("\r" + text, nl=final, err=True)
         elif final:
             click.echo(text, err=True)
 
-    def callback(done: int, total: int | None) -> None:
-        state["done"], state["total"] = done, total
+    def callback(done: int, total: int | None, info: str = "") -> None:
+        state["done"], state["total"], state["info"] = done, total, info
         now = time.monotonic()
         if now - float(state["last"] or 0.0) > 0.1:
             state["last"] = now

@@ -1,0 +1,1 @@
+"""Self-supervised training of SelfToF / SelfToF*: the loop, checkpoints, scale-out."""

@@ -1,0 +1,129 @@
+"""The training config and its presets: `paper` (the published recipe) and `cpu` (a laptop).
+
+The whole resolved config (model and losses included) is saved as `config.json` in the run
+directory and inside every checkpoint; `selftof.config.apply_overrides` changes any field from
+the command line (`--set optim.lr=3e-4`, `--set model.gff_scale_logits=true`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from selftof.errors import UsageError
+from selftof.losses.config import LossConfig
+from selftof.models.config import ModelConfig, model_preset
+
+__all__ = ["TRAIN_PRESETS", "OptimConfig", "TrainConfig", "train_preset"]
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """Adam with one step down of the learning rate (the paper: 1e-4, then 1e-5 for the last 10 of
+    40 epochs)."""
+
+    lr: float = 1e-4
+    """Learning rate before the drop."""
+    lr_final: float = 1e-5
+    """Learning rate after the drop."""
+    drop_at: float = 0.75
+    """Fraction of the run after which the learning rate drops (30 of 40 epochs)."""
+    betas: tuple[float, float] = (0.9, 0.999)
+    """Adam's betas."""
+    weight_decay: float = 0.0
+    """Adam's weight decay (the paper uses none)."""
+    warmup_steps: int = 0
+    """Linear warm-up from 0 over this many steps (0: none, as the paper)."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything one training run needs besides the datasets."""
+
+    preset: str = "paper"
+    """Preset the config came from (for the record; the fields decide)."""
+    model: ModelConfig = field(default_factory=lambda: model_preset("selftof"))
+    """The networks."""
+    loss: LossConfig = field(default_factory=LossConfig)
+    """Loss weights and switches."""
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    """Optimiser and schedule."""
+    height: int = 256
+    """Model input height in pixels (a multiple of 32); the dataset is resized to it if needed."""
+    width: int = 256
+    """Model input width in pixels (a multiple of 32)."""
+    batch_size: int = 32
+    """Global batch size, split over the processes (the paper: 4 GPUs x 8)."""
+    epochs: int = 40
+    """Passes over the training triplets."""
+    max_steps: int = 0
+    """Stop after this many optimiser steps (0: run all epochs)."""
+    hflip_p: float = 0.5
+    """Probability of mirroring a sample (images, zones and intrinsics together)."""
+    drop_rate: float = 0.0
+    """Per-sample zone drop rate (the same mask for all frames; never all zones)."""
+    num_workers: int = 4
+    """DataLoader worker processes per training process."""
+    seed: int = 0
+    """Seed of weights, shuffling and augmentation."""
+    save_every_steps: int = 500
+    """Save a checkpoint this often (and at every epoch end, and on SIGINT/SIGTERM)."""
+    log_every_steps: int = 10
+    """Write a metrics record this often."""
+    precision: Literal["auto", "fp32", "bf16", "fp16"] = "auto"
+    """Autocast: auto = bf16 where the device supports it (AMX CPUs, recent GPUs), else fp32."""
+    channels_last: bool = True
+    """Use the channels-last memory format (faster convolutions on CPU and GPU)."""
+    pretrained: str = ""
+    """ImageNet ResNet18 weights for the RGB encoders: "" (none), "imagenet", or a path."""
+    device: str = "auto"
+    """Device to train on: auto (a GPU if any, else the CPU), cpu, cuda, cuda:1, ..."""
+    val_max_frames: int = 200
+    """Validation frames evaluated per epoch at most (0: all)."""
+
+    def __post_init__(self) -> None:
+        """Reject settings that cannot train."""
+        if self.height % 32 or self.width % 32 or self.height <= 0 or self.width <= 0:
+            raise UsageError(
+                f"height and width must be multiples of 32, got {self.height}x{self.width}"
+            )
+        if self.batch_size < 1 or self.epochs < 1:
+            raise UsageError("batch_size and epochs must be at least 1")
+        if not 0.0 <= self.drop_rate < 1.0:
+            raise UsageError(f"drop_rate must be in [0, 1), got {self.drop_rate}")
+        if not 0.0 <= self.hflip_p <= 1.0:
+            raise UsageError(f"hflip_p must be in [0, 1], got {self.hflip_p}")
+
+
+def _cpu_preset() -> TrainConfig:
+    # Small enough to learn something on a 2-core laptop CPU in minutes: 128x128 input (zones of
+    # 16x16 px), batch 8, bf16 autocast on AMX, one loader worker.
+    return TrainConfig(
+        preset="cpu",
+        height=128,
+        width=128,
+        batch_size=8,
+        epochs=20,
+        num_workers=1,
+        save_every_steps=100,
+        log_every_steps=5,
+        val_max_frames=64,
+    )
+
+
+TRAIN_PRESETS: dict[str, Any] = {
+    "paper": TrainConfig,
+    "cpu": _cpu_preset,
+}
+
+
+def train_preset(name: str, variant: str = "selftof", **changes: Any) -> TrainConfig:
+    """Return the named training preset with the named model preset (`selftof`, `selftof-star`,
+    `monodepth2`) and optional field changes."""
+    if name not in TRAIN_PRESETS:
+        raise UsageError(
+            f"unknown training preset {name!r}; choose from {', '.join(TRAIN_PRESETS)}"
+        )
+    cfg: TrainConfig = TRAIN_PRESETS[name]()
+    return dataclasses.replace(cfg, model=model_preset(variant), **changes)

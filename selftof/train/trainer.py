@@ -1,0 +1,559 @@
+"""The training loop: self-supervised SelfToF / SelfToF* on ingested datasets.
+
+Resumable exactly (weights, optimiser, step, RNG, and a data order that is a pure function of the
+seed and the epoch), observable (progress callback, JSONL metrics, TensorBoard when installed,
+per-epoch validation against ground truth when the dataset has it), and the same code under
+`torchrun` (DistributedDataParallel, SyncBatchNorm, a distributed sampler, rank-0 checkpoints).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import random
+import signal
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torch.utils.data import ConcatDataset, DataLoader, Dataset, DistributedSampler
+
+from selftof.config import from_dict, to_dict
+from selftof.errors import CheckpointError, SelftofError, UsageError
+from selftof.evaluation.metrics import depth_metrics, mean_metrics
+from selftof.io.checkpoint import load_checkpoint, save_checkpoint
+from selftof.models import MaskedBatchNorm2d, load_pretrained
+from selftof.models.predict import metric_depth
+from selftof.train.augment import drop_zones, hflip_sample
+from selftof.train.config import TrainConfig
+from selftof.train.distributed import DistInfo, init_distributed, shutdown_distributed
+from selftof.train.metrics_log import MetricsLog
+from selftof.train.system import SelfToFSystem
+
+__all__ = [
+    "CHECKPOINT_KIND",
+    "StepReport",
+    "TrainError",
+    "TrainSummary",
+    "load_train_config",
+    "resolve_model_file",
+    "train",
+]
+
+log = logging.getLogger("selftof.train")
+
+CHECKPOINT_KIND = "train"
+LAST_CHECKPOINT = "last.pt"
+MODEL_FILE = "model.pt"
+
+
+class TrainError(SelftofError):
+    """Training cannot go on (a non-finite loss, an unusable dataset or run directory)."""
+
+
+@dataclass(frozen=True)
+class StepReport:
+    """What the loop tells its progress callback after each optimiser step."""
+
+    step: int
+    total_steps: int
+    epoch: int
+    losses: dict[str, float]
+    steps_per_s: float
+
+
+@dataclass(frozen=True)
+class TrainSummary:
+    """How a run ended."""
+
+    run_dir: Path
+    steps: int
+    epochs_done: int
+    interrupted: bool
+    checkpoint: Path | None
+    model_file: Path | None
+    last_val: dict[str, float] | None
+    tensorboard: bool
+    seconds: float
+
+
+class _Augmented(Dataset[dict[str, Any]]):
+    """Wrap a triplet dataset with flips and zone drops drawn from (seed, epoch, index) alone, so
+    the data a step sees does not depend on workers, ranks or interruptions."""
+
+    def __init__(self, base: Dataset[dict[str, Any]], cfg: TrainConfig) -> None:
+        self.base = base
+        self.cfg = cfg
+        self.epoch = 0
+
+    def __len__(self) -> int:
+        return len(self.base)  # type: ignore[arg-type]
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        sample = self.base[index]
+        gen = torch.Generator().manual_seed(
+            (self.cfg.seed * 1_000_003 + self.epoch) * 10_000_019 + index
+        )
+        if float(torch.rand((), generator=gen)) < self.cfg.hflip_p:
+            sample = hflip_sample(sample)
+        return drop_zones(sample, self.cfg.drop_rate, gen)
+
+
+def _open_datasets(paths: Sequence[Path], split: str) -> Dataset[dict[str, Any]] | None:
+    from selftof.data.dataset import TripletDataset
+
+    parts = [TripletDataset(p, split=split) for p in paths]
+    parts = [p for p in parts if len(p) > 0]
+    if not parts:
+        return None
+    return parts[0] if len(parts) == 1 else ConcatDataset(parts)
+
+
+def _autocast_dtype(cfg: TrainConfig, device: torch.device) -> torch.dtype | None:
+    if cfg.precision == "fp32":
+        return None
+    if cfg.precision == "fp16":
+        return torch.float16
+    if cfg.precision == "bf16":
+        return torch.bfloat16
+    if device.type == "cuda":
+        return torch.bfloat16 if torch.cuda.is_bf16_supported() else None
+    if device.type == "cpu":
+        # bf16 autocast pays off on CPUs with AMX/AVX-512 BF16 (2-3x here); elsewhere it is slow.
+        capability = getattr(torch.backends.cpu, "get_cpu_capability", lambda: "")()
+        return torch.bfloat16 if "AVX512" in str(capability).upper() else None
+    return None
+
+
+def _convert_sync_batchnorm(module: nn.Module) -> nn.Module:
+    """Turn plain BatchNorm2d into SyncBatchNorm; leave the ToF encoder's masked BatchNorm alone
+    (its statistics must come from valid zones only, which SyncBatchNorm does not know)."""
+    for name, child in module.named_children():
+        if isinstance(child, MaskedBatchNorm2d):
+            continue
+        if type(child) is nn.BatchNorm2d:
+            sync = nn.SyncBatchNorm(
+                child.num_features,
+                child.eps,
+                child.momentum,
+                child.affine,
+                child.track_running_stats,
+            )
+            if child.affine:
+                with torch.no_grad():
+                    sync.weight.copy_(child.weight)
+                    sync.bias.copy_(child.bias)
+            if child.track_running_stats:
+                assert child.running_mean is not None and child.running_var is not None
+                sync.running_mean = child.running_mean
+                sync.running_var = child.running_var
+                sync.num_batches_tracked = child.num_batches_tracked
+            setattr(module, name, sync)
+        else:
+            _convert_sync_batchnorm(child)
+    return module
+
+
+def _lr_at(cfg: TrainConfig, step: int, total_steps: int) -> float:
+    optim = cfg.optim
+    lr = optim.lr if step < optim.drop_at * total_steps else optim.lr_final
+    if optim.warmup_steps > 0 and step < optim.warmup_steps:
+        lr *= (step + 1) / optim.warmup_steps
+    return lr
+
+
+def _to_device(
+    batch: dict[str, Any], device: torch.device, size: tuple[int, int], channels_last: bool
+) -> dict[str, Any]:
+    """Move a batch to the device and resize it to the model input size if it differs."""
+    out = {
+        k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()
+    }
+    images = out["images"]
+    b, n, c, h, w = images.shape
+    if (h, w) != size:
+        flat = images.reshape(b * n, c, h, w)
+        flat = F.interpolate(flat, size=size, mode="bilinear", align_corners=False, antialias=True)
+        out["images"] = flat.reshape(b, n, c, *size)
+        K = out["K"].clone()
+        sx, sy = size[1] / w, size[0] / h
+        # Pixel centres at integers: x' = (x + 0.5) * s - 0.5.
+        K[:, 0, 0] *= sx
+        K[:, 1, 1] *= sy
+        K[:, 0, 2] = (K[:, 0, 2] + 0.5) * sx - 0.5
+        K[:, 1, 2] = (K[:, 1, 2] + 0.5) * sy - 0.5
+        out["K"] = K
+        if "gt_depth_m" in out:
+            out["gt_depth_m"] = F.interpolate(out["gt_depth_m"], size=size, mode="nearest")
+    if channels_last:
+        b, n, c, h, w = out["images"].shape
+        flat = out["images"].reshape(b * n, c, h, w).contiguous(memory_format=torch.channels_last)
+        out["images"] = flat.reshape(b, n, c, h, w)
+    return out
+
+
+def _rng_state() -> dict[str, Any]:
+    np_state: tuple[Any, ...] = tuple(np.random.get_state())
+    return {
+        "torch": torch.get_rng_state(),
+        "python": list(random.getstate()[1]),
+        "python_pos": random.getstate()[2],
+        "numpy_keys": torch.from_numpy(np.asarray(np_state[1], dtype=np.int64)),
+        "numpy_pos": int(np_state[2]),
+    }
+
+
+def _set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    random.setstate((3, tuple(state["python"]), state["python_pos"]))
+    keys = state["numpy_keys"].numpy().astype(np.uint32)
+    np.random.set_state(("MT19937", keys, state["numpy_pos"], 0, 0.0))
+
+
+def _seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % (2**32))
+    torch.manual_seed(seed)
+
+
+def resolve_model_file(path: Path) -> Path:
+    """Return the checkpoint a path names: the file itself, or a run directory's final model
+    (`model.pt`), else its last training checkpoint."""
+    if path.is_dir():
+        for candidate in (path / MODEL_FILE, path / "checkpoints" / LAST_CHECKPOINT):
+            if candidate.is_file():
+                return candidate
+        raise CheckpointError(
+            f"{path} holds neither {MODEL_FILE} nor checkpoints/{LAST_CHECKPOINT}"
+        )
+    return path
+
+
+def load_train_config(run_dir: Path) -> TrainConfig:
+    """Read the resolved config of an existing run directory."""
+    path = run_dir / "config.json"
+    if not path.is_file():
+        raise UsageError(f"{run_dir} is not a selftof run directory (no config.json)")
+    return from_dict(TrainConfig, json.loads(path.read_text()))
+
+
+def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+class _StopFlag:
+    """Turn SIGINT/SIGTERM into a request to save and stop after the current step."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        if self.requested:  # a second signal: stop at once
+            raise KeyboardInterrupt
+        self.requested = True
+        log.warning("signal %d: saving a checkpoint and stopping after this step", signum)
+
+    def __enter__(self) -> _StopFlag:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            # Outside the main thread signals cannot be caught: leave them alone.
+            with contextlib.suppress(ValueError):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+def _validate(
+    system: SelfToFSystem,
+    loader: DataLoader[dict[str, Any]],
+    cfg: TrainConfig,
+    device: torch.device,
+    autocast: torch.dtype | None,
+) -> dict[str, float] | None:
+    """Evaluate the MMS-scaled depth of the target frames against ground truth (scale-aware)."""
+    rows: list[dict[str, float] | None] = []
+    system.eval()
+    with torch.no_grad():
+        for batch in loader:
+            if "gt_depth_m" not in batch:
+                return None
+            batch = _to_device(batch, device, (cfg.height, cfg.width), False)
+            target = batch["images"][:, 1]
+            zones = batch["tof_depth_m"][:, 1:2]
+            valid = batch["tof_valid"][:, 1:2]
+            with torch.autocast(
+                device.type, dtype=autocast or torch.float32, enabled=bool(autocast)
+            ):
+                depth_m, _, _ = metric_depth(system.depth_net, target, zones, valid)
+            gt = batch["gt_depth_m"].float().cpu().numpy()
+            pred = depth_m.float().cpu().numpy()
+            rows.extend(depth_metrics(p[0], g[0]) for p, g in zip(pred, gt, strict=True))
+            if cfg.val_max_frames and len(rows) >= cfg.val_max_frames:
+                break
+    system.train()
+    if not any(r is not None for r in rows):
+        return None
+    return mean_metrics(rows)
+
+
+def train(
+    datasets: Sequence[Path],
+    run_dir: Path,
+    cfg: TrainConfig,
+    resume: bool = False,
+    init: Path | None = None,
+    progress: Callable[[StepReport], None] | None = None,
+) -> TrainSummary:
+    """Train on `datasets` into `run_dir`; return how the run ended.
+
+    `resume` continues the run in `run_dir` from its last checkpoint (its saved config wins);
+    `init` starts from another checkpoint's weights (fine-tuning). Call it the same way in every
+    process of a `torchrun` launch.
+    """
+    start_time = time.monotonic()
+    dist = init_distributed(cfg.device)
+    try:
+        return _train(datasets, run_dir, cfg, resume, init, progress, dist, start_time)
+    finally:
+        shutdown_distributed()
+
+
+def _train(
+    datasets: Sequence[Path],
+    run_dir: Path,
+    cfg: TrainConfig,
+    resume: bool,
+    init: Path | None,
+    progress: Callable[[StepReport], None] | None,
+    dist: DistInfo,
+    start_time: float,
+) -> TrainSummary:
+    device = dist.device
+    if cfg.batch_size % dist.world_size:
+        raise UsageError(
+            f"batch size {cfg.batch_size} does not split over {dist.world_size} processes"
+        )
+    per_rank_batch = cfg.batch_size // dist.world_size
+    train_set = _open_datasets(datasets, "train")
+    if train_set is None:
+        raise TrainError("the datasets hold no training triplets")
+    val_set = _open_datasets(datasets, "val")
+    if len(train_set) < cfg.batch_size:  # type: ignore[arg-type]
+        raise TrainError(
+            f"{len(train_set)} training triplets are fewer than one batch of "  # type: ignore[arg-type]
+            f"{cfg.batch_size}; lower --batch-size or ingest more"
+        )
+
+    _seed_everything(cfg.seed)
+    system = SelfToFSystem(cfg.model, cfg.loss)
+    if cfg.pretrained and not resume and init is None:
+        load_pretrained(system.depth_net, cfg.pretrained)
+        load_pretrained(system.pose_net, cfg.pretrained)
+    step = 0
+    epoch = 0
+    state: dict[str, Any] | None = None
+    last_path = run_dir / "checkpoints" / LAST_CHECKPOINT
+    if resume:
+        state = load_checkpoint(last_path)
+        system.load_state_dict(state["model"])
+        step, epoch = int(state["step"]), int(state["epoch"])
+    elif init is not None:
+        init_state = load_checkpoint(init)
+        try:
+            system.load_state_dict(init_state["model"])
+        except (RuntimeError, KeyError) as err:
+            raise CheckpointError(
+                f"{init} does not fit this model config ({str(err).splitlines()[0]})"
+            ) from err
+    system.to(device)
+    if cfg.channels_last:
+        system.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+    if dist.distributed:
+        _convert_sync_batchnorm(system)
+    model: nn.Module = system
+    if dist.distributed:
+        model = nn.parallel.DistributedDataParallel(
+            system, device_ids=[device.index] if device.type == "cuda" else None
+        )
+    optimizer = torch.optim.Adam(
+        system.parameters(),
+        lr=cfg.optim.lr,
+        betas=cfg.optim.betas,
+        weight_decay=cfg.optim.weight_decay,
+    )
+    autocast = _autocast_dtype(cfg, device)
+    scaler = torch.amp.GradScaler(device.type, enabled=autocast is torch.float16)
+    if state is not None:
+        optimizer.load_state_dict(state["optimizer"])
+        if state.get("scaler"):
+            scaler.load_state_dict(state["scaler"])
+        _set_rng_state(state["rng"])
+
+    augmented = _Augmented(train_set, cfg)
+    sampler: DistributedSampler[dict[str, Any]] = DistributedSampler(
+        augmented,
+        num_replicas=dist.world_size,
+        rank=dist.rank,
+        shuffle=True,
+        seed=cfg.seed,
+        drop_last=True,
+    )
+    steps_per_epoch = len(sampler) // per_rank_batch
+    total_steps = steps_per_epoch * cfg.epochs
+    if cfg.max_steps:
+        total_steps = min(total_steps, cfg.max_steps)
+    loader_kwargs: dict[str, Any] = {
+        "batch_size": per_rank_batch,
+        "num_workers": cfg.num_workers,
+        "pin_memory": device.type == "cuda",
+        "drop_last": True,
+    }
+    if cfg.num_workers > 0:
+        loader_kwargs["persistent_workers"] = False
+        loader_kwargs["prefetch_factor"] = 4
+    val_loader = (
+        DataLoader(val_set, batch_size=per_rank_batch, shuffle=False, num_workers=0)
+        if val_set is not None and dist.is_main
+        else None
+    )
+
+    if dist.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        if not resume:
+            _write_json_atomic(run_dir / "config.json", to_dict(cfg))
+    metrics = MetricsLog(run_dir) if dist.is_main else None
+
+    def save(epoch_now: int) -> Path | None:
+        if not dist.is_main:
+            return None
+        return save_checkpoint(
+            last_path,
+            {
+                "kind": CHECKPOINT_KIND,
+                "config": to_dict(cfg),
+                "model": system.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "scaler": scaler.state_dict() if scaler.is_enabled() else {},
+                "rng": _rng_state(),
+                "step": step,
+                "epoch": epoch_now,
+                "datasets": [str(p) for p in datasets],
+            },
+        )
+
+    interrupted = False
+    saved: Path | None = last_path if resume else None
+    saved_step = step if resume else -1
+    last_val: dict[str, float] | None = None
+    window_start = time.monotonic()
+    window_steps = 0
+    sums: dict[str, float] = {}
+
+    def save_now() -> None:
+        nonlocal saved, saved_step
+        if saved_step != step:
+            saved = save(epoch) or saved
+            saved_step = step
+
+    try:
+        with _StopFlag() as stop:
+            while step < total_steps and not interrupted:
+                augmented.epoch = epoch
+                sampler.set_epoch(epoch)
+                order = list(iter(sampler))
+                done_in_epoch = step - epoch * steps_per_epoch
+                order = order[done_in_epoch * per_rank_batch : steps_per_epoch * per_rank_batch]
+                loader = DataLoader(augmented, sampler=order, **loader_kwargs)
+                for batch in loader:
+                    batch = _to_device(batch, device, (cfg.height, cfg.width), cfg.channels_last)
+                    lr = _lr_at(cfg, step, total_steps)
+                    for group in optimizer.param_groups:
+                        group["lr"] = lr
+                    with torch.autocast(
+                        device.type, dtype=autocast or torch.float32, enabled=autocast is not None
+                    ):
+                        losses = model(batch)
+                    total = losses["total"]
+                    if not torch.isfinite(total.detach()):
+                        where = f"; the last good checkpoint is {saved}" if saved else ""
+                        raise TrainError(
+                            f"the loss became {float(total)} at step {step + 1}{where}. "
+                            "Check the data (NaN zones, blank images) or lower the learning rate"
+                        )
+                    optimizer.zero_grad(set_to_none=True)
+                    scaler.scale(total).backward()
+                    scaler.step(optimizer)
+                    scaler.update()
+                    step += 1
+                    window_steps += 1
+                    values = {k: float(v) for k, v in losses.items()}
+                    for k, v in values.items():
+                        sums[k] = sums.get(k, 0.0) + v
+                    rate = window_steps / max(time.monotonic() - window_start, 1e-9)
+                    if progress is not None and dist.is_main:
+                        progress(StepReport(step, total_steps, epoch, values, rate))
+                    if metrics is not None and step % cfg.log_every_steps == 0:
+                        metrics.write(
+                            "step", step, epoch, {**values, "lr": lr, "steps_per_s": rate}
+                        )
+                    if cfg.save_every_steps and step % cfg.save_every_steps == 0:
+                        save_now()
+                    if stop.requested:
+                        interrupted = True
+                    if interrupted or step >= total_steps:
+                        break
+                if step - epoch * steps_per_epoch >= steps_per_epoch:
+                    epoch += 1
+                    if metrics is not None:
+                        n = max(window_steps, 1)
+                        metrics.write("epoch", step, epoch, {k: v / n for k, v in sums.items()})
+                    sums.clear()
+                    window_start, window_steps = time.monotonic(), 0
+                    if val_loader is not None:
+                        last_val = _validate(system, val_loader, cfg, device, autocast)
+                        if last_val is not None and metrics is not None:
+                            metrics.write("val", step, epoch, last_val)
+                    save_now()
+            save_now()
+    finally:
+        if metrics is not None:
+            metrics.close()
+    model_file: Path | None = None
+    if dist.is_main and not interrupted:
+        model_file = save_checkpoint(
+            run_dir / MODEL_FILE,
+            {
+                "kind": "model",
+                "config": to_dict(cfg),
+                "model": system.state_dict(),
+                "step": step,
+                "epoch": epoch,
+            },
+        )
+    if dist.is_main and val_loader is not None and last_val is None and not interrupted:
+        last_val = _validate(system, val_loader, cfg, device, autocast)
+    return TrainSummary(
+        run_dir=run_dir,
+        steps=step,
+        epochs_done=epoch,
+        interrupted=interrupted,
+        checkpoint=saved,
+        model_file=model_file,
+        last_val=last_val,
+        tensorboard=bool(metrics and metrics.tensorboard),
+        seconds=time.monotonic() - start_time,
+    )

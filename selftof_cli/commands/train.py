@@ -1,0 +1,213 @@
+"""`selftof train`: self-supervised SelfToF / SelfToF* training on ingested datasets."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from selftof_cli.common import progress_bar
+
+HELP = """\
+Train a depth model self-supervised on ingested datasets (no ground truth needed).
+
+DATASET... are folders written by `selftof ingest`. The run directory gets config.json (the full
+resolved config), checkpoints/last.pt (saved every --save-every steps, at each epoch end and on
+Ctrl-C), model.pt (the final weights, for `selftof enhance --model`), metrics.jsonl and, when
+tensorboard is installed, TensorBoard events. Any config field can be set with --set KEY=VALUE
+(e.g. --set optim.lr=3e-4 --set loss.auto_mask=true --set model.gff_scale_logits=true).
+
+Runs on a GPU when there is one (--device), on the CPU otherwise; under
+`torchrun --nproc_per_node N` the same command trains with DistributedDataParallel.
+
+Example:
+
+\b
+  selftof train ds/ -o runs/a --preset cpu               # minutes on a laptop CPU
+  selftof train ds/ -o runs/star --variant selftof-star --drop-rate 0.4
+  selftof train --resume runs/a                          # continue where it stopped
+  selftof train new_robot_ds/ -o runs/ft --init runs/a/model.pt --epochs 5
+  torchrun --nproc_per_node 4 -m selftof_cli train ds/ -o runs/big --preset paper
+"""
+
+
+@click.command("train", help=HELP)
+@click.argument("datasets", nargs=-1, type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option(
+    "-o", "--output", "run_dir", type=click.Path(path_type=Path), help="Run directory to create."
+)
+@click.option(
+    "--preset",
+    type=click.Choice(["paper", "cpu"]),
+    default="paper",
+    show_default=True,
+    help="paper: 256x256, batch 32, 40 epochs; cpu: 128x128, batch 8, bf16, for a laptop.",
+)
+@click.option(
+    "--variant",
+    type=click.Choice(["selftof", "selftof-star", "monodepth2"]),
+    default="selftof",
+    show_default=True,
+    help="Network: SelfToF (dense + add), SelfToF* (submanifold + GFF) or the Monodepth2 baseline.",
+)
+@click.option("--epochs", type=int, help="Passes over the training triplets.")
+@click.option("--max-steps", type=int, help="Stop after this many optimiser steps.")
+@click.option("--batch-size", type=int, help="Global batch size (split over processes).")
+@click.option("--lr", type=float, help="Learning rate (drops to optim.lr_final late in the run).")
+@click.option("--size", help="Model input HxW, multiples of 32 (e.g. 256x256).")
+@click.option("--drop-rate", type=float, help="Drop this fraction of zones per sample (SelfToF*).")
+@click.option("--workers", type=int, help="DataLoader workers per process.")
+@click.option("--seed", type=int, help="Seed of weights, data order and augmentation.")
+@click.option("--save-every", type=int, help="Save a checkpoint every N steps.")
+@click.option("--device", help="auto (default), cpu, cuda, cuda:1, ...")
+@click.option(
+    "--precision",
+    type=click.Choice(["auto", "fp32", "bf16", "fp16"]),
+    help="Autocast precision; auto = bf16 where the hardware has it.",
+)
+@click.option("--pretrained", help="ImageNet ResNet18 weights: 'imagenet' (download) or a path.")
+@click.option(
+    "--init",
+    "init",
+    type=click.Path(exists=True, dir_okay=True, path_type=Path),
+    help="Start from the weights of this checkpoint or run directory (fine-tuning).",
+)
+@click.option(
+    "--resume",
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    help="Continue the run in this directory from its last checkpoint.",
+)
+@click.option(
+    "--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Set any config field."
+)
+@click.option("--force", is_flag=True, help="Start over in an existing run directory.")
+def command(
+    datasets: tuple[Path, ...],
+    run_dir: Path | None,
+    preset: str,
+    variant: str,
+    epochs: int | None,
+    max_steps: int | None,
+    batch_size: int | None,
+    lr: float | None,
+    size: str | None,
+    drop_rate: float | None,
+    workers: int | None,
+    seed: int | None,
+    save_every: int | None,
+    device: str | None,
+    precision: str | None,
+    pretrained: str | None,
+    init: Path | None,
+    resume: Path | None,
+    overrides: tuple[str, ...],
+    force: bool,
+) -> None:
+    from selftof.config import apply_overrides
+    from selftof.errors import UsageError
+    from selftof.train.config import train_preset
+    from selftof.train.trainer import StepReport, load_train_config, resolve_model_file, train
+
+    changes: dict[str, Any] = {}
+    for key, value in (
+        ("epochs", epochs),
+        ("max_steps", max_steps),
+        ("batch_size", batch_size),
+        ("drop_rate", drop_rate),
+        ("num_workers", workers),
+        ("seed", seed),
+        ("save_every_steps", save_every),
+        ("device", device),
+        ("precision", precision),
+        ("pretrained", pretrained),
+    ):
+        if value is not None:
+            changes[key] = value
+    if size:
+        try:
+            height, width = (int(v) for v in size.lower().split("x"))
+        except ValueError:
+            raise UsageError(f"--size must look like 256x256, got {size!r}") from None
+        changes["height"], changes["width"] = height, width
+
+    if resume is not None:
+        if run_dir is not None and run_dir.resolve() != resume.resolve():
+            raise UsageError("--resume continues in its own run directory; drop -o")
+        run_dir = resume
+        cfg = load_train_config(resume)
+        cfg = dataclasses.replace(cfg, **{k: v for k, v in changes.items() if k != "seed"})
+        if not datasets:
+            datasets = tuple(Path(p) for p in _saved_datasets(resume))
+    else:
+        if run_dir is None:
+            raise UsageError("give the run directory with -o RUN_DIR (or --resume RUN_DIR)")
+        if not datasets:
+            raise UsageError("give at least one DATASET folder written by `selftof ingest`")
+        if (run_dir / "config.json").exists() and not force:
+            raise UsageError(
+                f"{run_dir} already holds a run; --resume {run_dir} to continue it, "
+                "--force to start over, or choose another -o"
+            )
+        cfg = train_preset(preset, variant)
+        if lr is not None:
+            cfg = dataclasses.replace(cfg, optim=dataclasses.replace(cfg.optim, lr=lr))
+        cfg = dataclasses.replace(cfg, **changes)
+    cfg = apply_overrides(cfg, list(overrides))
+    init_file = resolve_model_file(init) if init is not None else None
+
+    click.echo(
+        f"training {cfg.model.name} ({cfg.preset} preset, {cfg.height}x{cfg.width}, batch "
+        f"{cfg.batch_size}) on {', '.join(map(str, datasets))} -> {run_dir}",
+        err=True,
+    )
+    with progress_bar("train", unit="step") as bar:
+
+        def on_step(report: StepReport) -> None:
+            losses = report.losses
+            bar(
+                report.step,
+                report.total_steps,
+                f"epoch {report.epoch} loss {losses['total']:.4f} "
+                f"ph {losses['photometric']:.4f} dc {losses['depth_consistency']:.4f}",
+            )
+
+        summary = train(
+            list(datasets),
+            run_dir,
+            cfg,
+            resume=resume is not None,
+            init=init_file,
+            progress=on_step,
+        )
+    if summary.interrupted:
+        click.echo(
+            f"interrupted at step {summary.steps}; checkpoint {summary.checkpoint}; "
+            f"continue with: selftof train --resume {run_dir}",
+            err=True,
+        )
+        sys.exit(130)
+    click.echo(
+        f"trained {summary.steps} steps ({summary.epochs_done} epochs) in {summary.seconds:.0f} s"
+    )
+    if summary.last_val:
+        v = summary.last_val
+        click.echo(
+            f"validation (MMS-scaled, {int(v['count'])} frames): abs_rel {v['abs_rel']:.4f} "
+            f"rmse {v['rmse']:.3f} m a1 {v['a1']:.3f}"
+        )
+    click.echo(f"model: {summary.model_file}")
+    click.echo(f"checkpoint: {summary.checkpoint}")
+    click.echo(
+        f"metrics: {run_dir / 'metrics.jsonl'}"
+        + (" (+ tensorboard/)" if summary.tensorboard else "")
+    )
+
+
+def _saved_datasets(run_dir: Path) -> list[str]:
+    from selftof.io.checkpoint import load_checkpoint
+
+    state = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+    return [str(p) for p in state.get("datasets", [])]
