@@ -54,14 +54,16 @@ class DepthDecoder(nn.Module):
         self.head = ConvBlock(channels[0], 1, elu=False)
 
     def forward(self, features: list[torch.Tensor]) -> torch.Tensor:
-        """Decode encoder features (finest first) into disparity (B, 1, H, W) in (0, 1)."""
+        """Decode encoder features (finest first) into float32 disparity (B, 1, H, W) in (0, 1)."""
         x = features[-1]
         for i in reversed(range(len(self.first))):
             x = F.interpolate(self.first[i](x), scale_factor=2.0, mode="nearest")
             if i > 0:
                 x = torch.cat([x, features[i - 1]], dim=1)
             x = self.second[i](x)
-        return torch.sigmoid(self.head(x))
+        # The head in float32 even under autocast: depth, MMS and the losses read it in float32.
+        with torch.autocast(device_type=x.device.type, enabled=False):
+            return torch.sigmoid(self.head(x.float()))
 
 
 def make_fusion(cfg: ModelConfig, channels: int) -> nn.Module:

@@ -38,11 +38,13 @@ class PoseDecoder(nn.Module):
         self.scale = scale
 
     def forward(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Return (axis_angle (B, 3), translation (B, 3)) from the last feature map."""
+        """Return float32 (axis_angle (B, 3), translation (B, 3)) from the last feature map."""
         x = F.relu(self.squeeze(feature))
         x = F.relu(self.conv1(x))
         x = F.relu(self.conv2(x))
-        params = self.scale * self.out(x).mean(dim=(2, 3))
+        # The output layer in float32 even under autocast: small motions need the mantissa.
+        with torch.autocast(device_type=x.device.type, enabled=False):
+            params = self.scale * self.out(x.float()).mean(dim=(2, 3))
         return params[:, :3], params[:, 3:]
 
 
@@ -94,7 +96,7 @@ class PoseNet(nn.Module):
             tof = self.tof_encoder(torch.cat([d0, d1], dim=1).to(earlier.dtype), valid)[-1]
             feature = self.fusion(feature, tof, valid)
         axis_angle, translation = self.decoder(feature)
-        return se3_from_axis_angle(axis_angle.float(), translation.float())
+        return se3_from_axis_angle(axis_angle, translation)
 
     def src_T_tgt(
         self,

@@ -117,3 +117,12 @@ def test_selftof_costs_at_most_ten_percent_more_than_monodepth2() -> None:
     }
     assert macs["selftof"] / macs["monodepth2"] < 1.1
     assert macs["selftof"] > macs["monodepth2"]
+
+
+def test_outputs_are_float32_under_bf16_autocast() -> None:
+    cfg = model_preset("selftof-star", grid=(2, 2))
+    images, tof, valid = _inputs(1, 64, 2)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        disp = build_depth_net(cfg)(images, tof, valid)
+        pose = build_pose_net(cfg)(images, images, tof, tof, valid, valid)
+    assert disp.dtype == torch.float32 and pose.dtype == torch.float32
