@@ -8,6 +8,7 @@ from selftof.models.config import MODEL_PRESETS, ModelConfig, model_preset
 from selftof.models.depth_net import DepthDecoder, DepthNet, build_depth_net
 from selftof.models.fusion import AddFusion, GuidedFeatureFusion
 from selftof.models.pose_net import PoseDecoder, PoseNet, build_pose_net
+from selftof.models.predict import MetricDepth, metric_depth
 from selftof.models.resnet import (
     IMAGENET_RESNET18_URL,
     ResNetEncoder,
@@ -23,6 +24,7 @@ __all__ = [
     "DepthNet",
     "GuidedFeatureFusion",
     "MaskedBatchNorm2d",
+    "MetricDepth",
     "ModelConfig",
     "PoseDecoder",
     "PoseNet",
@@ -32,6 +34,7 @@ __all__ = [
     "build_pose_net",
     "load_pretrained",
     "load_resnet18_weights",
+    "metric_depth",
     "model_preset",
     "spconv_available",
 ]

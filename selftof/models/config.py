@@ -33,6 +33,9 @@ class ModelConfig:
     """Divide GFF's affinity logits by sqrt(C); the published code does not."""
     gff_mask_invalid_keys: bool = False
     """Let GFF gather only from valid zones; the published code does not mask keys."""
+    scale_recovery: Literal["mms", "ms", "none"] = "mms"
+    """Metric scale from the zones: median of per-zone medians (SelfToF), plain median scaling
+    (the paper's MS ablation) or none (scale-ambiguous depth, as Monodepth2)."""
     pose_scale: float = 0.01
     """Monodepth2's pose decoder output scale (axis-angle and translation x 0.01)."""
     min_depth: float = 0.1
@@ -69,7 +72,11 @@ MODEL_PRESETS: dict[str, ModelConfig] = {
     "selftof-star": ModelConfig(name="selftof-star", tof_encoder="submanifold", fusion="gff"),
     # The paper's baseline: single-scale Monodepth2, no ToF anywhere.
     "monodepth2": ModelConfig(
-        name="monodepth2", tof_encoder="none", fusion="none", pose_uses_tof=False
+        name="monodepth2",
+        tof_encoder="none",
+        fusion="none",
+        pose_uses_tof=False,
+        scale_recovery="none",
     ),
 }
 

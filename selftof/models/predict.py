@@ -1,28 +1,54 @@
-"""Metric depth from a DepthNet: disparity, then depth, then the MMS scale from the zones."""
+"""From a DepthNet's disparity to metric depth: the mapping, then the config's scale recovery."""
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 
-from selftof.geometry.scale import apply_scale, mms_scale
+from selftof.geometry import apply_scale, mms_scale, ms_scale
 from selftof.models.depth_net import DepthNet
 
-__all__ = ["metric_depth"]
+__all__ = ["MetricDepth", "metric_depth"]
+
+
+class MetricDepth(NamedTuple):
+    """A DepthNet's output made metric."""
+
+    depth_m: torch.Tensor
+    """(B, 1, H, W) float32 depth: metres where scaled, the net's relative units otherwise."""
+    disp: torch.Tensor
+    """(B, 1, H, W) float32 raw sigmoid disparity (for the smoothness loss)."""
+    no_scale: torch.Tensor
+    """(B,) bool: no metric scale for this frame (no usable zone, or a net without scale
+    recovery such as the Monodepth2 preset); its depth got the fallback scale."""
 
 
 def metric_depth(
-    depth_net: DepthNet, image: torch.Tensor, tof_depth_m: torch.Tensor, tof_valid: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Run the DepthNet and scale its output to metres with MMS.
+    net: DepthNet,
+    image: torch.Tensor,
+    tof_depth_m: torch.Tensor | None = None,
+    tof_valid: torch.Tensor | None = None,
+    fallback_scale: float | torch.Tensor | None = None,
+) -> MetricDepth:
+    """Run the DepthNet and scale its depth with the zones (MMS, MS or none, per its config).
 
-    `image` (B, 3, H, W) in [0, 1]; zones (B, 1, R, C). Returns (depth_m (B, 1, H, W), disp
-    (B, 1, H, W), no_scale (B,) bool: frames without a usable zone, left at relative scale).
-    A model without ToF input (the Monodepth2 preset) is scale-ambiguous: its depth is returned
-    unscaled and every frame is flagged.
+    `image` (B, 3, H, W), `tof_depth_m` and `tof_valid` (B, 1, R, C). A frame without a usable
+    zone gets `fallback_scale`, or by default the median scale of the batch's other frames
+    (1.0 when no frame has one). Like the published code the scale is not detached.
     """
-    disp = depth_net(image, tof_depth_m, tof_valid)
-    depth_rel = depth_net.disp_to_depth(disp.float())
-    if not depth_net.cfg.uses_tof:
-        return depth_rel, disp, torch.ones(image.shape[0], dtype=torch.bool, device=image.device)
-    scale = mms_scale(depth_rel, tof_depth_m, tof_valid)
-    return apply_scale(depth_rel, scale.scale), disp, scale.fallback
+    disp = net(image, tof_depth_m, tof_valid).float()
+    depth = net.disp_to_depth(disp)
+    method = net.cfg.scale_recovery
+    if method == "none" or tof_depth_m is None:
+        return MetricDepth(
+            depth, disp, torch.ones(disp.shape[0], dtype=torch.bool, device=disp.device)
+        )
+    valid = tof_valid if tof_valid is not None else tof_depth_m > 0
+    recover = mms_scale if method == "mms" else ms_scale
+    result = recover(depth, tof_depth_m, valid, 1.0 if fallback_scale is None else fallback_scale)
+    scale = result.scale
+    if fallback_scale is None and result.fallback.any() and not result.fallback.all():
+        others = torch.median(scale.detach()[~result.fallback])
+        scale = torch.where(result.fallback, others, scale)
+    return MetricDepth(apply_scale(depth, scale), disp, result.fallback)
