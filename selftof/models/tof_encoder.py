@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from selftof.errors import UsageError
 from selftof.geometry import ShapeError
 from selftof.models.resnet import RESNET18_CHANNELS
 
@@ -113,9 +114,11 @@ class ToFEncoder(nn.Module):
     ) -> None:
         super().__init__()
         if backend == "spconv" and not submanifold:
-            raise ValueError("the spconv backend runs the submanifold encoder only")
+            raise UsageError("the spconv backend runs the submanifold encoder only")
         if backend == "spconv" and not spconv_available():
-            raise ShapeError("backend 'spconv' needs spconv installed (pip install spconv-cuXXX)")
+            raise UsageError(
+                "tof_backend 'spconv' needs spconv installed (pip install spconv-cu1xx)"
+            )
         self.in_channels = in_channels
         self.channels = channels
         self.submanifold = submanifold

@@ -7,7 +7,8 @@ import copy
 import pytest
 import torch
 
-from selftof.models import MaskedBatchNorm2d, ToFEncoder
+from selftof.errors import UsageError
+from selftof.models import MaskedBatchNorm2d, ToFEncoder, spconv_available
 
 
 def _zones(seed: int, batch: int = 3, grid: tuple[int, int] = (8, 8), drop: float = 0.4):
@@ -109,3 +110,10 @@ def test_spconv_backend_equals_masked_dense(training: bool) -> None:
     sparse.load_state_dict(dense.state_dict())
     for a, b in zip(dense(depth, valid), sparse(depth, valid), strict=True):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+
+
+def test_spconv_backend_without_spconv_is_a_clear_error() -> None:
+    if spconv_available():
+        pytest.skip("spconv is installed here")
+    with pytest.raises(UsageError, match="needs spconv installed"):
+        ToFEncoder(1, submanifold=True, backend="spconv")
