@@ -1,0 +1,91 @@
+"""Configuration of `ingest`: topics, zone layout, ToF validity, sync, triplets and the split."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from selftof.io.detect import TopicChoice
+from selftof.types import DEFAULT_VALID_STATUS
+
+__all__ = ["IngestConfig", "LayoutConfig", "SyncConfig", "ToFConfig", "TripletConfig"]
+
+
+@dataclass(frozen=True)
+class LayoutConfig:
+    """Where the ToF zones fall in the camera image, and the model input they become."""
+
+    kind: Literal["fov", "full", "boxes"] = "fov"
+    """fov: a co-located sensor whose field of view is a rectangle centred on the principal
+    point; full: the zones tile the whole image (the paper's setting); boxes: per-zone pixel boxes
+    read from `boxes_path` (as from a calibration)."""
+    boxes_path: str | None = None
+    """JSON file of per-zone boxes, for kind "boxes" (format in docs/logs.md)."""
+    tof_fov_deg: tuple[float, float] | None = None
+    """(horizontal, vertical) ToF field of view; None: from the ToF messages, else 45 x 45."""
+    transpose: bool = False
+    """Transpose the zone grid first (ST's library returns zones transposed against the
+    datasheet's map: logs-and-sensors.md)."""
+    flip_x: bool = False
+    """Then mirror the zone columns."""
+    flip_y: bool = False
+    """Then mirror the zone rows."""
+    width: int = 256
+    """Model input width in pixels (SelfToF: 256)."""
+    height: int = 256
+    """Model input height in pixels (SelfToF: 256)."""
+
+
+# VL53L5CX: 45 x 45 degrees field of view (logs-and-sensors.md).
+DEFAULT_TOF_FOV_DEG = (45.0, 45.0)
+
+
+@dataclass(frozen=True)
+class ToFConfig:
+    """Which ToF zones count as valid."""
+
+    valid_status: tuple[int, ...] = tuple(sorted(DEFAULT_VALID_STATUS))
+    """ST target statuses that mean "ranging OK" (ST's header: 5 and 9)."""
+    max_range_m: float = 4.0
+    """Zones farther than this are invalid (the VL53L5CX ranges to about 4 m; DELTAR's cap)."""
+
+
+@dataclass(frozen=True)
+class SyncConfig:
+    """How camera frames are paired with ToF frames."""
+
+    tolerance_s: float | None = None
+    """Largest camera-ToF stamp difference of a pair; None: half the ToF period."""
+
+
+@dataclass(frozen=True)
+class TripletConfig:
+    """How (source, target, source) triplets are chosen among the synced frames."""
+
+    stride: int = 5
+    """Take a target every `stride` synced frames (the paper's NYU sequences are subsampled
+    every 5 frames of the 30 Hz video)."""
+    offset_s: float = 1.0 / 3.0
+    """Sources this far before and after the target (the paper: within +-10 frames at 30 Hz)."""
+    offset_tolerance: float = 0.25
+    """A source frame may be off its ideal time by this fraction of `offset_s`."""
+    min_motion: float = 0.01
+    """Drop triplets whose target differs from a source by less than this mean absolute
+    difference (grey levels in [0, 1]): a still camera teaches the pose net nothing, and
+    Monodepth2-style training needs parallax. selftof's default, not the paper's."""
+    val_fraction: float = 0.1
+    """Part of each log's triplets, its last in time, kept for validation."""
+
+
+@dataclass(frozen=True)
+class IngestConfig:
+    """Everything `ingest_logs` needs besides the paths."""
+
+    topics: TopicChoice = field(default_factory=TopicChoice)
+    intrinsics: tuple[float, float, float, float] | None = None
+    """(fx, fy, cx, cy) of the camera in pixels, for logs without a camera info topic (or to
+    override it)."""
+    layout: LayoutConfig = field(default_factory=LayoutConfig)
+    tof: ToFConfig = field(default_factory=ToFConfig)
+    sync: SyncConfig = field(default_factory=SyncConfig)
+    triplets: TripletConfig = field(default_factory=TripletConfig)

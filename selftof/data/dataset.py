@@ -1,0 +1,109 @@
+"""The training dataset: triplets read lazily from an ingested dataset folder.
+
+Arrays are memory-mapped on first access in each process, never pickled, so a DataLoader with
+many workers (fork or spawn) and several DDP ranks share the page cache instead of copies.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+import torch
+from torch.utils.data import Dataset
+
+from selftof.data.store import read_manifest
+from selftof.data.triplets import SPLIT_CODES
+from selftof.errors import DatasetError
+
+__all__ = ["Split", "TripletDataset"]
+
+Split = Literal["train", "val", "all"]
+_FRAME_ARRAYS = ("images", "K", "tof_depth_m", "tof_sigma_m", "tof_valid", "gt_index")
+
+
+class TripletDataset(Dataset[dict[str, torch.Tensor]]):
+    """Triplets of an ingested dataset as dicts of tensors (interface 4 of the project).
+
+    Item keys: `images` (3, 3, H, W) float32 in [0, 1], frames [t-k, t, t+k]; `tof_depth_m`,
+    `tof_sigma_m` (3, R, C) float32 (0 where invalid); `tof_valid` (3, R, C) bool; `K` (3, 3)
+    float32 of the target at the model input size; `gt_depth_m` (1, H, W) float32 of the
+    target, 0 where invalid (only when the dataset has ground truth); `index` int64, the
+    triplet's row in the dataset's `triplets.npy`.
+    """
+
+    def __init__(self, root: str | os.PathLike[str], split: Split | str = "train") -> None:
+        self.root = Path(root)
+        self.manifest = read_manifest(self.root)
+        if split not in ("train", "val", "all"):
+            raise DatasetError(f"unknown split {split!r}; choose train, val or all")
+        self.split = split
+        triplets = self._load("triplets")
+        codes = self._load("split")
+        if triplets.ndim != 2 or triplets.shape[1] != 3 or codes.shape != triplets.shape[:1]:
+            raise DatasetError(f"{self.root}: triplets.npy and split.npy do not match")
+        keep = np.ones(len(codes), bool) if split == "all" else codes == SPLIT_CODES[split]
+        self._index = np.flatnonzero(keep).astype(np.int64)
+        self._triplets = np.asarray(triplets[keep], np.int64)
+        frames = int(self.manifest["frames"])
+        if self._triplets.size and (self._triplets.min() < 0 or self._triplets.max() >= frames):
+            raise DatasetError(f"{self.root}: triplets point outside the {frames} frames")
+        self.has_gt = bool(self.manifest.get("has_gt"))
+        self.has_sigma = bool(self.manifest.get("has_sigma"))
+        self._arrays: dict[str, npt.NDArray[Any]] | None = None
+
+    def _load(self, name: str) -> npt.NDArray[Any]:
+        """Memory-map one array of the dataset, checking it against the manifest."""
+        path = self.root / f"{name}.npy"
+        try:
+            array: npt.NDArray[Any] = np.load(path, mmap_mode="r", allow_pickle=False)
+        except (OSError, ValueError) as err:
+            raise DatasetError(f"{self.root}: cannot read {path.name}: {err}") from err
+        expected = self.manifest.get("arrays", {}).get(name)
+        if expected is None or list(array.shape) != expected["shape"]:
+            raise DatasetError(f"{self.root}: {path.name} does not match the manifest")
+        return array
+
+    def _open(self) -> dict[str, npt.NDArray[Any]]:
+        if self._arrays is None:
+            names = _FRAME_ARRAYS + (("gt_depth_m",) if self.has_gt else ())
+            self._arrays = {name: self._load(name) for name in names}
+        return self._arrays
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Memory maps pickle as whole arrays: leave them to be reopened in the worker.
+        state = self.__dict__.copy()
+        state["_arrays"] = None
+        return state
+
+    def __len__(self) -> int:
+        return len(self._triplets)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        if not 0 <= i < len(self._triplets):
+            raise IndexError(i)
+        arrays = self._open()
+        rows = self._triplets[i]
+        target = int(rows[1])
+        images = np.stack([arrays["images"][r] for r in rows])
+        item = {
+            "images": torch.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0),
+            "tof_depth_m": torch.from_numpy(np.array(arrays["tof_depth_m"][rows], np.float32)),
+            "tof_sigma_m": torch.from_numpy(np.array(arrays["tof_sigma_m"][rows], np.float32)),
+            "tof_valid": torch.from_numpy(np.array(arrays["tof_valid"][rows], np.bool_)),
+            "K": torch.from_numpy(np.array(arrays["K"][target], np.float32)),
+            "index": torch.tensor(int(self._index[i]), dtype=torch.int64),
+        }
+        if self.has_gt:
+            gt_row = int(arrays["gt_index"][target])
+            height, width = images.shape[1:3]
+            gt = (
+                np.array(arrays["gt_depth_m"][gt_row], np.float32)
+                if gt_row >= 0
+                else np.zeros((height, width), np.float32)
+            )
+            item["gt_depth_m"] = torch.from_numpy(gt)[None]
+        return item

@@ -1,0 +1,509 @@
+"""Turn recordings into a training dataset: `ingest_logs(paths, out_dir, cfg) -> IngestSummary`.
+
+Per log, in one pass over its camera, ToF and ground-truth topics: camera frames are decoded,
+cropped to the zone region and resized to the model input (the layout), and appended to the
+image array on disk; ToF frames are decoded into zones, reordered to the image's order and kept
+(small); ground truth is resized like the image. After the pass, frames are paired with the
+nearest ToF frame, triplets chosen, still ones dropped and a validation part split off. The
+dataset format is `selftof.data.store`'s.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import logging
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from selftof._version import __version__
+from selftof.config import to_dict
+from selftof.data.config import IngestConfig
+from selftof.data.layout import ZoneLayout, ZoneRegion, make_layout
+from selftof.data.store import DatasetWriter, GrowingArray, check_replaceable
+from selftof.data.sync import median_period_ns, pair_nearest
+from selftof.data.triplets import motion, select_triplets, split_by_time
+from selftof.errors import InputError, UsageError
+from selftof.io.decode import (
+    decode_camera,
+    decode_depth,
+    decode_intrinsics,
+    decode_tof,
+    has_distortion,
+    tof_fov_from_intrinsics,
+)
+from selftof.io.detect import Detection, detect_topics
+from selftof.io.errors import DecodeError
+from selftof.io.reader import LogReader, open_log
+from selftof.types import Intrinsics, ProgressCallback
+
+__all__ = ["IngestSummary", "LogSummary", "ingest_logs"]
+
+log = logging.getLogger(__name__)
+
+_HASH_CHUNK = 1 << 22
+# Camera info and images may disagree in size when a driver publishes binned or resized
+# images; the same aspect ratio within this tolerance lets the intrinsics be scaled to fit.
+_ASPECT_TOLERANCE = 0.01
+
+
+@dataclass
+class LogSummary:
+    """What happened to one log."""
+
+    path: str
+    topics: dict[str, str | None]
+    camera_frames: int = 0
+    corrupt_frames: int = 0
+    tof_frames: int = 0
+    corrupt_tof: int = 0
+    gt_frames: int = 0
+    synced: int = 0
+    triplets: int = 0
+    no_sources: int = 0
+    still: int = 0
+    split_gap: int = 0
+    salvage: str | None = None
+
+
+@dataclass(frozen=True)
+class IngestSummary:
+    """What `ingest_logs` wrote."""
+
+    out_dir: Path
+    logs: tuple[LogSummary, ...]
+    frames: int
+    triplets: int
+    train: int
+    val: int
+    min_motion: float = 0.0
+    warnings: tuple[str, ...] = field(default_factory=tuple)
+
+    def to_text(self) -> str:
+        """Return a few readable lines: frames read, synced, triplets, and what was dropped."""
+
+        def total(name: str) -> int:
+            return sum(int(getattr(s, name)) for s in self.logs)
+
+        lines = [
+            f"wrote {self.out_dir}: {len(self.logs)} log(s), {total('camera_frames')} camera "
+            f"frames read, {total('synced')} synced with ToF, {self.triplets} triplets "
+            f"({self.train} train, {self.val} validation)",
+        ]
+        dropped = [
+            (total("corrupt_frames"), "corrupt camera frames skipped"),
+            (total("corrupt_tof"), "corrupt ToF messages skipped"),
+            (total("camera_frames") - total("synced"), "frames without a ToF frame in time"),
+            (total("no_sources"), "targets without source frames at the offset"),
+            (total("still"), f"still triplets (motion < {self.min_motion:g})"),
+            (total("split_gap"), "triplets dropped at the train/validation boundary"),
+        ]
+        parts = [f"{n} {what}" for n, what in dropped if n]
+        if parts:
+            lines.append("dropped: " + "; ".join(parts))
+        for s in self.logs:
+            if s.salvage:
+                lines.append(f"salvaged: {s.salvage}")
+        lines.extend(f"warning: {w}" for w in self.warnings)
+        return "\n".join(lines)
+
+
+@dataclass
+class _Plan:
+    """One log, opened, with its topics chosen and its geometry settled."""
+
+    path: Path
+    reader: LogReader
+    detection: Detection
+    layout: ZoneLayout
+    k_source: Intrinsics
+    k_model: Intrinsics
+    tof_fov_deg: tuple[float, float] | None
+    total: int | None
+
+
+@dataclass
+class _Frames:
+    """Per-message records of one log, filled during its pass."""
+
+    stamp_ns: list[int] = field(default_factory=list)
+    log_ns: list[int] = field(default_factory=list)
+    tof_stamp_ns: list[int] = field(default_factory=list)
+    tof_log_ns: list[int] = field(default_factory=list)
+    tof_depth: list[npt.NDArray[np.float32]] = field(default_factory=list)
+    tof_sigma: list[npt.NDArray[np.float32]] = field(default_factory=list)
+    tof_valid: list[npt.NDArray[np.bool_]] = field(default_factory=list)
+    gt_stamp_ns: list[int] = field(default_factory=list)
+    gt_log_ns: list[int] = field(default_factory=list)
+    gt_rows: list[int] = field(default_factory=list)
+    has_sigma: bool = True
+
+
+def _file_hashes(path: Path) -> list[dict[str, Any]]:
+    """Return name, size and sha256 of a log's files."""
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    out = []
+    for f in files:
+        digest = hashlib.sha256()
+        with f.open("rb") as stream:
+            while chunk := stream.read(_HASH_CHUNK):
+                digest.update(chunk)
+        name = str(f.relative_to(path)) if path.is_dir() else f.name
+        out.append({"name": name, "bytes": f.stat().st_size, "sha256": digest.hexdigest()})
+    return out
+
+
+def _camera_size(
+    path: Path, reader: LogReader, detection: Detection, camera: str
+) -> tuple[int, int]:
+    """Return the camera's (width, height), from detection or the first readable frame."""
+    look = detection.look(camera)
+    if look is not None and look.width:
+        return look.width, look.height
+    for message in reader.messages([camera]):
+        with contextlib.suppress(DecodeError):
+            height, width = decode_camera(message).image_rgb.shape[:2]
+            return int(width), int(height)
+    raise InputError(f"{path}: no readable camera frame on {camera}")
+
+
+def _fit_intrinsics(k: Intrinsics, width: int, height: int, where: str) -> Intrinsics:
+    """Return `k` for images of `width` x `height` (scaled when only the size differs)."""
+    if (k.width, k.height) == (width, height):
+        return k
+    if abs(k.width / k.height - width / height) > _ASPECT_TOLERANCE * width / height:
+        raise InputError(
+            f"{where}: camera info is for {k.width}x{k.height} images, the camera sends "
+            f"{width}x{height}"
+        )
+    log.warning(
+        "%s: camera info is for %dx%d, images are %dx%d; scaling the intrinsics",
+        where,
+        k.width,
+        k.height,
+        width,
+        height,
+    )
+    return k.resize(width, height)
+
+
+def _plan(path: Path, reader: LogReader, cfg: IngestConfig) -> _Plan:
+    """Choose a log's topics; read its intrinsics, ToF grid and field of view; build the layout."""
+    detection = detect_topics(reader, cfg.topics)
+    detection.require(("camera", "tof"))
+    camera, tof = detection.topic("camera"), detection.topic("tof")
+    assert camera is not None and tof is not None
+    width, height = _camera_size(path, reader, detection, camera)
+    if cfg.intrinsics is not None:
+        fx, fy, cx, cy = cfg.intrinsics
+        k = Intrinsics(fx, fy, cx, cy, width, height)
+    else:
+        info_topic = detection.topic("camera_info")
+        first_info = reader.first(info_topic) if info_topic else None
+        if first_info is None:
+            raise UsageError(
+                f"{path}: no camera info topic for {camera}; pass --intrinsics fx,fy,cx,cy "
+                f"or --camera-info-topic; topics: {detection.listing()}"
+            )
+        k = _fit_intrinsics(decode_intrinsics(first_info), width, height, str(path))
+        if has_distortion(first_info):
+            log.warning(
+                "%s: %s has non-zero distortion; images are used as they are (pinhole)",
+                path,
+                info_topic,
+            )
+    first_tof = next(
+        (z for m in reader.messages([tof]) if (z := _try_tof(m, cfg)) is not None), None
+    )
+    if first_tof is None:
+        raise InputError(f"{path}: ToF topic {tof} has no readable messages")
+    fov = first_tof.fov_deg
+    tof_info = detection.topic("tof_info")
+    if fov is None and tof_info is not None and (first := reader.first(tof_info)) is not None:
+        fov = tof_fov_from_intrinsics(decode_intrinsics(first))
+    layout = make_layout(cfg.layout, k, first_tof.grid, fov)
+    counts = {t.name: t.count for t in reader.topics()}
+    known = [counts.get(t) for t in (camera, tof, detection.topic("gt")) if t]
+    total = None if any(c is None for c in known) else sum(c or 0 for c in known)
+    return _Plan(path, reader, detection, layout, k, layout.intrinsics(k), fov, total)
+
+
+def _try_tof(message: Any, cfg: IngestConfig) -> Any:
+    """Return the decoded ToF frame, or None for an unreadable message."""
+    try:
+        return decode_tof(message, frozenset(cfg.tof.valid_status), cfg.tof.max_range_m)
+    except DecodeError as err:
+        log.debug("skipping a ToF message: %s", err)
+        return None
+
+
+def _scaled(layout: ZoneLayout, sx: float, sy: float) -> ZoneLayout:
+    """Return the layout for a source image `sx`, `sy` times the camera's size (ground truth)."""
+    r = layout.region
+    region = ZoneRegion(r.x0 * sx, r.y0 * sy, r.width * sx, r.height * sy)
+    return dataclasses.replace(layout, region=region)
+
+
+def _read_log(
+    plan: _Plan,
+    cfg: IngestConfig,
+    images: GrowingArray,
+    gt_array: GrowingArray | None,
+    summary: LogSummary,
+    tick: Any,
+) -> _Frames:
+    """Stream one log: decode, crop and store camera frames (and ground truth), decode zones."""
+    camera = plan.detection.topic("camera")
+    tof = plan.detection.topic("tof")
+    gt = plan.detection.topic("gt") if gt_array is not None else None
+    layout = plan.layout
+    size = (plan.k_source.width, plan.k_source.height)
+    gt_layouts: dict[tuple[int, int], ZoneLayout] = {}
+    frames = _Frames()
+    for message in plan.reader.messages([t for t in (camera, tof, gt) if t]):
+        tick()
+        if message.topic == camera:
+            try:
+                frame = decode_camera(message)
+            except DecodeError as err:
+                summary.corrupt_frames += 1
+                log.debug("skipping a camera frame: %s", err)
+                continue
+            height, width = frame.image_rgb.shape[:2]
+            if (width, height) != size:
+                summary.corrupt_frames += 1
+                log.debug("skipping a %dx%d frame of a %dx%d camera", width, height, *size)
+                continue
+            images.append(layout.image(frame.image_rgb))
+            frames.stamp_ns.append(frame.stamp_ns)
+            frames.log_ns.append(message.log_time_ns)
+            summary.camera_frames += 1
+        elif message.topic == tof:
+            zones = _try_tof(message, cfg)
+            if zones is None or zones.grid != layout.grid:
+                summary.corrupt_tof += 1
+                continue
+            frames.tof_stamp_ns.append(zones.stamp_ns)
+            frames.tof_log_ns.append(message.log_time_ns)
+            frames.tof_depth.append(layout.arrange(zones.depth_m))
+            frames.tof_valid.append(layout.arrange(zones.valid))
+            if zones.sigma_m.size:
+                frames.tof_sigma.append(layout.arrange(zones.sigma_m))
+            else:
+                frames.has_sigma = False
+                frames.tof_sigma.append(np.zeros_like(frames.tof_depth[-1]))
+            summary.tof_frames += 1
+        elif gt_array is not None and message.topic == gt:
+            try:
+                depth = decode_depth(message)
+            except DecodeError as err:
+                log.debug("skipping a ground-truth frame: %s", err)
+                continue
+            gh, gw = depth.depth_m.shape
+            gt_layout = gt_layouts.get((gw, gh))
+            if gt_layout is None:
+                gt_layout = gt_layouts[(gw, gh)] = _scaled(layout, gw / size[0], gh / size[1])
+            frames.gt_rows.append(gt_array.append(gt_layout.depth(depth.depth_m)))
+            frames.gt_stamp_ns.append(depth.stamp_ns)
+            frames.gt_log_ns.append(message.log_time_ns)
+            summary.gt_frames += 1
+    return frames
+
+
+def _sync_log(
+    plan: _Plan,
+    cfg: IngestConfig,
+    frames: _Frames,
+    images: npt.NDArray[np.uint8],
+    base_row: int,
+    summary: LogSummary,
+) -> dict[str, npt.NDArray[Any]]:
+    """Pair one log's frames with ToF frames and ground truth; choose and split its triplets.
+
+    `images` holds all frames stored so far; this log's are rows `base_row` on. Returns the
+    log's per-frame arrays and its triplets as dataset rows.
+    """
+    n = len(frames.stamp_ns)
+    if n == 0:
+        raise InputError(
+            f"{plan.path}: no readable camera frame ({summary.corrupt_frames} corrupt)"
+        )
+    if not frames.tof_stamp_ns:
+        raise InputError(f"{plan.path}: no readable ToF message ({summary.corrupt_tof} corrupt)")
+    cam = np.asarray(frames.stamp_ns, np.int64)
+    tof = np.asarray(frames.tof_stamp_ns, np.int64)
+    gt_stamps = np.asarray(frames.gt_stamp_ns, np.int64)
+    if (cam == 0).any() or (tof == 0).any():
+        log.warning("%s: messages without header stamps; pairing by log time", plan.path)
+        cam = np.asarray(frames.log_ns, np.int64)
+        tof = np.asarray(frames.tof_log_ns, np.int64)
+        gt_stamps = np.asarray(frames.gt_log_ns, np.int64)
+    order = np.argsort(tof, kind="stable")
+    tof_sorted = tof[order]
+    if cfg.sync.tolerance_s is not None:
+        tolerance_ns = round(cfg.sync.tolerance_s * 1e9)
+    else:
+        tolerance_ns = median_period_ns(tof_sorted) // 2
+    pair = pair_nearest(cam, tof_sorted, tolerance_ns)
+    paired = pair >= 0
+    source = order[np.where(paired, pair, 0)]
+    depth = np.stack(frames.tof_depth)[source]
+    sigma = np.stack(frames.tof_sigma)[source]
+    valid = np.stack(frames.tof_valid)[source] & paired[:, None, None]
+    depth[~paired] = 0.0
+    sigma[~paired] = 0.0
+    offset = np.where(paired, tof[source] - cam, 0)
+    summary.synced = int(paired.sum())
+
+    gt_index = np.full(n, -1, np.int64)
+    if gt_stamps.size:
+        gt_order = np.argsort(gt_stamps, kind="stable")
+        # Ground truth belongs to the camera frame of the same stamp; allow half a frame.
+        gt_pair = pair_nearest(cam, gt_stamps[gt_order], median_period_ns(cam) // 2)
+        rows = np.asarray(frames.gt_rows, np.int64)[gt_order]
+        gt_index = np.where(gt_pair >= 0, rows[np.maximum(gt_pair, 0)], -1)
+
+    synced = np.flatnonzero(paired)
+    synced = synced[np.argsort(cam[synced], kind="stable")]
+    t = cfg.triplets
+    local, summary.no_sources = select_triplets(
+        cam[synced], t.stride, t.offset_s, t.offset_tolerance
+    )
+    triplets = synced[local] if local.size else np.zeros((0, 3), np.int64)
+    if triplets.size and t.min_motion > 0:
+        moving = motion(images, triplets + base_row) >= t.min_motion
+        summary.still = int(np.count_nonzero(~moving))
+        triplets = triplets[moving]
+    triplets, split, summary.split_gap = split_by_time(triplets, cam, t.val_fraction)
+    summary.triplets = len(triplets)
+    return {
+        "stamp_ns": cam,
+        "K": np.broadcast_to(plan.k_model.K.astype(np.float32), (n, 3, 3)),
+        "tof_depth_m": depth.astype(np.float32),
+        "tof_sigma_m": sigma.astype(np.float32),
+        "tof_valid": valid,
+        "tof_offset_ns": offset.astype(np.int64),
+        "gt_index": gt_index.astype(np.int64),
+        "triplets": (triplets + base_row).astype(np.int64),
+        "split": split,
+    }
+
+
+def _check_paths(paths: Sequence[Path], out_dir: Path) -> None:
+    """Refuse an output that is, holds, or lies inside an input."""
+    out = out_dir.resolve()
+    for path in paths:
+        p = path.resolve()
+        if out == p or p in out.parents or out in p.parents:
+            raise UsageError(f"output {out_dir} overlaps the input {path}; choose another folder")
+
+
+def _layout_record(plan: _Plan) -> dict[str, Any]:
+    layout = plan.layout
+    r = layout.region
+    return {
+        "region_px": [r.x0, r.y0, r.width, r.height],
+        "valid_box_px": list(layout.valid_box(plan.k_source.width, plan.k_source.height)),
+        "tof_fov_deg": list(plan.tof_fov_deg) if plan.tof_fov_deg else None,
+        "tof_grid": list(layout.grid),
+    }
+
+
+def ingest_logs(
+    paths: Sequence[str | os.PathLike[str]],
+    out_dir: str | os.PathLike[str],
+    cfg: IngestConfig | None = None,
+    progress: ProgressCallback | None = None,
+    force: bool = False,
+) -> IngestSummary:
+    """Read logs and write one dataset folder; return what was read, kept and dropped.
+
+    Refuses an existing `out_dir` unless `force` (and then only a dataset or an empty folder);
+    the dataset appears only complete, never half-written.
+    """
+    cfg = cfg or IngestConfig()
+    if not paths:
+        raise UsageError("no logs to ingest")
+    log_paths = [Path(p) for p in paths]
+    out = Path(out_dir)
+    _check_paths(log_paths, out)
+    check_replaceable(out, force)
+    size = (cfg.layout.height, cfg.layout.width)
+    with contextlib.ExitStack() as stack:
+        plans = []
+        for path in log_paths:
+            reader = stack.enter_context(open_log(path))
+            plans.append(_plan(path, reader, cfg))
+        grids = {p.layout.model_grid for p in plans}
+        if len(grids) > 1:
+            raise InputError(f"the logs have different ToF grids: {sorted(grids)}")
+        (grid,) = grids
+        totals = [p.total for p in plans]
+        total = None if any(t is None for t in totals) else sum(t or 0 for t in totals)
+        done = 0
+
+        def tick() -> None:
+            nonlocal done
+            done += 1
+            if progress is not None:
+                progress(done, total)
+
+        writer = stack.enter_context(DatasetWriter(out, force))
+        images = writer.growing("images", (*size, 3), np.uint8)
+        any_gt = any(p.detection.topic("gt") for p in plans)
+        gt_array = writer.growing("gt_depth_m", size, np.float32) if any_gt else None
+        per_log: list[dict[str, npt.NDArray[Any]]] = []
+        summaries: list[LogSummary] = []
+        sources: list[dict[str, Any]] = []
+        has_sigma = True
+        for index, plan in enumerate(plans):
+            summary = LogSummary(str(plan.path), dict(plan.detection.chosen))
+            base_row = images.rows
+            frames = _read_log(plan, cfg, images, gt_array, summary, tick)
+            arrays = _sync_log(plan, cfg, frames, images.view(), base_row, summary)
+            arrays["sequence"] = np.full(len(frames.stamp_ns), index, np.int32)
+            has_sigma = has_sigma and frames.has_sigma
+            salvaged = plan.reader.salvaged
+            summary.salvage = "; ".join(s.describe() for s in salvaged) or None
+            per_log.append(arrays)
+            summaries.append(summary)
+            sources.append(
+                {
+                    "path": str(plan.path),
+                    "files": _file_hashes(plan.path),
+                    "topics": dict(plan.detection.chosen),
+                    "camera_intrinsics": dataclasses.asdict(plan.k_source),
+                    "model_intrinsics": dataclasses.asdict(plan.k_model),
+                    "layout": _layout_record(plan),
+                    "counts": dataclasses.asdict(summary),
+                }
+            )
+        for name in per_log[0]:
+            writer.save(name, np.concatenate([a[name] for a in per_log]))
+        split = np.concatenate([a["split"] for a in per_log])
+        train, val = int(np.count_nonzero(split == 0)), int(np.count_nonzero(split == 1))
+        gt_frames = gt_array.rows if gt_array is not None else 0
+        manifest = {
+            "created_by": f"selftof {__version__}",
+            "image_size": {"width": cfg.layout.width, "height": cfg.layout.height},
+            "grid": {"rows": grid[0], "cols": grid[1]},
+            "frames": images.rows,
+            "triplets": train + val,
+            "splits": {"train": train, "val": val},
+            "has_gt": gt_frames > 0,
+            "gt_frames": gt_frames,
+            "has_sigma": has_sigma,
+            "sources": sources,
+            "config": to_dict(cfg),
+        }
+        writer.commit(manifest)
+    return IngestSummary(
+        out, tuple(summaries), images.rows, train + val, train, val, cfg.triplets.min_motion
+    )

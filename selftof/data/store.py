@@ -1,0 +1,238 @@
+"""The dataset on disk: a folder of .npy arrays and a manifest, written atomically.
+
+Layout of a dataset folder (format `selftof-dataset`, version `FORMAT_VERSION`); N frames, M
+triplets, G ground-truth frames, H x W model input, R x C zones:
+
+| file | shape, dtype | what |
+| --- | --- | --- |
+| `images.npy` | (N, H, W, 3) uint8 | RGB frames at the model input size |
+| `stamp_ns.npy` | (N,) int64 | the frame's time stamp (header stamp, or log time) |
+| `sequence.npy` | (N,) int32 | which source log the frame comes from |
+| `K.npy` | (N, 3, 3) float32 | intrinsics at the model input size |
+| `tof_depth_m.npy` | (N, R, C) float32 | zone mean depth of the paired ToF frame, 0 if invalid |
+| `tof_sigma_m.npy` | (N, R, C) float32 | zone sigma (0 where the sensor gives none) |
+| `tof_valid.npy` | (N, R, C) bool | zone validity (all False for an unpaired frame) |
+| `tof_offset_ns.npy` | (N,) int64 | paired ToF stamp minus frame stamp (0 if unpaired) |
+| `gt_index.npy` | (N,) int64 | row of `gt_depth_m.npy` for the frame, -1 if none |
+| `gt_depth_m.npy` | (G, H, W) float32 | ground-truth depth, 0 where invalid (only with GT) |
+| `triplets.npy` | (M, 3) int64 | frame rows [earlier source, target, later source] |
+| `split.npy` | (M,) uint8 | 0 train, 1 validation |
+| `manifest.json` | | format, version, sources with hashes, topics, layout, counts |
+
+Everything is written into `<name>.partial-<random>` beside the output; `manifest.json` is written
+last, and the folder is renamed into place only then, so an interrupted ingest leaves nothing that
+looks like a dataset. Readers refuse a folder without a manifest of this format and version.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from types import TracebackType
+from typing import Any, BinaryIO
+
+import numpy as np
+import numpy.typing as npt
+
+from selftof.errors import DatasetError, UsageError
+
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "MANIFEST",
+    "DatasetWriter",
+    "GrowingArray",
+    "check_replaceable",
+    "read_manifest",
+]
+
+FORMAT = "selftof-dataset"
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+# Room reserved for an .npy header whose row count is only known at the end; 10 bytes of magic
+# and length plus this make a multiple of 64, the alignment the .npy format asks for.
+_NPY_HEADER_BYTES = 246
+
+
+class GrowingArray:
+    """An .npy file that grows one row block at a time; its header gets the row count at close."""
+
+    def __init__(self, path: Path, row_shape: tuple[int, ...], dtype: npt.DTypeLike) -> None:
+        self.path = path
+        self.row_shape = tuple(row_shape)
+        self.dtype = np.dtype(dtype)
+        self.rows = 0
+        self._file: BinaryIO = path.open("wb")
+        self._file.write(self._header(0))
+
+    def _header(self, rows: int) -> bytes:
+        descr = np.lib.format.dtype_to_descr(self.dtype)
+        shape = (rows, *self.row_shape)
+        text = f"{{'descr': {descr!r}, 'fortran_order': False, 'shape': {shape}, }}"
+        if len(text) + 1 > _NPY_HEADER_BYTES:
+            raise ValueError(f"array header too long for {self.path.name}")
+        body = text.ljust(_NPY_HEADER_BYTES - 1) + "\n"
+        return b"\x93NUMPY\x01\x00" + len(body).to_bytes(2, "little") + body.encode("latin1")
+
+    def append(self, block: npt.NDArray[Any]) -> int:
+        """Append rows of shape (k, *row_shape) or one row of shape row_shape; return the first
+        new row's index."""
+        block = np.ascontiguousarray(block, self.dtype)
+        if block.shape == self.row_shape:
+            block = block[None]
+        if block.shape[1:] != self.row_shape:
+            raise ValueError(f"{self.path.name}: rows of {self.row_shape}, got {block.shape[1:]}")
+        first = self.rows
+        self._file.write(block.tobytes())
+        self.rows += block.shape[0]
+        return first
+
+    def view(self) -> npt.NDArray[Any]:
+        """Return a read-only memory map of the rows written so far (before `close`)."""
+        self._file.flush()
+        if self.rows == 0:
+            return np.zeros((0, *self.row_shape), self.dtype)
+        return np.memmap(
+            self.path,
+            dtype=self.dtype,
+            mode="r",
+            offset=10 + _NPY_HEADER_BYTES,
+            shape=(self.rows, *self.row_shape),
+        )
+
+    def close(self) -> None:
+        """Write the final header and close the file."""
+        if self._file.closed:
+            return
+        self._file.seek(0)
+        self._file.write(self._header(self.rows))
+        self._file.close()
+
+    def abandon(self) -> None:
+        """Close the file without finishing it (its folder is being discarded)."""
+        self._file.close()
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    """Write JSON atomically (temporary file beside it, then rename)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
+    os.replace(tmp, path)
+
+
+def read_manifest(root: str | os.PathLike[str]) -> dict[str, Any]:
+    """Return a dataset's manifest; raise DatasetError for anything but a complete dataset of
+    this format version."""
+    root = Path(root)
+    path = root / MANIFEST
+    if not root.is_dir():
+        raise DatasetError(f"{root} is not a dataset folder")
+    if not path.is_file():
+        raise DatasetError(
+            f"{root} has no {MANIFEST}: not a selftof dataset, or an ingest that did not finish"
+        )
+    try:
+        manifest: dict[str, Any] = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise DatasetError(f"{path} is not readable JSON: {err}") from err
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise DatasetError(f"{root} is not a selftof dataset ({MANIFEST} has another format)")
+    if manifest.get("version") != FORMAT_VERSION:
+        raise DatasetError(
+            f"{root} has dataset format version {manifest.get('version')}; this selftof reads "
+            f"version {FORMAT_VERSION}: ingest the logs again"
+        )
+    return manifest
+
+
+def check_replaceable(out_dir: Path, force: bool) -> None:
+    """Refuse an output that exists, unless `force` and it is a dataset or an empty folder."""
+    if not out_dir.exists():
+        if not out_dir.parent.is_dir():
+            raise UsageError(f"folder {out_dir.parent} does not exist")
+        return
+    if not force:
+        raise UsageError(f"{out_dir} already exists; pass --force to replace it")
+    if not out_dir.is_dir():
+        raise UsageError(f"{out_dir} is a file, not a dataset; refusing to replace it")
+    if any(out_dir.iterdir()) and not (out_dir / MANIFEST).is_file():
+        raise UsageError(f"{out_dir} is a folder with other content; refusing to replace it")
+
+
+class DatasetWriter:
+    """Write a dataset folder atomically; use as `with DatasetWriter(out, force) as w: ...`."""
+
+    def __init__(self, out_dir: str | os.PathLike[str], force: bool = False) -> None:
+        self.out_dir = Path(out_dir)
+        self.force = force
+        self._tmp: Path | None = None
+        self._growing: list[GrowingArray] = []
+        self._committed = False
+
+    @property
+    def folder(self) -> Path:
+        """Return the folder being written (the temporary one until commit)."""
+        if self._tmp is None:
+            raise RuntimeError("the dataset writer is not open")
+        return self._tmp
+
+    def __enter__(self) -> DatasetWriter:
+        check_replaceable(self.out_dir, self.force)
+        self._tmp = Path(
+            tempfile.mkdtemp(dir=self.out_dir.parent, prefix=f"{self.out_dir.name}.partial-")
+        )
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if not self._committed:
+            self._discard()
+
+    def growing(self, name: str, row_shape: tuple[int, ...], dtype: npt.DTypeLike) -> GrowingArray:
+        """Return a new growing array `<name>.npy`."""
+        array = GrowingArray(self.folder / f"{name}.npy", row_shape, dtype)
+        self._growing.append(array)
+        return array
+
+    def save(self, name: str, array: npt.NDArray[Any]) -> None:
+        """Write a whole array as `<name>.npy`."""
+        np.save(self.folder / f"{name}.npy", np.ascontiguousarray(array), allow_pickle=False)
+
+    def commit(self, manifest: dict[str, Any]) -> None:
+        """Write the manifest last and move the finished folder into place."""
+        folder = self.folder
+        for array in self._growing:
+            array.close()
+        arrays = {}
+        for path in sorted(folder.glob("*.npy")):
+            view = np.load(path, mmap_mode="r")
+            arrays[path.stem] = {"shape": list(view.shape), "dtype": view.dtype.str}
+            del view
+        full = {"format": FORMAT, "version": FORMAT_VERSION, **manifest, "arrays": arrays}
+        _write_json(folder / MANIFEST, full)
+        old = None
+        if self.out_dir.exists():
+            check_replaceable(self.out_dir, self.force)
+            old = Path(
+                tempfile.mkdtemp(dir=self.out_dir.parent, prefix=f"{self.out_dir.name}.old-")
+            )
+            os.replace(self.out_dir, old / "dataset")
+        os.replace(folder, self.out_dir)
+        self._committed = True
+        self._tmp = None
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+    def _discard(self) -> None:
+        for array in self._growing:
+            array.abandon()
+        if self._tmp is not None:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None

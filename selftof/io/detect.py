@@ -1,0 +1,248 @@
+"""Find which topics of a log are the camera, its intrinsics, the ToF sensor and ground truth.
+
+Topics are classified by schema and, for image messages, by what their first message holds: an
+8x8 or 4x4 depth image (32FC1 / 16UC1) is a ToF sensor, a larger depth image is ground truth, a
+colour / mono / Bayer / YUV image or a JPEG / PNG is a camera; a CameraInfo is the ToF's when its
+size is a zone grid, else the camera's. When two topics fit a role the choice is left to the user
+(`TopicChoice`), except for camera infos, where the one matching the camera's resolution and
+sharing its namespace wins.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from selftof.errors import InputError, UsageError
+from selftof.io.decode import (
+    CAMERA_ENCODINGS,
+    CAMERA_INFO_SCHEMAS,
+    COMPRESSED_SCHEMAS,
+    DEPTH_ENCODINGS,
+    RAW_IMAGE_SCHEMAS,
+    ZONES_SCHEMAS,
+    canonical_schema,
+    decode_intrinsics,
+    image_shape,
+)
+from selftof.io.errors import DecodeError
+from selftof.io.reader import LogReader, TopicInfo
+
+__all__ = ["ROLES", "Detection", "Role", "TopicChoice", "TopicLook", "detect_topics"]
+
+Role = Literal["camera", "camera_info", "tof", "tof_info", "gt"]
+ROLES: tuple[Role, ...] = ("camera", "camera_info", "tof", "tof_info", "gt")
+# The largest zone grid of the multi-zone sensors (VL53L5CX / L7CX / L8CX: 8x8); a depth image
+# this small is a ToF sensor, a larger one a depth camera or ground truth.
+MAX_ZONE_GRID = 8
+_OPTION = {
+    "camera": "--camera-topic",
+    "camera_info": "--camera-info-topic",
+    "tof": "--tof-topic",
+    "tof_info": "--tof-info-topic",
+    "gt": "--gt-topic",
+}
+_ROLE_SCHEMAS = {
+    "camera": RAW_IMAGE_SCHEMAS | COMPRESSED_SCHEMAS,
+    "camera_info": CAMERA_INFO_SCHEMAS,
+    "tof": ZONES_SCHEMAS | RAW_IMAGE_SCHEMAS,
+    "tof_info": CAMERA_INFO_SCHEMAS,
+    "gt": RAW_IMAGE_SCHEMAS,
+}
+NONE = "none"
+"""The topic name that turns an optional role off (`--gt-topic none`)."""
+
+
+@dataclass(frozen=True)
+class TopicChoice:
+    """Topics the user names for each role; None lets detection choose, "none" turns it off."""
+
+    camera: str | None = None
+    """Camera images (sensor_msgs Image / CompressedImage, Foxglove RawImage / CompressedImage)."""
+    camera_info: str | None = None
+    """Camera intrinsics (CameraInfo or Foxglove CameraCalibration)."""
+    tof: str | None = None
+    """ToF zones (selftof_msgs/ToFZones, or an 8x8 / 4x4 32FC1 / 16UC1 image)."""
+    tof_info: str | None = None
+    """CameraInfo of a ToF image topic, giving its field of view."""
+    gt: str | None = None
+    """Ground-truth depth images (32FC1 m / 16UC1 mm), kept for evaluation."""
+
+
+@dataclass(frozen=True)
+class TopicLook:
+    """What one topic looks like: the role it could play and a short description."""
+
+    topic: TopicInfo
+    role: Role | None
+    detail: str
+    width: int = 0
+    height: int = 0
+
+
+@dataclass(frozen=True)
+class Detection:
+    """The topics chosen for each role, the candidates, and what is ambiguous."""
+
+    looks: tuple[TopicLook, ...]
+    chosen: dict[str, str | None]
+    candidates: dict[str, tuple[str, ...]]
+    ambiguous: dict[str, str] = field(default_factory=dict)
+    """Role -> one-line message for roles with several fitting topics."""
+
+    def topic(self, role: Role) -> str | None:
+        """Return the topic chosen for `role`, or None."""
+        return self.chosen.get(role)
+
+    def look(self, topic: str) -> TopicLook | None:
+        """Return what `topic` looks like."""
+        return next((x for x in self.looks if x.topic.name == topic), None)
+
+    def listing(self) -> str:
+        """Return the log's topics as `name (schema)`, comma separated."""
+        return ", ".join(f"{x.topic.name} ({x.topic.schema})" for x in self.looks) or "none"
+
+    def require(self, roles: tuple[Role, ...] = ("camera", "tof")) -> None:
+        """Raise UsageError for an ambiguous role, InputError for a missing required one."""
+        for role in ROLES:
+            if role in self.ambiguous:
+                raise UsageError(self.ambiguous[role])
+        for role in roles:
+            if self.chosen.get(role) is None:
+                what = {"camera": "camera", "tof": "ToF", "camera_info": "camera info"}.get(
+                    role, role
+                )
+                raise InputError(
+                    f"no {what} topic found (name one with {_OPTION[role]}); "
+                    f"topics: {self.listing()}"
+                )
+
+
+def _look(reader: LogReader, info: TopicInfo) -> TopicLook:
+    """Classify one topic from its schema and first message."""
+    kind = canonical_schema(info.schema)
+    known = RAW_IMAGE_SCHEMAS | COMPRESSED_SCHEMAS | CAMERA_INFO_SCHEMAS | ZONES_SCHEMAS
+    if kind not in known:
+        return TopicLook(info, None, "")
+    if info.count == 0:
+        return TopicLook(info, None, "no messages")
+    first = reader.first(info.name)
+    if first is None:
+        return TopicLook(info, None, "no messages")
+    try:
+        if kind in ZONES_SCHEMAS:
+            msg = first.decode()
+            rows, cols = int(msg.rows), int(msg.cols)
+            return TopicLook(info, "tof", f"{rows}x{cols} zones", cols, rows)
+        if kind in CAMERA_INFO_SCHEMAS:
+            k = decode_intrinsics(first)
+            small = max(k.width, k.height) <= MAX_ZONE_GRID
+            return TopicLook(
+                info, "tof_info" if small else "camera_info", f"{k.width}x{k.height}",
+                k.width, k.height,
+            )  # fmt: skip
+        shape = image_shape(first)
+    except DecodeError as err:
+        guess: Role | None = "camera" if kind in COMPRESSED_SCHEMAS else None
+        return TopicLook(info, guess, f"first message unreadable: {err}")
+    size = f"{shape.encoding} {shape.width}x{shape.height}"
+    if kind in COMPRESSED_SCHEMAS or shape.encoding in CAMERA_ENCODINGS:
+        return TopicLook(info, "camera", size, shape.width, shape.height)
+    if shape.encoding in DEPTH_ENCODINGS:
+        small = max(shape.width, shape.height) <= MAX_ZONE_GRID
+        return TopicLook(info, "tof" if small else "gt", size, shape.width, shape.height)
+    return TopicLook(info, None, f"{size} (unsupported encoding)")
+
+
+def _segments(topic: str) -> list[str]:
+    return [s for s in topic.split("/") if s]
+
+
+def _shared(a: str, b: str) -> int:
+    """Return how many leading name segments two topics share."""
+    n = 0
+    for x, y in zip(_segments(a), _segments(b), strict=False):
+        if x != y:
+            break
+        n += 1
+    return n
+
+
+def _closest(names: list[str], anchor: str | None) -> list[str]:
+    """Return the names sharing the most leading segments with `anchor` (all when None)."""
+    if anchor is None or len(names) < 2:
+        return names
+    best = max(_shared(n, anchor) for n in names)
+    return [n for n in names if _shared(n, anchor) == best]
+
+
+def detect_topics(reader: LogReader, choice: TopicChoice | None = None) -> Detection:
+    """Classify a log's topics and choose one for each role (named topics win)."""
+    choice = choice or TopicChoice()
+    topics = reader.topics()
+    by_name = {t.name: t for t in topics}
+    looks = tuple(_look(reader, t) for t in topics)
+    candidates: dict[str, list[str]] = {r: [] for r in ROLES}
+    for look in looks:
+        if look.role is not None:
+            candidates[look.role].append(look.topic.name)
+
+    chosen: dict[str, str | None] = {}
+    ambiguous: dict[str, str] = {}
+    listing = ", ".join(f"{t.name} ({t.schema})" for t in topics) or "none"
+
+    def named(role: Role) -> bool:
+        """Apply the user's choice for `role`; return whether there was one."""
+        name = getattr(choice, role)
+        if name is None:
+            return False
+        if name == NONE:
+            chosen[role] = None
+            return True
+        info = by_name.get(name)
+        if info is None:
+            raise UsageError(f"{_OPTION[role]} {name}: no such topic; topics: {listing}")
+        if canonical_schema(info.schema) not in _ROLE_SCHEMAS[role]:
+            raise UsageError(f"{_OPTION[role]} {name}: a {info.schema} topic cannot be the {role}")
+        chosen[role] = name
+        return True
+
+    def pick(role: Role, names: list[str]) -> None:
+        if len(names) == 1:
+            chosen[role] = names[0]
+            return
+        chosen[role] = None
+        if len(names) > 1:
+            described = ", ".join(
+                f"{n} ({look.detail})" for n in names if (look := _find(looks, n)) is not None
+            )
+            ambiguous[role] = (
+                f"{len(names)} topics could be the {role.replace('_', ' ')}: {described}; "
+                f"choose one with {_OPTION[role]}"
+            )
+
+    for role in ("camera", "tof", "gt"):
+        if not named(role):
+            pick(role, candidates[role])
+    if not named("camera_info"):
+        infos = candidates["camera_info"]
+        camera = _find(looks, chosen.get("camera"))
+        if camera is not None and camera.width:
+            same_size = [
+                n
+                for n in infos
+                if (x := _find(looks, n)) and (x.width, x.height) == (camera.width, camera.height)
+            ]
+            infos = same_size or infos
+        pick("camera_info", _closest(infos, chosen.get("camera")))
+    if not named("tof_info"):
+        tof = _find(looks, chosen.get("tof"))
+        if tof is not None and canonical_schema(tof.topic.schema) in RAW_IMAGE_SCHEMAS:
+            pick("tof_info", _closest(candidates["tof_info"], tof.topic.name))
+        else:
+            chosen["tof_info"] = None
+    return Detection(looks, chosen, {r: tuple(v) for r, v in candidates.items()}, ambiguous)
+
+
+def _find(looks: tuple[TopicLook, ...], name: str | None) -> TopicLook | None:
+    return next((x for x in looks if x.topic.name == name), None) if name else None
