@@ -1,0 +1,631 @@
+"""Stream a log into a Rerun recording: camera, intrinsics, ToF zones, ground truth, enhanced depth.
+
+`view_log` reads the log once, in log-time order, and logs each message as it comes (memory stays
+bounded: only the last few camera frames are held, to pair them with depth images of the same
+stamp). It logs on two timelines, the log's own time (`log_time`) and the camera frame index
+(`frame`). Topics:
+
+- camera, camera info, ToF (and a ToF image's camera info), ground-truth depth: found as `ingest`
+  finds them (`selftof.io.detect`), or named by the user;
+- the ground-truth pose: `/ground_truth/pose` (geometry_msgs/PoseStamped, `world_T_cam`), else the
+  log's only PoseStamped topic;
+- enhanced depth: `/selftof/depth` (32FC1 metres) with `/selftof/camera_info`, which
+  `selftof enhance` adds to a copy of the log.
+
+The recording goes to an `.rrd` file (written atomically: a hidden temporary file beside it,
+renamed when complete), to a spawned native viewer, or to a gRPC server with the web viewer.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import shutil
+import sys
+import uuid
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+from urllib.parse import quote
+
+import numpy as np
+import numpy.typing as npt
+import rerun as rr
+
+from selftof.data.layout import ZoneLayout, make_layout
+from selftof.errors import InputError, UsageError
+from selftof.io.decode import (
+    canonical_schema,
+    decode_camera,
+    decode_depth,
+    decode_intrinsics,
+    decode_tof,
+    message_stamp_ns,
+    tof_fov_from_intrinsics,
+)
+from selftof.io.detect import NONE, Role, TopicChoice, detect_topics
+from selftof.io.reader import LogMessage, LogReader, open_log
+from selftof.types import Intrinsics, ProgressCallback, ToFFrame
+from selftof.viz.config import ViewConfig
+from selftof.viz.depth import resample_depth
+from selftof.viz.errors import NoDisplayError
+from selftof.viz.rerun_log import (
+    blueprint,
+    log_abs_rel,
+    log_camera_pose,
+    log_enhanced_depth,
+    log_ground_truth,
+    log_image,
+    log_pinhole,
+    log_tof,
+    log_world_axes,
+    set_time,
+)
+
+__all__ = [
+    "ENHANCED_DEPTH_TOPIC",
+    "ENHANCED_INFO_TOPIC",
+    "GT_POSE_TOPIC",
+    "ViewOutput",
+    "ViewResult",
+    "ViewTopics",
+    "find_view_topics",
+    "view_log",
+]
+
+log = logging.getLogger(__name__)
+
+ENHANCED_DEPTH_TOPIC = "/selftof/depth"
+ENHANCED_INFO_TOPIC = "/selftof/camera_info"
+GT_POSE_TOPIC = "/ground_truth/pose"
+POSE_SCHEMA = "geometry_msgs/PoseStamped"
+APPLICATION_ID = "selftof"
+_NS_PER_S = 1_000_000_000
+
+ViewMode = Literal["save", "spawn", "serve"]
+
+
+@dataclass(frozen=True)
+class ViewOutput:
+    """Where the recording goes: an `.rrd` file, a spawned viewer, or a served web viewer."""
+
+    mode: ViewMode = "save"
+    path: Path | None = None
+    """The `.rrd` file, for mode "save"."""
+    overwrite: bool = False
+    """Replace an existing `.rrd` file."""
+    grpc_port: int | None = None
+    """Port of the gRPC server (mode "serve"; None: Rerun's default, 9876)."""
+    web_port: int | None = None
+    """Port of the web viewer (mode "serve"; None: Rerun's default, 9090)."""
+
+
+@dataclass(frozen=True)
+class ViewTopics:
+    """The topics a recording is made from; None where the log has none."""
+
+    camera: str
+    camera_info: str | None = None
+    tof: str | None = None
+    tof_info: str | None = None
+    gt: str | None = None
+    pose: str | None = None
+    depth: str | None = None
+    """Enhanced depth."""
+    depth_info: str | None = None
+    """Intrinsics of the enhanced depth."""
+
+    def names(self) -> list[str]:
+        """Return every topic used."""
+        return [t for t in vars(self).values() if t is not None]
+
+
+@dataclass
+class ViewResult:
+    """What was logged, and where."""
+
+    topics: ViewTopics
+    camera_frames: int = 0
+    tof_frames: int = 0
+    depth_frames: int = 0
+    gt_frames: int = 0
+    poses: int = 0
+    abs_rel_means: list[float] = field(default_factory=list)
+    """Per-frame mean abs-rel of the enhanced depth against ground truth."""
+    output: Path | None = None
+    url: str | None = None
+    """The web viewer's address (mode "serve")."""
+    recording: Any = field(default=None, repr=False)
+    """The live `rr.RecordingStream` (a served recording lives as long as it)."""
+
+    @property
+    def mean_abs_rel(self) -> float | None:
+        """Return the mean over frames of the per-frame abs-rel, None without any."""
+        return float(np.mean(self.abs_rel_means)) if self.abs_rel_means else None
+
+    def close(self) -> None:
+        """Stop serving or streaming the recording."""
+        if self.recording is not None:
+            self.recording.disconnect()
+            self.recording = None
+
+
+def find_view_topics(
+    reader: LogReader, choice: TopicChoice | None = None, pose_topic: str | None = None
+) -> ViewTopics:
+    """Choose the topics to show: the camera (required) and whatever else the log has."""
+    choice = choice or TopicChoice()
+    by_name = {t.name: t for t in reader.topics()}
+    enhanced = {ENHANCED_DEPTH_TOPIC, ENHANCED_INFO_TOPIC} & set(by_name)
+    detection = detect_topics(reader, choice)
+    # Detection sees the enhanced depth as one more ground-truth depth image and its camera info
+    # as one more camera info: take them out of those roles.
+    fixed: dict[str, str] = {}
+    roles: tuple[tuple[Role, str | None], ...] = (
+        ("gt", choice.gt),
+        ("camera_info", choice.camera_info),
+    )
+    for role, name in roles:
+        chosen = detection.topic(role)
+        if name is not None or not enhanced:
+            continue
+        if role not in detection.ambiguous and chosen not in enhanced:
+            continue
+        rest = [c for c in detection.candidates[role] if c not in enhanced]
+        if len(rest) <= 1:
+            fixed[role] = rest[0] if rest else NONE
+    if fixed:
+        detection = detect_topics(reader, replace(choice, **fixed))
+    detection.require(("camera",))
+    camera = detection.topic("camera")
+    assert camera is not None  # require() raised otherwise
+    return ViewTopics(
+        camera=camera,
+        camera_info=detection.topic("camera_info"),
+        tof=detection.topic("tof"),
+        tof_info=detection.topic("tof_info"),
+        gt=detection.topic("gt"),
+        pose=_pose_topic(by_name, pose_topic),
+        depth=ENHANCED_DEPTH_TOPIC if ENHANCED_DEPTH_TOPIC in by_name else None,
+        depth_info=ENHANCED_INFO_TOPIC if ENHANCED_INFO_TOPIC in by_name else None,
+    )
+
+
+def _pose_topic(by_name: dict[str, Any], named: str | None) -> str | None:
+    """Return the ground-truth pose topic: the named one, the agreed one, or the only one."""
+    poses = sorted(n for n, t in by_name.items() if canonical_schema(t.schema) == POSE_SCHEMA)
+    if named == NONE:
+        return None
+    if named is not None:
+        if named not in poses:
+            raise UsageError(
+                f"--pose-topic {named}: no PoseStamped topic of that name; "
+                f"PoseStamped topics: {', '.join(poses) or 'none'}"
+            )
+        return named
+    if GT_POSE_TOPIC in poses:
+        return GT_POSE_TOPIC
+    return poses[0] if len(poses) == 1 else None
+
+
+def pose_matrix(
+    position_m: npt.ArrayLike, quaternion_xyzw: npt.ArrayLike
+) -> npt.NDArray[np.float64]:
+    """Return the 4x4 transform of a position (3,) and a quaternion (4,) x, y, z, w.
+
+    The quaternion is normalised first; a zero quaternion raises InputError.
+    """
+    x, y, z, w = np.asarray(quaternion_xyzw, np.float64).reshape(4)
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if norm == 0.0 or not math.isfinite(norm):
+        raise InputError("pose has a zero or non-finite orientation quaternion")
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    T = np.eye(4)
+    T[:3, :3] = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]
+    T[:3, 3] = np.asarray(position_m, np.float64).reshape(3)
+    return T
+
+
+def _decode_pose(message: LogMessage) -> npt.NDArray[np.float64]:
+    """Return `world_T_cam` (4, 4) of a PoseStamped message."""
+    pose = message.decode().pose
+    p, q = pose.position, pose.orientation
+    return pose_matrix([p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
+
+
+def _viewer_executable() -> str:
+    """Return the `rerun` viewer that ships with the SDK (beside this Python), else on PATH."""
+    beside = Path(sys.executable).parent / ("rerun.exe" if os.name == "nt" else "rerun")
+    if beside.is_file():
+        return str(beside)
+    found = shutil.which("rerun")
+    if found is None:
+        raise InputError("the Rerun viewer (`rerun`) is not installed; use --save OUT.rrd")
+    return found
+
+
+def _check_display() -> None:
+    """Raise NoDisplayError where a native viewer window cannot open (Linux without X/Wayland)."""
+    if not sys.platform.startswith("linux"):
+        return
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        return
+    raise NoDisplayError(
+        "no display to open the Rerun viewer on (DISPLAY and WAYLAND_DISPLAY are unset); "
+        "use --save OUT.rrd to write a recording, or --serve to view it in a browser"
+    )
+
+
+def _check_save_path(output: ViewOutput) -> Path:
+    """Return the `.rrd` path of a save, refusing to replace a file without `overwrite`."""
+    if output.path is None:
+        raise UsageError("saving a recording needs an output path")
+    path = Path(output.path)
+    if path.is_dir():
+        raise UsageError(f"{path} is a folder; give the .rrd file to write")
+    if path.exists() and not output.overwrite:
+        raise UsageError(f"{path} already exists; pass --force to replace it")
+    if not path.parent.is_dir():
+        raise InputError(f"folder {path.parent} does not exist")
+    return path
+
+
+@dataclass
+class _Frame:
+    """A kept camera frame, held to pair it with depth images of its stamp."""
+
+    index: int
+    image_rgb: npt.NDArray[np.uint8]
+    enhanced_on_camera_m: npt.NDArray[np.float32] | None = None
+    gt_depth_m: npt.NDArray[np.float32] | None = None
+
+
+class _Logger:
+    """The state of one pass over a log: intrinsics, layout, and recent frames by stamp."""
+
+    def __init__(
+        self, rec: rr.RecordingStream, topics: ViewTopics, cfg: ViewConfig, stride: int
+    ) -> None:
+        self.rec = rec
+        self.topics = topics
+        self.cfg = cfg
+        self.stride = stride
+        self.result = ViewResult(topics)
+        self.camera_K: Intrinsics | None = None
+        self.logged_K: Intrinsics | None = None
+        self.depth_K: Intrinsics | None = None
+        self.tof_fov_deg: tuple[float, float] | None = None
+        self.layout: ZoneLayout | None = None
+        self.layout_key: tuple[Any, ...] | None = None
+        self.camera_seen = 0
+        self.frame = 0
+        self.kept: OrderedDict[int, _Frame] = OrderedDict()
+        self.skipped: OrderedDict[int, None] = OrderedDict()
+        self.pending: OrderedDict[tuple[int, str], tuple[LogMessage, int, Any]] = OrderedDict()
+        self.warned: set[str] = set()
+
+    def _warn_once(self, key: str, text: str) -> None:
+        if key not in self.warned:
+            self.warned.add(key)
+            log.warning(text)
+
+    def _remember(self, table: OrderedDict[Any, Any], key: Any, value: Any) -> None:
+        """Insert into a table of recent entries, dropping the oldest past the window."""
+        table[key] = value
+        while len(table) > self.cfg.match_window:
+            table.popitem(last=False)
+
+    def _time(self, message: LogMessage, frame: int | None = None) -> None:
+        set_time(self.rec, message.log_time_ns, self.frame if frame is None else frame)
+
+    # -- messages that are always decoded (small) ----------------------------------------------
+
+    def intrinsics(self, message: LogMessage) -> None:
+        """Keep the latest camera, enhanced-depth or ToF intrinsics."""
+        k = decode_intrinsics(message)
+        if message.topic == self.topics.camera_info:
+            if self.cfg.intrinsics is None:
+                self.camera_K = k
+        elif message.topic == self.topics.depth_info:
+            self.depth_K = k
+        elif message.topic == self.topics.tof_info:
+            self.tof_fov_deg = tof_fov_from_intrinsics(k)
+
+    # -- messages in the time range ------------------------------------------------------------
+
+    def camera(self, message: LogMessage) -> None:
+        """Log a kept camera frame (every `stride`-th), remember the stamps of skipped ones."""
+        index = self.camera_seen
+        self.camera_seen += 1
+        if index % self.stride:
+            stamp = message_stamp_ns(message.decode())
+            self._remember(self.skipped, stamp, None)
+            for key in [k for k in self.pending if k[0] == stamp]:
+                del self.pending[key]
+            return
+        frame = decode_camera(message)
+        if self.cfg.intrinsics is not None:
+            fx, fy, cx, cy = self.cfg.intrinsics
+            height, width = frame.image_rgb.shape[:2]
+            self.camera_K = Intrinsics(fx, fy, cx, cy, width, height)
+        self.frame = index
+        self._time(message)
+        if self.camera_K is not None and self.camera_K != self.logged_K:
+            if (self.camera_K.width, self.camera_K.height) != frame.image_rgb.shape[1::-1]:
+                self._warn_once(
+                    "info-size",
+                    f"{self.topics.camera_info} is {self.camera_K.width}x{self.camera_K.height}"
+                    f" but {self.topics.camera} images are {frame.image_rgb.shape[1]}x"
+                    f"{frame.image_rgb.shape[0]}; the 3D view and zones may be misplaced",
+                )
+            log_pinhole(self.rec, self.camera_K)
+            self.logged_K = self.camera_K
+        log_image(self.rec, frame.image_rgb)
+        self.result.camera_frames += 1
+        self._remember(self.kept, frame.stamp_ns, _Frame(index, frame.image_rgb))
+        for key in [k for k in self.pending if k[0] == frame.stamp_ns]:
+            pending_message, stamp, depth_m = self.pending.pop(key)
+            self._log_depth(pending_message, depth_m, self.kept.get(stamp))
+
+    def tof(self, message: LogMessage) -> None:
+        """Log a ToF frame with the zone layout of the current camera intrinsics."""
+        tof = decode_tof(message, frozenset(self.cfg.tof.valid_status), self.cfg.tof.max_range_m)
+        self._time(message)
+        log_tof(self.rec, tof, self._layout(tof), self.camera_K, self.cfg)
+        self.result.tof_frames += 1
+
+    def _layout(self, tof: ToFFrame) -> ZoneLayout | None:
+        """Return the zone layout for this ToF frame (rebuilt when intrinsics or grid change)."""
+        if self.camera_K is None:
+            if self.topics.camera_info is None and self.cfg.intrinsics is None:
+                self._warn_once(
+                    "no-info",
+                    "the log has no camera info (pass --intrinsics): ToF zones are not drawn "
+                    "on the image",
+                )
+            return None
+        fov = tof.fov_deg or self.tof_fov_deg
+        key = (self.camera_K, tof.grid, fov)
+        if key != self.layout_key:
+            self.layout = make_layout(self.cfg.layout, self.camera_K, tof.grid, fov)
+            self.layout_key = key
+        return self.layout
+
+    def pose(self, message: LogMessage) -> None:
+        """Place the camera in the world."""
+        world_T_cam = _decode_pose(message)
+        self._time(message)
+        log_camera_pose(self.rec, world_T_cam)
+        self.result.poses += 1
+
+    def depth(self, message: LogMessage) -> None:
+        """Log an enhanced or ground-truth depth image with the camera frame of its stamp."""
+        depth = decode_depth(message)
+        stamp = depth.stamp_ns
+        if stamp in self.kept:
+            self._log_depth(message, depth.depth_m, self.kept[stamp])
+        elif stamp not in self.skipped:
+            # Its camera frame has not come yet (same stamp, the order of topics is free).
+            self.pending[(stamp, message.topic)] = (message, stamp, depth.depth_m)
+            while len(self.pending) > self.cfg.match_window:
+                self._unpaired(self.pending.popitem(last=False)[1])
+
+    def finish(self) -> ViewResult:
+        """Log what never met its camera frame, and return the tally."""
+        while self.pending:
+            self._unpaired(self.pending.popitem(last=False)[1])
+        return self.result
+
+    def _unpaired(self, entry: tuple[LogMessage, int, npt.NDArray[np.float32]]) -> None:
+        """Log a depth image whose camera frame never came (only when every frame is shown)."""
+        message, _, depth_m = entry
+        self._warn_once(
+            f"unpaired-{message.topic}",
+            f"{message.topic}: some images have no camera frame of the same stamp; "
+            "they are shown on their own",
+        )
+        if self.stride == 1:
+            self._log_depth(message, depth_m, None)
+
+    def _log_depth(
+        self, message: LogMessage, depth_m: npt.NDArray[np.float32], frame: _Frame | None
+    ) -> None:
+        self._time(message, frame.index if frame is not None else None)
+        if message.topic == self.topics.depth:
+            self._enhanced(depth_m, frame)
+        else:
+            log_ground_truth(self.rec, depth_m, self.cfg)
+            self.result.gt_frames += 1
+            if frame is not None:
+                frame.gt_depth_m = self._on_camera_grid(depth_m)
+        if frame is None or frame.enhanced_on_camera_m is None or frame.gt_depth_m is None:
+            return
+        if frame.enhanced_on_camera_m.shape == frame.gt_depth_m.shape:
+            mean = log_abs_rel(self.rec, frame.enhanced_on_camera_m, frame.gt_depth_m, self.cfg)
+            if mean is not None:
+                self.result.abs_rel_means.append(mean)
+
+    def _on_camera_grid(self, gt_m: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        """Return ground truth on the camera's pixel grid (it may be stored at another size)."""
+        k = self.camera_K
+        if k is None:
+            return gt_m
+        if gt_m.shape == (k.height, k.width):
+            return gt_m
+        return resample_depth(gt_m, k.resize(gt_m.shape[1], gt_m.shape[0]), k)
+
+    def _enhanced(self, depth_m: npt.NDArray[np.float32], frame: _Frame | None) -> None:
+        height, width = depth_m.shape
+        depth_K, camera_K = self.depth_K, self.camera_K
+        if depth_K is None or (depth_K.width, depth_K.height) != (width, height):
+            depth_K = None
+            if camera_K is not None:
+                self._warn_once(
+                    "resized-depth-K",
+                    f"no {ENHANCED_INFO_TOPIC} of the enhanced depth's size: assuming the depth "
+                    "is the camera image resized",
+                )
+                depth_K = camera_K.resize(width, height)
+            else:
+                self._warn_once("no-depth-K", "enhanced depth has no intrinsics: not drawn in 3D")
+        on_camera = log_enhanced_depth(
+            self.rec,
+            depth_m,
+            depth_K,
+            camera_K,
+            frame.image_rgb if frame is not None else None,
+            self.cfg,
+        )
+        self.result.depth_frames += 1
+        if frame is not None:
+            frame.enhanced_on_camera_m = on_camera
+
+
+def _open_recording(
+    output: ViewOutput, topics: ViewTopics, name: str, on_url: Callable[[str], None] | None
+) -> tuple[rr.RecordingStream, Path | None, str | None]:
+    """Start a recording on its sink; return it, the temporary `.rrd` path, the web URL."""
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=str(uuid.uuid4()))
+    # The SDK stamps every row with the wall clock on a `log_time` timeline of its own; that
+    # timeline is the log's time here.
+    rec.set_log_time_enabled(False)
+    layout = blueprint(
+        has_tof=topics.tof is not None,
+        has_enhanced=topics.depth is not None,
+        has_gt=topics.gt is not None,
+    )
+    tmp: Path | None = None
+    url: str | None = None
+    if output.mode == "save":
+        path = _check_save_path(output)
+        tmp = path.parent / f".{path.name}.{uuid.uuid4().hex[:8]}.partial"
+        rec.save(tmp, default_blueprint=layout)
+    elif output.mode == "spawn":
+        rr.spawn(executable_path=_viewer_executable(), default_blueprint=layout, recording=rec)
+    elif output.mode == "serve":
+        grpc_url = rec.serve_grpc(grpc_port=output.grpc_port, default_blueprint=layout)
+        rr.serve_web_viewer(web_port=output.web_port, open_browser=False, connect_to=grpc_url)
+        web_port = output.web_port or 9090
+        url = f"http://localhost:{web_port}/?url={quote(grpc_url, safe='')}"
+        if on_url is not None:
+            on_url(url)
+    else:
+        raise UsageError(f"unknown view output {output.mode!r}; choose save, spawn or serve")
+    rec.send_recording_name(name)
+    return rec, tmp, url
+
+
+def view_log(
+    path: str | os.PathLike[str],
+    output: ViewOutput,
+    *,
+    cfg: ViewConfig | None = None,
+    choice: TopicChoice | None = None,
+    pose_topic: str | None = None,
+    stride: int = 1,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    progress: ProgressCallback | None = None,
+    on_url: Callable[[str], None] | None = None,
+) -> ViewResult:
+    """Log a log to Rerun: every `stride`-th camera frame between `start_s` and `end_s` seconds
+    after the log's first message, with the ToF, poses, ground truth and enhanced depth.
+
+    `on_url(url)` is called with the web viewer's address once it serves (mode "serve"). A saved
+    recording is complete when this returns; a served one lives until `result.close()`.
+    """
+    cfg = cfg or ViewConfig()
+    if stride < 1:
+        raise UsageError(f"--stride must be at least 1, got {stride}")
+    if start_s is not None and start_s < 0:
+        raise UsageError(f"--start must be at least 0 s, got {start_s}")
+    if start_s is not None and end_s is not None and end_s <= start_s:
+        raise UsageError(f"--end ({end_s} s) must come after --start ({start_s} s)")
+    if output.mode == "spawn":
+        _check_display()
+    if output.mode == "save":
+        _check_save_path(output)
+    start_ns = round((start_s or 0.0) * _NS_PER_S)
+    end_ns = None if end_s is None else round(end_s * _NS_PER_S)
+    log_path = Path(path)
+    with open_log(log_path) as reader:
+        topics = find_view_topics(reader, choice, pose_topic)
+        total = next((t.count for t in reader.topics() if t.name == topics.camera), None)
+        rec, tmp, url = _open_recording(output, topics, log_path.name, on_url)
+        try:
+            state = _Logger(rec, topics, cfg, stride)
+            for info in (topics.camera_info, topics.depth_info, topics.tof_info):
+                # Start from each topic's first intrinsics, so that images logged before
+                # their info message (same stamp, any order) are placed right.
+                first = reader.first(info) if info is not None else None
+                if first is not None:
+                    state.intrinsics(first)
+            log_world_axes(rec, has_pose=topics.pose is not None)
+            _stream(reader, state, start_ns, end_ns, total, progress)
+            result = state.finish()
+            rec.flush()
+            if tmp is not None:
+                rec.disconnect()
+                os.replace(tmp, _check_save_path(output))
+                result.output = Path(output.path) if output.path else None
+            else:
+                result.recording = rec
+            result.url = url
+        except BaseException:
+            rec.disconnect()
+            if tmp is not None:
+                tmp.unlink(missing_ok=True)
+            raise
+    if result.camera_frames == 0:
+        log.warning("no camera frame in the chosen time range")
+    return result
+
+
+def _stream(
+    reader: LogReader,
+    state: _Logger,
+    start_ns: int,
+    end_ns: int | None,
+    total: int | None,
+    progress: ProgressCallback | None,
+) -> None:
+    """Feed the log's messages of the chosen topics to `state`, in log-time order."""
+    topics = state.topics
+    infos = {topics.camera_info, topics.depth_info, topics.tof_info} - {None}
+    depths = {topics.depth, topics.gt} - {None}
+    t0: int | None = None
+    stream = reader.messages(topics.names())
+    try:
+        for message in stream:
+            if t0 is None:
+                t0 = message.log_time_ns
+            since_ns = message.log_time_ns - t0
+            if end_ns is not None and since_ns > end_ns:
+                break
+            if message.topic in infos:
+                # Intrinsics before the range still describe the frames in it.
+                state.intrinsics(message)
+                continue
+            if since_ns < start_ns:
+                if message.topic == topics.camera:
+                    state.camera_seen += 1
+                continue
+            if message.topic == topics.camera:
+                state.camera(message)
+                if progress is not None:
+                    progress(state.camera_seen, total)
+            elif message.topic == topics.tof:
+                state.tof(message)
+            elif message.topic == topics.pose:
+                state.pose(message)
+            elif message.topic in depths:
+                state.depth(message)
+    finally:
+        stream.close()

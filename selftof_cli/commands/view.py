@@ -1,0 +1,209 @@
+"""`selftof view`: play a log (and enhanced depth) back in Rerun."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import click
+
+from selftof_cli.commands.inspect import (
+    lazy_progress,
+    parse_ints,
+    topic_options,
+    valid_status_option,
+)
+
+HELP = """\
+Play a log back in Rerun, on the log's own timeline: the RGB image with the ToF zones drawn on
+it (green valid, red flagged, grey no target), the coarse zone depth, the camera in 3D (at its
+ground-truth pose when the log has one), and, in a log written by `selftof enhance`, the
+enhanced depth and its point cloud coloured by the RGB; ground truth and the abs-rel error when
+the log has both. Entities and layout: docs/viewer.md.
+
+By default the native viewer opens (it needs a display). --save writes an .rrd recording instead,
+with no viewer (headless machines, CI; open it later with `rerun OUT.rrd`); --serve serves the
+web viewer and prints its address. --stride and --start/--end keep long logs small.
+
+Example:
+
+\b
+  selftof view out.mcap                        # open the viewer
+  selftof view out.mcap --save out.rrd         # headless: write a recording
+  selftof view long.mcap --serve --stride 5 --start 30 --end 90
+"""
+
+
+def _floats(text: str, option: str, count: int) -> tuple[float, ...]:
+    """Parse `count` comma-separated numbers, or raise a UsageError naming the option."""
+    from selftof.errors import UsageError
+
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"{option} takes comma-separated numbers, got {text!r}") from None
+    if len(values) != count:
+        raise UsageError(f"{option} takes {count} numbers, got {text!r}")
+    return values
+
+
+@click.command("view", help=HELP)
+@click.argument("log", type=click.Path(exists=True, path_type=Path))
+@click.option(
+    "--save", "save", type=click.Path(path_type=Path), help="Write an .rrd file (no viewer)."
+)
+@click.option("--spawn", is_flag=True, help="Open the native viewer (the default).")
+@click.option("--serve", is_flag=True, help="Serve the web viewer and print its address.")
+@click.option("--force", is_flag=True, help="Replace an existing --save file.")
+@click.option("--stride", type=int, default=1, show_default=True, help="Every N-th camera frame.")
+@click.option("--start", type=float, help="Start this many seconds after the log begins.")
+@click.option("--end", type=float, help="Stop this many seconds after the log begins.")
+@topic_options
+@click.option("--pose-topic", help="Camera pose topic (PoseStamped); 'none' to leave it out.")
+@click.option("--intrinsics", help="fx,fy,cx,cy of the camera, for logs without a camera info.")
+@click.option(
+    "--layout",
+    default="fov",
+    show_default=True,
+    help="Zone layout: fov, full, or a JSON file of per-zone boxes (as for ingest).",
+)
+@click.option("--tof-fov", help="ToF field of view in degrees: H or H,V (fov layout).")
+@click.option("--transpose-zones", is_flag=True, help="Transpose the zone grid.")
+@click.option("--flip-zones-x", is_flag=True, help="Mirror the zone columns (after transpose).")
+@click.option("--flip-zones-y", is_flag=True, help="Mirror the zone rows (after transpose).")
+@valid_status_option
+@click.option(
+    "--max-range", type=float, default=4.0, show_default=True, help="Farther zones are invalid (m)."
+)
+@click.option(
+    "--depth-range",
+    default="0,4",
+    show_default=True,
+    help="Colour range of every depth image, metres: LO,HI.",
+)
+@click.option(
+    "--max-points",
+    type=int,
+    default=60_000,
+    show_default=True,
+    help="Most 3D points per frame (the depth is subsampled to fit).",
+)
+@click.option("--grpc-port", type=int, help="gRPC port for --serve [default: 9876].")
+@click.option("--web-port", type=int, help="Web viewer port for --serve [default: 9090].")
+def command(
+    log: Path,
+    save: Path | None,
+    spawn: bool,
+    serve: bool,
+    force: bool,
+    stride: int,
+    start: float | None,
+    end: float | None,
+    camera_topic: str | None,
+    camera_info_topic: str | None,
+    tof_topic: str | None,
+    tof_info_topic: str | None,
+    gt_topic: str | None,
+    pose_topic: str | None,
+    intrinsics: str | None,
+    layout: str,
+    tof_fov: str | None,
+    transpose_zones: bool,
+    flip_zones_x: bool,
+    flip_zones_y: bool,
+    valid_status: str,
+    max_range: float,
+    depth_range: str,
+    max_points: int,
+    grpc_port: int | None,
+    web_port: int | None,
+) -> None:
+    from selftof.data.config import LayoutConfig, ToFConfig
+    from selftof.errors import UsageError
+    from selftof.io.detect import TopicChoice
+    from selftof.viz.config import ViewConfig
+    from selftof.viz.view import ViewOutput, view_log
+
+    if sum((save is not None, spawn, serve)) > 1:
+        raise UsageError("choose one of --save, --spawn and --serve")
+    if force and save is None:
+        raise UsageError("--force only applies to --save")
+    mode = "save" if save is not None else "serve" if serve else "spawn"
+    k = None
+    if intrinsics is not None:
+        fx, fy, cx, cy = _floats(intrinsics, "--intrinsics", 4)
+        k = (fx, fy, cx, cy)
+    fov = None
+    if tof_fov is not None:
+        values = _floats(tof_fov, "--tof-fov", 2) if "," in tof_fov else (float(tof_fov),) * 2
+        fov = (values[0], values[1])
+    kind, boxes = (layout, None) if layout in ("fov", "full") else ("boxes", layout)
+    if boxes is not None and not Path(boxes).is_file():
+        raise UsageError(f"--layout {layout}: not fov, full or a zone-box file")
+    lo, hi = _floats(depth_range, "--depth-range", 2)
+    cfg = ViewConfig(
+        depth_range_m=(lo, hi),
+        max_points=max_points,
+        intrinsics=k,
+        layout=LayoutConfig(
+            kind=kind,  # type: ignore[arg-type]
+            boxes_path=boxes,
+            tof_fov_deg=fov,
+            transpose=transpose_zones,
+            flip_x=flip_zones_x,
+            flip_y=flip_zones_y,
+        ),
+        tof=ToFConfig(
+            valid_status=parse_ints(valid_status, "--valid-status"), max_range_m=max_range
+        ),
+    )
+    output = ViewOutput(
+        mode=mode,  # type: ignore[arg-type]
+        path=save,
+        overwrite=force,
+        grpc_port=grpc_port,
+        web_port=web_port,
+    )
+
+    def announce(url: str) -> None:
+        click.echo(f"serving the web viewer at {url}")
+
+    with lazy_progress("viewing", unit="frame") as progress:
+        result = view_log(
+            log,
+            output,
+            cfg=cfg,
+            choice=TopicChoice(
+                camera_topic, camera_info_topic, tof_topic, tof_info_topic, gt_topic
+            ),
+            pose_topic=pose_topic,
+            stride=stride,
+            start_s=start,
+            end_s=end,
+            progress=progress,
+            on_url=announce,
+        )
+    parts = [f"{result.camera_frames} camera frames", f"{result.tof_frames} ToF frames"]
+    if result.topics.depth is not None:
+        parts.append(f"{result.depth_frames} enhanced depth")
+    if result.topics.gt is not None:
+        parts.append(f"{result.gt_frames} ground truth")
+    if result.topics.pose is not None:
+        parts.append(f"{result.poses} poses")
+    where = f" to {result.output}" if result.output is not None else ""
+    click.echo(f"logged {', '.join(parts)}{where}")
+    if result.mean_abs_rel is not None:
+        click.echo(f"enhanced depth vs ground truth: mean abs-rel {result.mean_abs_rel:.3f}")
+    if result.output is not None:
+        click.echo(f"open it with: rerun {result.output}")
+    if mode == "serve":
+        click.echo("serving; press Ctrl-C to stop")
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            result.close()
+    else:
+        result.close()
