@@ -104,7 +104,8 @@ class LogSpec:
     header_stamps: bool = True
 
 
-def _camera_msg(spec: LogSpec, i: int, stamp_ns: int) -> tuple[str, Any]:
+def camera_msg(spec: LogSpec, i: int, stamp_ns: int) -> tuple[str, Any]:
+    """Return camera frame i as (topic, message) in the spec's encoding."""
     rgb = camera_image(i, spec.width, spec.height)
     frame_id = "camera_color_optical_frame"
     if spec.camera in ("jpeg", "png"):
@@ -188,7 +189,7 @@ def messages(spec: LogSpec) -> list[tuple[int, str, Any]]:
     for i in range(spec.frames):
         t = T0_NS + i * CAMERA_PERIOD_NS
         stamp = t if spec.header_stamps else 0
-        topic, msg = _camera_msg(spec, i, stamp)
+        topic, msg = camera_msg(spec, i, stamp)
         out.append((t + 1000, topic, msg))
         if spec.camera_info:
             out.append((t + 2000, TOPICS["camera_info"], camera_info_msg(stamp, "cam", k)))
@@ -324,7 +325,7 @@ def write_foxglove_json(path: Path, spec: LogSpec) -> Path:
     return path
 
 
-def _varint(value: int) -> bytes:
+def varint(value: int) -> bytes:
     out = bytearray()
     while True:
         byte = value & 0x7F
@@ -336,46 +337,44 @@ def _varint(value: int) -> bytes:
             return bytes(out)
 
 
-def _pb(number: int, value: Any, wire: int = 2) -> bytes:
+def pb(number: int, value: Any, wire: int = 2) -> bytes:
     """Encode one protobuf field: wire 0 varint, 2 bytes, 5 fixed32."""
-    key = _varint(number << 3 | wire)
+    key = varint(number << 3 | wire)
     if wire == 0:
-        return key + _varint(value)
+        return key + varint(value)
     if wire == 5:
         return key + int(value).to_bytes(4, "little")
     data = value.encode() if isinstance(value, str) else bytes(value)
-    return key + _varint(len(data)) + data
+    return key + varint(len(data)) + data
 
 
-def _pb_field(
+def pb_field(
     name: str, number: int, ftype: int, type_name: str = "", repeated: bool = False
 ) -> bytes:
-    body = _pb(1, name) + _pb(3, number, 0) + _pb(4, 3 if repeated else 1, 0) + _pb(5, ftype, 0)
+    body = pb(1, name) + pb(3, number, 0) + pb(4, 3 if repeated else 1, 0) + pb(5, ftype, 0)
     if type_name:
-        body += _pb(6, type_name)
+        body += pb(6, type_name)
     return body
 
 
 def foxglove_raw_image_descriptor() -> bytes:
     """Return a FileDescriptorSet of foxglove.RawImage and google.protobuf.Timestamp."""
     timestamp = (
-        _pb(1, "Timestamp") + _pb(2, _pb_field("seconds", 1, 3)) + _pb(2, _pb_field("nanos", 2, 5))
+        pb(1, "Timestamp") + pb(2, pb_field("seconds", 1, 3)) + pb(2, pb_field("nanos", 2, 5))
     )
-    ts_file = (
-        _pb(1, "google/protobuf/timestamp.proto") + _pb(2, "google.protobuf") + _pb(4, timestamp)
-    )
+    ts_file = pb(1, "google/protobuf/timestamp.proto") + pb(2, "google.protobuf") + pb(4, timestamp)
     fields = [
-        _pb_field("timestamp", 1, 11, ".google.protobuf.Timestamp"),
-        _pb_field("frame_id", 7, 9),
-        _pb_field("width", 2, 7),
-        _pb_field("height", 3, 7),
-        _pb_field("encoding", 4, 9),
-        _pb_field("step", 5, 7),
-        _pb_field("data", 6, 12),
+        pb_field("timestamp", 1, 11, ".google.protobuf.Timestamp"),
+        pb_field("frame_id", 7, 9),
+        pb_field("width", 2, 7),
+        pb_field("height", 3, 7),
+        pb_field("encoding", 4, 9),
+        pb_field("step", 5, 7),
+        pb_field("data", 6, 12),
     ]
-    raw = _pb(1, "RawImage") + b"".join(_pb(2, f) for f in fields)
-    img_file = _pb(1, "foxglove/RawImage.proto") + _pb(2, "foxglove") + _pb(4, raw)
-    return _pb(1, ts_file) + _pb(1, img_file)
+    raw = pb(1, "RawImage") + b"".join(pb(2, f) for f in fields)
+    img_file = pb(1, "foxglove/RawImage.proto") + pb(2, "foxglove") + pb(4, raw)
+    return pb(1, ts_file) + pb(1, img_file)
 
 
 def foxglove_raw_image(stamp_ns: int, rgb: npt.NDArray[np.uint8]) -> bytes:
@@ -383,13 +382,13 @@ def foxglove_raw_image(stamp_ns: int, rgb: npt.NDArray[np.uint8]) -> bytes:
     sec, nsec = divmod(stamp_ns, 1_000_000_000)
     height, width = rgb.shape[:2]
     return (
-        _pb(1, _pb(1, sec, 0) + _pb(2, nsec, 0))
-        + _pb(7, "cam")
-        + _pb(2, width, 5)
-        + _pb(3, height, 5)
-        + _pb(4, "rgb8")
-        + _pb(5, width * 3, 5)
-        + _pb(6, rgb.tobytes())
+        pb(1, pb(1, sec, 0) + pb(2, nsec, 0))
+        + pb(7, "cam")
+        + pb(2, width, 5)
+        + pb(3, height, 5)
+        + pb(4, "rgb8")
+        + pb(5, width * 3, 5)
+        + pb(6, rgb.tobytes())
     )
 
 
