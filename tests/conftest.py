@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
@@ -16,3 +17,27 @@ def shared_dir() -> Path:
     if not SHARED.is_dir():
         pytest.skip("../shared is not beside this checkout")
     return SHARED
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Return a dataset of a 2 s simulated session at 64x64 model input with ground truth."""
+    from selftof.data.config import IngestConfig
+    from selftof.data.ingest import ingest_logs
+    from selftof.sim.config import CameraConfig, SimConfig
+    from selftof.sim.session import simulate_session
+
+    root = tmp_path_factory.mktemp("train-data")
+    sim = SimConfig(
+        seed=3, frames=60, camera=CameraConfig(width=160, height=120, fx=131.0, fy=131.0)
+    )
+    log = root / "session.mcap"
+    simulate_session(sim, log)
+    base = IngestConfig()
+    cfg = dataclasses.replace(
+        base,
+        layout=dataclasses.replace(base.layout, width=64, height=64),
+        triplets=dataclasses.replace(base.triplets, stride=2, min_motion=0.0),
+    )
+    ingest_logs([log], root / "ds", cfg)
+    return root / "ds"

@@ -8,6 +8,7 @@ the command line (`--set optim.lr=3e-4`, `--set model.gff_scale_logits=true`).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -92,6 +93,9 @@ class TrainConfig:
             raise UsageError("batch_size and epochs must be at least 1")
         if not 0.0 <= self.drop_rate < 1.0:
             raise UsageError(f"drop_rate must be in [0, 1), got {self.drop_rate}")
+        rates = (self.optim.lr, self.optim.lr_final)
+        if not all(math.isfinite(r) and r > 0 for r in rates):
+            raise UsageError(f"learning rates must be positive numbers, got {rates}")
         if not 0.0 <= self.hflip_p <= 1.0:
             raise UsageError(f"hflip_p must be in [0, 1], got {self.hflip_p}")
 

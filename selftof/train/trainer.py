@@ -32,6 +32,7 @@ from selftof.errors import CheckpointError, SelftofError, UsageError
 from selftof.evaluation.metrics import depth_metrics, mean_metrics
 from selftof.io.checkpoint import load_checkpoint, save_checkpoint
 from selftof.models import MaskedBatchNorm2d, load_pretrained
+from selftof.models.loading import LAST_CHECKPOINT, MODEL_FILE
 from selftof.models.predict import metric_depth
 from selftof.train.augment import drop_zones, hflip_sample
 from selftof.train.config import TrainConfig
@@ -45,15 +46,12 @@ __all__ = [
     "TrainError",
     "TrainSummary",
     "load_train_config",
-    "resolve_model_file",
     "train",
 ]
 
 log = logging.getLogger("selftof.train")
 
 CHECKPOINT_KIND = "train"
-LAST_CHECKPOINT = "last.pt"
-MODEL_FILE = "model.pt"
 
 
 class TrainError(SelftofError):
@@ -225,19 +223,6 @@ def _seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def resolve_model_file(path: Path) -> Path:
-    """Return the checkpoint a path names: the file itself, or a run directory's final model
-    (`model.pt`), else its last training checkpoint."""
-    if path.is_dir():
-        for candidate in (path / MODEL_FILE, path / "checkpoints" / LAST_CHECKPOINT):
-            if candidate.is_file():
-                return candidate
-        raise CheckpointError(
-            f"{path} holds neither {MODEL_FILE} nor checkpoints/{LAST_CHECKPOINT}"
-        )
-    return path
-
-
 def load_train_config(run_dir: Path) -> TrainConfig:
     """Read the resolved config of an existing run directory."""
     path = run_dir / "config.json"
@@ -366,7 +351,7 @@ def _train(
     step = 0
     epoch = 0
     state: dict[str, Any] | None = None
-    last_path = run_dir / "checkpoints" / LAST_CHECKPOINT
+    last_path = run_dir / LAST_CHECKPOINT
     if resume:
         state = load_checkpoint(last_path)
         system.load_state_dict(state["model"])
@@ -382,7 +367,8 @@ def _train(
     system.to(device)
     if cfg.channels_last:
         system.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
-    if dist.distributed:
+    if dist.distributed and device.type == "cuda":
+        # PyTorch's SyncBatchNorm runs on GPUs only; CPU (gloo) runs keep per-process statistics.
         _convert_sync_batchnorm(system)
     model: nn.Module = system
     if dist.distributed:
@@ -491,7 +477,7 @@ def _train(
                     if not torch.isfinite(total.detach()):
                         where = f"; the last good checkpoint is {saved}" if saved else ""
                         raise TrainError(
-                            f"the loss became {float(total)} at step {step + 1}{where}. "
+                            f"the loss became {float(total.detach())} at step {step + 1}{where}. "
                             "Check the data (NaN zones, blank images) or lower the learning rate"
                         )
                     optimizer.zero_grad(set_to_none=True)
@@ -500,7 +486,7 @@ def _train(
                     scaler.update()
                     step += 1
                     window_steps += 1
-                    values = {k: float(v) for k, v in losses.items()}
+                    values = {k: float(v.detach()) for k, v in losses.items()}
                     for k, v in values.items():
                         sums[k] = sums.get(k, 0.0) + v
                     rate = window_steps / max(time.monotonic() - window_start, 1e-9)

@@ -108,8 +108,9 @@ def command(
 ) -> None:
     from selftof.config import apply_overrides
     from selftof.errors import UsageError
+    from selftof.models.loading import resolve_model_file
     from selftof.train.config import train_preset
-    from selftof.train.trainer import StepReport, load_train_config, resolve_model_file, train
+    from selftof.train.trainer import StepReport, load_train_config, train
 
     changes: dict[str, Any] = {}
     for key, value in (

@@ -1,0 +1,77 @@
+"""`selftof train` from the command line, and under torchrun with two processes."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from click.testing import CliRunner
+
+from selftof.io.checkpoint import load_checkpoint
+from selftof_cli.main import cli
+
+SMALL = ["--preset", "cpu", "--size", "64x64", "--batch-size", "2", "--workers", "0"]
+
+
+def test_train_resume_and_refusals(tiny_dataset: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    runner = CliRunner()
+    result = runner.invoke(
+        cli, ["train", str(tiny_dataset), "-o", str(run), *SMALL, "--max-steps", "1"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "model:" in result.output and (run / "model.pt").is_file()
+
+    again = runner.invoke(cli, ["train", str(tiny_dataset), "-o", str(run), *SMALL])
+    assert again.exit_code == 2 and "already holds a run" in again.output
+
+    resumed = runner.invoke(cli, ["train", "--resume", str(run), "--max-steps", "2"])
+    assert resumed.exit_code == 0, resumed.output
+    assert load_checkpoint(run / "model.pt")["step"] == 2
+
+    bad = runner.invoke(
+        cli, ["train", str(tiny_dataset), "-o", str(tmp_path / "x"), "--set", "optim.lr=fast"]
+    )
+    assert bad.exit_code == 2 and "expected a number" in bad.output
+
+
+def test_torchrun_two_processes_on_cpu(tiny_dataset: Path, tmp_path: Path) -> None:
+    run = tmp_path / "ddp"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc_per_node",
+        "2",
+        "--master_port",
+        "29517",
+        "-m",
+        "selftof_cli",
+        "train",
+        str(tiny_dataset),
+        "-o",
+        str(run),
+        "--preset",
+        "cpu",
+        "--size",
+        "64x64",
+        "--batch-size",
+        "4",
+        "--workers",
+        "0",
+        "--max-steps",
+        "2",
+        "--device",
+        "cpu",
+    ]
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    checkpoints = list((run / "checkpoints").glob("*.pt"))
+    assert [p.name for p in checkpoints] == ["last.pt"]
+    state = load_checkpoint(run / "model.pt")
+    assert state["step"] == 2
+    # The saved weights keep the plain BatchNorm names.
+    assert any(k.endswith("running_mean") for k in state["model"])
