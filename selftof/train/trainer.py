@@ -106,11 +106,22 @@ class _Augmented(Dataset[dict[str, Any]]):
         return drop_zones(sample, self.cfg.drop_rate, gen)
 
 
-def _open_datasets(paths: Sequence[Path], split: str) -> Dataset[dict[str, Any]] | None:
+DatasetSource = Path | Dataset[dict[str, Any]]
+"""A dataset folder written by ingest, or (for benchmarks and tests) a ready Dataset whose items
+follow the same sample layout; a ready Dataset serves the training split only."""
+
+
+def _open_datasets(sources: Sequence[DatasetSource], split: str) -> Dataset[dict[str, Any]] | None:
     from selftof.data.dataset import TripletDataset
 
-    parts = [TripletDataset(p, split=split) for p in paths]
-    parts = [p for p in parts if len(p) > 0]
+    parts: list[Dataset[dict[str, Any]]] = []
+    for source in sources:
+        if isinstance(source, Dataset):
+            if split == "train":
+                parts.append(source)
+        else:
+            parts.append(TripletDataset(source, split=split))
+    parts = [p for p in parts if len(p) > 0]  # type: ignore[arg-type]
     if not parts:
         return None
     return parts[0] if len(parts) == 1 else ConcatDataset(parts)
@@ -296,7 +307,7 @@ def _validate(
 
 
 def train(
-    datasets: Sequence[Path],
+    datasets: Sequence[DatasetSource],
     run_dir: Path,
     cfg: TrainConfig,
     resume: bool = False,
@@ -318,7 +329,7 @@ def train(
 
 
 def _train(
-    datasets: Sequence[Path],
+    datasets: Sequence[DatasetSource],
     run_dir: Path,
     cfg: TrainConfig,
     resume: bool,
@@ -437,7 +448,7 @@ def _train(
                 "rng": _rng_state(),
                 "step": step,
                 "epoch": epoch_now,
-                "datasets": [str(p) for p in datasets],
+                "datasets": [str(p) for p in datasets if isinstance(p, Path)],
             },
         )
 
