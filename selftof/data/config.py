@@ -71,7 +71,7 @@ class TripletConfig:
     """A source frame may be off its ideal time by this fraction of `offset_s`."""
     min_motion: float = 0.01
     """Drop triplets whose target differs from a source by less than this mean absolute
-    difference (grey levels in [0, 1]): a still camera teaches the pose net nothing, and
+    difference of RGB values (in [0, 1]): a still camera teaches the pose net nothing, and
     Monodepth2-style training needs parallax. selftof's default, not the paper's."""
     val_fraction: float = 0.1
     """Part of each log's triplets, its last in time, kept for validation."""

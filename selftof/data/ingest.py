@@ -206,7 +206,8 @@ def _plan(path: Path, reader: LogReader, cfg: IngestConfig) -> _Plan:
         k = Intrinsics(fx, fy, cx, cy, width, height)
     else:
         info_topic = detection.topic("camera_info")
-        first_info = reader.first(info_topic) if info_topic else None
+        info_look = detection.look(info_topic)
+        first_info = info_look.first if info_look is not None else None
         if first_info is None:
             raise UsageError(
                 f"{path}: no camera info topic for {camera}; pass --intrinsics fx,fy,cx,cy "
@@ -219,15 +220,19 @@ def _plan(path: Path, reader: LogReader, cfg: IngestConfig) -> _Plan:
                 path,
                 info_topic,
             )
-    first_tof = next(
-        (z for m in reader.messages([tof]) if (z := _try_tof(m, cfg)) is not None), None
-    )
+    tof_look = detection.look(tof)
+    first_tof = _try_tof(tof_look.first, cfg) if tof_look and tof_look.first else None
+    if first_tof is None:  # the first message is unreadable: take the first good one
+        first_tof = next(
+            (z for m in reader.messages([tof]) if (z := _try_tof(m, cfg)) is not None), None
+        )
     if first_tof is None:
         raise InputError(f"{path}: ToF topic {tof} has no readable messages")
     fov = first_tof.fov_deg
     tof_info = detection.topic("tof_info")
-    if fov is None and tof_info is not None and (first := reader.first(tof_info)) is not None:
-        fov = tof_fov_from_intrinsics(decode_intrinsics(first))
+    tof_info_look = detection.look(tof_info)
+    if fov is None and tof_info_look is not None and tof_info_look.first is not None:
+        fov = tof_fov_from_intrinsics(decode_intrinsics(tof_info_look.first))
     layout = make_layout(cfg.layout, k, first_tof.grid, fov)
     counts = {t.name: t.count for t in reader.topics()}
     known = [counts.get(t) for t in (camera, tof, detection.topic("gt")) if t]

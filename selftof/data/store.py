@@ -86,7 +86,7 @@ class GrowingArray:
         if block.shape[1:] != self.row_shape:
             raise ValueError(f"{self.path.name}: rows of {self.row_shape}, got {block.shape[1:]}")
         first = self.rows
-        self._file.write(block.tobytes())
+        self._file.write(block.data)
         self.rows += block.shape[0]
         return first
 

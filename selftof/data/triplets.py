@@ -47,14 +47,17 @@ def select_triplets(
 def motion(
     images: npt.NDArray[np.uint8], triplets: npt.NDArray[np.int64]
 ) -> npt.NDArray[np.float32]:
-    """Return per triplet the smaller mean absolute grey difference, in [0, 1], between the
-    target and each source. `images` is (N, H, W, 3) uint8, `triplets` (M, 3) rows into it."""
+    """Return per triplet the smaller mean absolute difference, in [0, 1], between the target
+    and each source, over all pixels and RGB channels. `images` is (N, H, W, 3) uint8,
+    `triplets` (M, 3) rows into it."""
+    import cv2
+
     out = np.empty(len(triplets), np.float32)
     for i, (prev, target, nxt) in enumerate(triplets):
-        grey_t = images[target].mean(axis=2, dtype=np.float32)
-        d_prev = np.abs(images[prev].mean(axis=2, dtype=np.float32) - grey_t).mean()
-        d_next = np.abs(images[nxt].mean(axis=2, dtype=np.float32) - grey_t).mean()
-        out[i] = min(d_prev, d_next) / 255.0
+        t = np.ascontiguousarray(images[target])
+        d_prev = cv2.norm(np.ascontiguousarray(images[prev]), t, cv2.NORM_L1)
+        d_next = cv2.norm(np.ascontiguousarray(images[nxt]), t, cv2.NORM_L1)
+        out[i] = min(d_prev, d_next) / (255.0 * t.size)
     return out
 
 

@@ -218,8 +218,8 @@ def _to_rgb(encoding: str, array: npt.NDArray[Any]) -> npt.NDArray[np.uint8]:
     raise DecodeError(f"image encoding {encoding!r} is not a camera encoding")
 
 
-def _decompress(msg: Any, where: str) -> npt.NDArray[np.uint8]:
-    """Decode a CompressedImage's JPEG or PNG bytes into (H, W, 3) BGR."""
+def _decompress(msg: Any, where: str, rgb: bool = False) -> npt.NDArray[np.uint8]:
+    """Decode a CompressedImage's JPEG or PNG bytes into (H, W, 3) BGR, or RGB if `rgb`."""
     import cv2
 
     fmt = str(getattr(msg, "format", "")).lower()
@@ -230,9 +230,13 @@ def _decompress(msg: Any, where: str) -> npt.NDArray[np.uint8]:
     # libjpeg decodes a cut JPEG into a grey-padded image without failing: demand the end marker.
     if is_jpeg and not bytes(buf[-16:]).rstrip(b"\x00").endswith(_JPEG_END):
         raise DecodeError(f"{where}: truncated JPEG ({buf.size} bytes, no end marker)")
-    image = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    # OpenCV >= 4.10 decodes straight to RGB, saving a conversion per frame.
+    direct = getattr(cv2, "IMREAD_COLOR_RGB", None) if rgb else None
+    image = cv2.imdecode(buf, cv2.IMREAD_COLOR if direct is None else direct)
     if image is None:
         raise DecodeError(f"{where}: corrupt {fmt or 'compressed'} image ({buf.size} bytes)")
+    if rgb and direct is None:
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
     return np.asarray(image, np.uint8)
 
 
@@ -258,8 +262,6 @@ def image_shape(message: LogMessage) -> ImageShape:
 @_converting
 def decode_camera(message: LogMessage) -> CameraFrame:
     """Decode a raw or compressed camera image into an RGB `CameraFrame`."""
-    import cv2
-
     msg = message.decode()
     kind = _kind(message)
     where = _where(message)
@@ -269,8 +271,7 @@ def decode_camera(message: LogMessage) -> CameraFrame:
             raise DecodeError(f"{where}: {encoding} is a depth encoding, not a camera image")
         rgb = _to_rgb(encoding, array)
     elif kind in COMPRESSED_SCHEMAS:
-        bgr = _decompress(msg, where)
-        rgb = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), np.uint8)
+        rgb = _decompress(msg, where, rgb=True)
     else:
         raise DecodeError(f"{message.topic}: {message.schema} is not a camera image message")
     return CameraFrame(message_stamp_ns(msg), rgb, _frame_id(msg), message.log_time_ns)
@@ -326,6 +327,14 @@ def tof_fov_from_intrinsics(k: Intrinsics) -> tuple[float, float]:
     return fov_x, fov_y
 
 
+@functools.cache
+def _status_table(valid_status: frozenset[int]) -> npt.NDArray[np.bool_]:
+    """Return a 256-entry table: which uint8 target statuses are valid."""
+    table = np.zeros(256, bool)
+    table[[v for v in valid_status if 0 <= v < 256]] = True
+    return table
+
+
 def _valid_range(depth_m: npt.NDArray[np.float32], max_range_m: float) -> npt.NDArray[np.bool_]:
     """Return where a depth is a real return: finite, positive, within the sensor's range."""
     with np.errstate(invalid="ignore"):
@@ -360,7 +369,7 @@ def decode_tof(
         valid = _valid_range(depth, max_range_m)
         if raw_status.size == rows * cols:
             status = raw_status.reshape(rows, cols)
-            valid &= np.isin(status, sorted(valid_status))
+            valid &= _status_table(frozenset(valid_status))[status]
         if float(msg.fov_x_deg) > 0 and float(msg.fov_y_deg) > 0:
             fov = (float(msg.fov_x_deg), float(msg.fov_y_deg))
     elif kind in RAW_IMAGE_SCHEMAS:

@@ -26,7 +26,7 @@ from selftof.io.decode import (
     image_shape,
 )
 from selftof.io.errors import DecodeError
-from selftof.io.reader import LogReader, TopicInfo
+from selftof.io.reader import LogMessage, LogReader, TopicInfo
 
 __all__ = ["ROLES", "Detection", "Role", "TopicChoice", "TopicLook", "detect_topics"]
 
@@ -78,6 +78,8 @@ class TopicLook:
     detail: str
     width: int = 0
     height: int = 0
+    first: LogMessage | None = field(default=None, repr=False, compare=False)
+    """The topic's first message (None for topics of no known kind)."""
 
 
 @dataclass(frozen=True)
@@ -94,9 +96,9 @@ class Detection:
         """Return the topic chosen for `role`, or None."""
         return self.chosen.get(role)
 
-    def look(self, topic: str) -> TopicLook | None:
+    def look(self, topic: str | None) -> TopicLook | None:
         """Return what `topic` looks like."""
-        return next((x for x in self.looks if x.topic.name == topic), None)
+        return _find(self.looks, topic)
 
     def listing(self) -> str:
         """Return the log's topics as `name (schema)`, comma separated."""
@@ -118,40 +120,36 @@ class Detection:
                 )
 
 
-def _look(reader: LogReader, info: TopicInfo) -> TopicLook:
+_KNOWN = RAW_IMAGE_SCHEMAS | COMPRESSED_SCHEMAS | CAMERA_INFO_SCHEMAS | ZONES_SCHEMAS
+
+
+def _look(info: TopicInfo, first: LogMessage | None) -> TopicLook:
     """Classify one topic from its schema and first message."""
     kind = canonical_schema(info.schema)
-    known = RAW_IMAGE_SCHEMAS | COMPRESSED_SCHEMAS | CAMERA_INFO_SCHEMAS | ZONES_SCHEMAS
-    if kind not in known:
+    if kind not in _KNOWN:
         return TopicLook(info, None, "")
-    if info.count == 0:
-        return TopicLook(info, None, "no messages")
-    first = reader.first(info.name)
     if first is None:
         return TopicLook(info, None, "no messages")
     try:
         if kind in ZONES_SCHEMAS:
             msg = first.decode()
             rows, cols = int(msg.rows), int(msg.cols)
-            return TopicLook(info, "tof", f"{rows}x{cols} zones", cols, rows)
+            return TopicLook(info, "tof", f"{rows}x{cols} zones", cols, rows, first)
         if kind in CAMERA_INFO_SCHEMAS:
             k = decode_intrinsics(first)
-            small = max(k.width, k.height) <= MAX_ZONE_GRID
-            return TopicLook(
-                info, "tof_info" if small else "camera_info", f"{k.width}x{k.height}",
-                k.width, k.height,
-            )  # fmt: skip
+            role: Role = "tof_info" if max(k.width, k.height) <= MAX_ZONE_GRID else "camera_info"
+            return TopicLook(info, role, f"{k.width}x{k.height}", k.width, k.height, first)
         shape = image_shape(first)
     except DecodeError as err:
         guess: Role | None = "camera" if kind in COMPRESSED_SCHEMAS else None
-        return TopicLook(info, guess, f"first message unreadable: {err}")
+        return TopicLook(info, guess, f"first message unreadable: {err}", first=first)
     size = f"{shape.encoding} {shape.width}x{shape.height}"
     if kind in COMPRESSED_SCHEMAS or shape.encoding in CAMERA_ENCODINGS:
-        return TopicLook(info, "camera", size, shape.width, shape.height)
+        return TopicLook(info, "camera", size, shape.width, shape.height, first)
     if shape.encoding in DEPTH_ENCODINGS:
-        small = max(shape.width, shape.height) <= MAX_ZONE_GRID
-        return TopicLook(info, "tof" if small else "gt", size, shape.width, shape.height)
-    return TopicLook(info, None, f"{size} (unsupported encoding)")
+        role = "tof" if max(shape.width, shape.height) <= MAX_ZONE_GRID else "gt"
+        return TopicLook(info, role, size, shape.width, shape.height, first)
+    return TopicLook(info, None, f"{size} (unsupported encoding)", first=first)
 
 
 def _segments(topic: str) -> list[str]:
@@ -181,7 +179,8 @@ def detect_topics(reader: LogReader, choice: TopicChoice | None = None) -> Detec
     choice = choice or TopicChoice()
     topics = reader.topics()
     by_name = {t.name: t for t in topics}
-    looks = tuple(_look(reader, t) for t in topics)
+    firsts = reader.firsts([t.name for t in topics if canonical_schema(t.schema) in _KNOWN])
+    looks = tuple(_look(t, firsts.get(t.name)) for t in topics)
     candidates: dict[str, list[str]] = {r: [] for r in ROLES}
     for look in looks:
         if look.role is not None:

@@ -442,11 +442,26 @@ class LogReader:
 
     def first(self, topic: str) -> LogMessage | None:
         """Return the first message of `topic`, or None when it has none."""
-        stream = self.messages([topic])
+        return self.firsts([topic]).get(topic)
+
+    def firsts(self, topics: Collection[str]) -> dict[str, LogMessage]:
+        """Return the first message of each of `topics` that has one, in one read."""
+        wanted = set(topics)
+        found: dict[str, LogMessage] = {}
+        if not wanted:
+            return found
+        counts = {t.name: t.count for t in self.topics()}
+        # Topics known to be empty would make the read run to the end of the log.
+        wanted = {t for t in wanted if counts.get(t, 0) != 0}
+        stream = self.messages(wanted)
         try:
-            return next(stream, None)
+            for message in stream:
+                found.setdefault(message.topic, message)
+                if len(found) == len(wanted):
+                    break
         finally:
             stream.close()
+        return found
 
     @property
     def salvaged(self) -> list[Salvage]:

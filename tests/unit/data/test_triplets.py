@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from selftof.data.triplets import motion, select_triplets, split_by_time
 
@@ -29,11 +30,12 @@ def test_a_gap_in_the_frames_drops_targets_whose_source_fell_in_it() -> None:
     assert np.all(np.abs(after - NS / 3) <= 0.1 * NS / 3)
 
 
-def test_motion_is_the_smaller_grey_difference() -> None:
+def test_motion_is_the_smaller_mean_absolute_difference() -> None:
     images = np.zeros((3, 4, 4, 3), np.uint8)
-    images[0] = 51  # 0.2 from the target
+    images[0, :2] = 102  # half the pixels 0.4 off: 0.2 on average
     images[2] = 255  # 1.0 from the target
-    assert motion(images, np.array([[0, 1, 2]]))[0] == np.float32(0.2)
+    assert motion(images, np.array([[0, 1, 2]]))[0] == pytest.approx(0.2)
+    assert motion(images, np.array([[2, 1, 2]]))[0] == pytest.approx(1.0)
 
 
 def test_validation_is_the_end_and_shares_no_frame_with_training() -> None:
