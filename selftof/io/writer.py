@@ -239,7 +239,15 @@ class LogWriter:
             return self.register_channel(topic, "cdr", schema_id)
         if self.fmt == "sqlite3":
             return self._bag.add_connection(topic, msgtype, typestore=store)
-        return self._bag.add_connection(topic, msgtype, typestore=ros1_typestore())
+        ros1 = ros1_typestore()
+        if msgtype not in ros1.fielddefs:
+            # A type ROS 1's store lacks (tf2_msgs is not in rosbags' Noetic set): declare it
+            # from its ROS 2 definition; its fields' types are standard ones ROS 1 has.
+            from rosbags.typesys import get_types_from_msg
+
+            text, _ = store.generate_msgdef(msgtype, ros_version=1)
+            ros1.register(get_types_from_msg(text.split("\n" + "=" * 80)[0], msgtype))
+        return self._bag.add_connection(topic, msgtype, typestore=ros1)
 
     # -- raw MCAP records ----------------------------------------------------------------------
 

@@ -1,0 +1,169 @@
+"""`selftof simulate`: write a synthetic recorded session with ground truth."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import click
+
+HELP = """\
+Render a synthetic recorded session and write it as a robot log: a procedural indoor room
+(seeded), a smooth hand-held camera path, RGB at 30 Hz, a co-located VL53L5CX-like 8x8 ToF at
+15 Hz on its own clock (DELTAR's zone model), ground-truth depth and camera pose.
+
+Topics: /camera/color/image_raw (or .../compressed with --image-format jpeg),
+/camera/color/camera_info, /tof/zones (selftof_msgs/msg/ToFZones; or /tof/depth/image_raw +
+/tof/depth/camera_info with --tof-format image), /ground_truth/depth (32FC1 metres),
+/ground_truth/pose (world_T_cam, frame world, z up), /tf_static. See docs/simulator.md.
+
+Equal options and seed give a bit-identical file. Any other setting of the simulator can be
+changed with --set (keys as in selftof.sim.SimConfig).
+
+Example:
+
+\b
+  selftof simulate -o demo.mcap
+  selftof simulate -o room7.mcap --seed 7 --frames 600 --drop-rate 0.2
+  selftof simulate -o small.mcap --width 320 --height 240 --tof-grid 4
+  selftof simulate -o demo_bag --format sqlite3 --image-format jpeg
+  selftof simulate -o demo.bag --format ros1 --tof-format image --force
+  selftof simulate -o big.mcap --set scene.room_size_m=6,8 --set motion.speed_m_s=0.3,0.5
+"""
+
+_BASE_WIDTH = 640  # the default focal length is 525 px at this width (NYU / Kinect)
+
+
+@click.command("simulate", help=HELP)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Log to write: a .mcap or .bag file, or a bag folder for --format sqlite3.",
+)
+@click.option("--seed", default=0, show_default=True, help="Seed of the room, path and noise.")
+@click.option(
+    "--frames", default=300, show_default=True, help="Camera frames (30 Hz: 300 is 10 s)."
+)
+@click.option("--width", default=640, show_default=True, help="Image width in pixels.")
+@click.option("--height", default=480, show_default=True, help="Image height in pixels.")
+@click.option("--fx", type=float, help="Focal length in pixels.  [default: 525 scaled to --width]")
+@click.option("--fy", type=float, help="Vertical focal length in pixels.  [default: --fx]")
+@click.option(
+    "--tof-grid",
+    type=click.Choice(["8", "4"]),
+    default="8",
+    show_default=True,
+    help="ToF zones per side (8x8 or 4x4).",
+)
+@click.option(
+    "--drop-rate",
+    type=click.FloatRange(0.0, 1.0),
+    default=0.0,
+    show_default=True,
+    help="Probability that a zone is lost at random (status 1 or 255).",
+)
+@click.option(
+    "--range-noise/--no-range-noise",
+    default=True,
+    show_default=True,
+    help="Gaussian range noise on valid zones, 0.2 x the zone's sigma.",
+)
+@click.option(
+    "--image-format",
+    type=click.Choice(["raw", "jpeg"]),
+    default="raw",
+    show_default=True,
+    help="Camera messages: raw rgb8 Image or JPEG CompressedImage.",
+)
+@click.option(
+    "--tof-format",
+    type=click.Choice(["zones", "image"]),
+    default="zones",
+    show_default=True,
+    help="ToF messages: selftof_msgs/ToFZones, or an 8x8 32FC1 Image as ROS drivers publish.",
+)
+@click.option(
+    "--format",
+    "log_format",
+    type=click.Choice(["mcap", "sqlite3", "ros1"]),
+    default="mcap",
+    show_default=True,
+    help="Container: MCAP file, ROS 2 sqlite3 bag folder, or ROS 1 .bag file.",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(0),
+    default=0,
+    show_default=True,
+    help="Processes rendering frames; 0 = one per CPU core (up to 4). Output is the same.",
+)
+@click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override any SimConfig field, e.g. scene.room_size_m=3,5 or tof.rate_hz=10.",
+)
+@click.option("--force", is_flag=True, help="Replace OUTPUT if it exists.")
+def command(
+    output: Path,
+    seed: int,
+    frames: int,
+    width: int,
+    height: int,
+    fx: float | None,
+    fy: float | None,
+    tof_grid: str,
+    drop_rate: float,
+    range_noise: bool,
+    image_format: str,
+    tof_format: str,
+    log_format: str,
+    workers: int,
+    overrides: tuple[str, ...],
+    force: bool,
+) -> None:
+    from selftof.config import apply_overrides
+    from selftof.sim import CameraConfig, SimConfig, ToFConfig, simulate_session
+    from selftof_cli.common import check_output_path, progress_bar
+
+    check_output_path(output, force)
+    focal = fx if fx is not None else 525.0 * width / _BASE_WIDTH
+    cfg = SimConfig(
+        seed=seed,
+        frames=frames,
+        camera=CameraConfig(
+            width=width, height=height, fx=focal, fy=fy if fy is not None else focal
+        ),
+        tof=ToFConfig(grid=int(tof_grid), drop_rate=drop_rate, range_noise=range_noise),
+        image_format=image_format,  # type: ignore[arg-type]  # click.Choice checked it
+        tof_format=tof_format,  # type: ignore[arg-type]
+        log_format=log_format,  # type: ignore[arg-type]
+    )
+    cfg = apply_overrides(cfg, list(overrides))
+    n_workers = workers if workers > 0 else min(os.cpu_count() or 1, 4)
+    start = time.monotonic()
+    with progress_bar("simulate", unit="frames") as progress:
+        summary = simulate_session(cfg, output, progress, overwrite=force, workers=n_workers)
+    elapsed = time.monotonic() - start
+    size = (
+        sum(p.stat().st_size for p in output.rglob("*"))
+        if output.is_dir()
+        else output.stat().st_size
+    )
+    lx, ly, lz = summary.room_size_m
+    click.echo(f"wrote {output} ({summary.log_format}, {size / 1e6:.1f} MB) in {elapsed:.1f} s")
+    click.echo(
+        f"  {summary.frames} camera frames, {summary.tof_frames} ToF frames, "
+        f"{summary.duration_s:.2f} s; room {lx:.1f} x {ly:.1f} x {lz:.1f} m, "
+        f"{summary.primitives} primitives"
+    )
+    click.echo(
+        f"  camera {summary.mean_speed_m_s:.2f} m/s mean, {summary.max_rate_deg_s:.0f} deg/s max; "
+        f"valid zones {100 * summary.valid_zone_fraction:.0f} %"
+    )
+    for topic, count in summary.messages.items():
+        click.echo(f"  {topic}: {count}")
