@@ -8,7 +8,7 @@ Entity tree (docs/viewer.md):
 | `world/camera` | Transform3D | `world_T_cam`, the camera optical frame in the world |
 | `world/camera/image` | Pinhole, Image | the camera intrinsics and the RGB image |
 | `world/camera/image/zones` | Boxes2D | where the ToF zones fall in the image, by validity |
-| `world/camera/image/depth` | DepthImage | enhanced depth on the camera's pixel grid (metres) |
+| `world/camera/depth` | Pinhole, DepthImage | enhanced depth (metres) on its own pixel grid |
 | `world/camera/points` | Points3D | enhanced depth back-projected, coloured by the RGB it sees |
 | `world/camera/tof` | Points3D | the valid zones, each at its centre ray and its depth |
 | `tof/depth` | DepthImage | the coarse (rows, cols) zone depth (metres, 0 = invalid) |
@@ -16,8 +16,10 @@ Entity tree (docs/viewer.md):
 | `gt/abs_rel` | Image | per-pixel abs-rel error of the enhanced depth against ground truth |
 | `metrics/abs_rel` | Scalars | its mean over the frame, as a time series |
 
-The Pinhole sits on `world/camera/image`, not on `world/camera`, so that 3D things in the camera
-frame (the point clouds) can live under the camera transform without falling into image space.
+The Pinholes sit on the image entities, not on `world/camera`, so that 3D things in the camera
+frame (the point clouds) can live under the camera transform without falling into image space,
+and so that enhanced depth keeps its own pixel grid (the zone layout's crop of the camera image,
+resized) beside the camera's.
 Every function takes the `rr.RecordingStream` to log to; nothing here touches Rerun's globals.
 """
 
@@ -40,7 +42,6 @@ from selftof.viz.depth import (
     point_colors,
     point_stride,
     region_boxes,
-    resample_depth,
     zone_points,
 )
 
@@ -72,7 +73,7 @@ WORLD = "world"
 CAMERA = "world/camera"
 IMAGE = "world/camera/image"
 ZONES = "world/camera/image/zones"
-ENHANCED = "world/camera/image/depth"
+ENHANCED = "world/camera/depth"
 POINTS = "world/camera/points"
 TOF_POINTS = "world/camera/tof"
 TOF_DEPTH = "tof/depth"
@@ -144,8 +145,12 @@ def log_camera_pose(rec: rr.RecordingStream, world_T_cam: npt.NDArray[np.float64
 
 def log_pinhole(rec: rr.RecordingStream, K: Intrinsics) -> None:
     """Log the camera intrinsics as the Pinhole of the image entity (optical frame, RDF)."""
+    _log_pinhole(rec, IMAGE, K)
+
+
+def _log_pinhole(rec: rr.RecordingStream, entity: str, K: Intrinsics) -> None:
     rec.log(
-        IMAGE,
+        entity,
         rr.Pinhole(
             focal_length=[K.fx, K.fy],
             principal_point=[K.cx + _RERUN_PIXEL_OFFSET, K.cy + _RERUN_PIXEL_OFFSET],
@@ -263,21 +268,20 @@ def log_enhanced_depth(
     camera_K: Intrinsics | None,
     image_rgb: npt.NDArray[np.uint8] | None,
     cfg: ViewConfig,
-) -> npt.NDArray[np.float32]:
-    """Log enhanced depth (H, W): as a DepthImage on the camera's pixel grid and, with its
-    intrinsics `depth_K`, as a point cloud coloured by `image_rgb` (the camera frame of the same
-    stamp, when known; else by depth).
+) -> None:
+    """Log enhanced depth (H, W) as it was written (its own pixel grid, no resampling): a
+    DepthImage under its own Pinhole `depth_K`, and a point cloud back-projected with `depth_K`,
+    coloured by `image_rgb` (the camera frame of the same stamp, with `camera_K`) or by depth.
 
-    Without `camera_K` (or `depth_K`) the depth is shown on its own grid. Returns the depth as
-    shown (on the camera's grid, 0 where none).
+    Enhanced depth shares the camera's optical frame: `enhance` crops and resizes the camera
+    image (the zone layout), which moves and scales the intrinsics but not the frame. Without
+    `depth_K` only the image is logged.
     """
-    if camera_K is not None and depth_K is not None and depth_K != camera_K:
-        shown = resample_depth(depth_m, depth_K, camera_K)
-    else:
-        shown = depth_m.astype(np.float32)
-    rec.log(ENHANCED, _depth_image(shown, cfg))
+    if depth_K is not None:
+        _log_pinhole(rec, ENHANCED, depth_K)
+    rec.log(ENHANCED, _depth_image(depth_m, cfg))
     if depth_K is None:
-        return shown
+        return
     stride = point_stride(depth_K.height, depth_K.width, cfg.max_points)
     points, rows, cols = backproject(depth_m, depth_K, stride)
     if image_rgb is not None and camera_K is not None:
@@ -286,7 +290,6 @@ def log_enhanced_depth(
         lo, hi = cfg.depth_range_m
         colors = colorize(points[:, 2], lo, hi, cfg.depth_colormap)
     rec.log(POINTS, rr.Points3D(points, colors=colors))
-    return shown
 
 
 def log_ground_truth(
@@ -330,7 +333,7 @@ def blueprint(has_tof: bool, has_enhanced: bool, has_gt: bool) -> rrb.Blueprint:
     bottom: list[rrb.View] = []
     if has_enhanced:
         top.append(
-            rrb.Spatial2DView(name="enhanced depth (m)", origin=IMAGE, contents=[f"+ {ENHANCED}"])
+            rrb.Spatial2DView(name="enhanced depth (m)", origin=ENHANCED, contents=["+ $origin"])
         )
     if has_gt:
         bottom.append(rrb.Spatial2DView(name="ground truth (m)", origin=GT_DEPTH))
@@ -342,8 +345,8 @@ def blueprint(has_tof: bool, has_enhanced: bool, has_gt: bool) -> rrb.Blueprint:
         if bottom
         else rrb.Horizontal(*top)
     )
-    # The enhanced DepthImage under the Pinhole would be drawn again in 3D as a depth cloud;
-    # the RGB-coloured Points3D already show it there.
+    # The enhanced DepthImage under its Pinhole would be drawn again in 3D as a depth cloud in
+    # the colour map, with a second frustum; the RGB-coloured Points3D already show it there.
     three_d = rrb.Spatial3DView(
         name="3D scene", origin=WORLD, contents=["+ $origin/**", f"- {ENHANCED}"]
     )

@@ -283,7 +283,8 @@ class _Frame:
 
     index: int
     image_rgb: npt.NDArray[np.uint8]
-    enhanced_on_camera_m: npt.NDArray[np.float32] | None = None
+    enhanced_m: npt.NDArray[np.float32] | None = None
+    enhanced_K: Intrinsics | None = None
     gt_depth_m: npt.NDArray[np.float32] | None = None
 
 
@@ -444,22 +445,25 @@ class _Logger:
             log_ground_truth(self.rec, depth_m, self.cfg)
             self.result.gt_frames += 1
             if frame is not None:
-                frame.gt_depth_m = self._on_camera_grid(depth_m)
-        if frame is None or frame.enhanced_on_camera_m is None or frame.gt_depth_m is None:
-            return
-        if frame.enhanced_on_camera_m.shape == frame.gt_depth_m.shape:
-            mean = log_abs_rel(self.rec, frame.enhanced_on_camera_m, frame.gt_depth_m, self.cfg)
-            if mean is not None:
-                self.result.abs_rel_means.append(mean)
+                frame.gt_depth_m = depth_m
+        if frame is not None:
+            self._abs_rel(frame)
 
-    def _on_camera_grid(self, gt_m: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
-        """Return ground truth on the camera's pixel grid (it may be stored at another size)."""
+    def _abs_rel(self, frame: _Frame) -> None:
+        """Log the error of the enhanced depth once both it and ground truth are in, comparing
+        on the enhanced depth's pixel grid (ground truth sampled there, nearest)."""
+        pred, gt = frame.enhanced_m, frame.gt_depth_m
+        if pred is None or gt is None:
+            return
         k = self.camera_K
-        if k is None:
-            return gt_m
-        if gt_m.shape == (k.height, k.width):
-            return gt_m
-        return resample_depth(gt_m, k.resize(gt_m.shape[1], gt_m.shape[0]), k)
+        if frame.enhanced_K is not None and k is not None:
+            gt_K = k if gt.shape == (k.height, k.width) else k.resize(gt.shape[1], gt.shape[0])
+            gt = resample_depth(gt, gt_K, frame.enhanced_K)
+        elif gt.shape != pred.shape:
+            return
+        mean = log_abs_rel(self.rec, pred, gt, self.cfg)
+        if mean is not None:
+            self.result.abs_rel_means.append(mean)
 
     def _enhanced(self, depth_m: npt.NDArray[np.float32], frame: _Frame | None) -> None:
         height, width = depth_m.shape
@@ -475,17 +479,11 @@ class _Logger:
                 depth_K = camera_K.resize(width, height)
             else:
                 self._warn_once("no-depth-K", "enhanced depth has no intrinsics: not drawn in 3D")
-        on_camera = log_enhanced_depth(
-            self.rec,
-            depth_m,
-            depth_K,
-            camera_K,
-            frame.image_rgb if frame is not None else None,
-            self.cfg,
-        )
+        image = frame.image_rgb if frame is not None else None
+        log_enhanced_depth(self.rec, depth_m, depth_K, camera_K, image, self.cfg)
         self.result.depth_frames += 1
         if frame is not None:
-            frame.enhanced_on_camera_m = on_camera
+            frame.enhanced_m, frame.enhanced_K = depth_m, depth_K
 
 
 def _open_recording(

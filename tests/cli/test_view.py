@@ -108,7 +108,7 @@ def test_save_writes_a_recording_rerun_reads(enhanced: Path, tmp_path: Path) -> 
         "/world/camera/image": ("Image:buffer", "Pinhole:image_from_camera"),
         "/world/camera/image/zones": ("Boxes2D:half_sizes",),
         "/tof/depth": ("DepthImage:buffer",),
-        "/world/camera/image/depth": ("DepthImage:buffer", "DepthImage:meter"),
+        "/world/camera/depth": ("DepthImage:buffer", "DepthImage:meter", "Pinhole:resolution"),
         "/world/camera/points": ("Points3D:positions", "Points3D:colors"),
         "/world/camera": ("Transform3D:translation",),
         "/gt/depth": ("DepthImage:buffer",),

@@ -150,27 +150,38 @@ def test_tof_without_intrinsics_logs_only_the_coarse_depth(
     assert set(_read(rec, path)) == {"tof/depth", "__properties"}
 
 
-def test_enhanced_depth_is_shown_on_the_camera_grid_and_coloured_by_rgb(
+def test_enhanced_depth_keeps_its_grid_and_is_coloured_by_rgb(
     recording: tuple[rr.RecordingStream, Path],
 ) -> None:
     rec, path = recording
     crop = K.crop(16, 8, 32, 32)  # enhanced depth of a centre crop at full resolution
     depth = np.full((32, 32), 2.5, np.float32)
-    shown = rl.log_enhanced_depth(rec, depth, crop, K, ramp_image(), CFG)
-    assert shown.shape == (K.height, K.width)
-    assert (shown[8:40, 16:48] == 2.5).all() and shown.sum() == 2.5 * 32 * 32
+    rl.log_enhanced_depth(rec, depth, crop, K, ramp_image(), CFG)
     rows = _read(rec, path)
-    image = rows["world/camera/image/depth"][0]
-    assert image["DepthImage:format"][0]["width"] == K.width  # type: ignore[index]
+    pinhole, image = rows["world/camera/depth"]
+    assert pinhole["Pinhole:image_from_camera"] == [
+        [crop.fx, 0, 0, 0, crop.fy, 0, crop.cx + 0.5, crop.cy + 0.5, 1]
+    ]
+    assert image["DepthImage:format"][0]["width"] == 32  # type: ignore[index]
+    assert image["DepthImage:meter"] == [1.0]
     points = rows["world/camera/points"][0]
     positions = np.array(points["Points3D:positions"])
     assert positions.shape == (32 * 32, 3)
     colors = np.array([_rgba(c) for c in points["Points3D:colors"]])  # type: ignore[attr-defined]
     # The first point is the crop's top-left pixel: image pixel (row 8, column 16).
     np.testing.assert_array_equal(colors[0], ramp_image()[8, 16])
-    np.testing.assert_allclose(
-        positions[0], [(0 - crop.cx) / K.fx * 2.5, (0 - crop.cy) / K.fy * 2.5, 2.5], rtol=1e-5
-    )
+    expected = [(0 - crop.cx) / crop.fx * 2.5, (0 - crop.cy) / crop.fy * 2.5, 2.5]
+    np.testing.assert_allclose(positions[0], expected, rtol=1e-5)
+
+
+def test_enhanced_depth_without_intrinsics_is_only_an_image(
+    recording: tuple[rr.RecordingStream, Path],
+) -> None:
+    rec, path = recording
+    rl.log_enhanced_depth(rec, np.ones((4, 4), np.float32), None, None, None, CFG)
+    rows = _read(rec, path)
+    assert "world/camera/points" not in rows
+    assert [set(r) & {"Pinhole:resolution"} for r in rows["world/camera/depth"]] == [set()]
 
 
 def test_enhanced_depth_points_stay_under_the_budget(

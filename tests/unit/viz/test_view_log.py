@@ -30,7 +30,7 @@ EXPECTED = {
     "world/camera",
     "world/camera/image",
     "world/camera/image/zones",
-    "world/camera/image/depth",
+    "world/camera/depth",
     "world/camera/points",
     "world/camera/tof",
     "tof/depth",
@@ -146,8 +146,10 @@ def test_enhanced_depth_without_its_camera_info_is_assumed_resized(
     assert result.depth_frames == 2
     assert "assuming the depth is the camera image resized" in caplog.text
     rows = read_rrd(tmp_path / "out.rrd")
-    fmt = _values(rows, "world/camera/image/depth", "DepthImage:format")[0]
-    assert fmt[0]["width"] == 64  # type: ignore[index]
+    fmt = _values(rows, "world/camera/depth", "DepthImage:format")[0]
+    assert fmt[0]["width"] == 32  # type: ignore[index]
+    # The camera's intrinsics scaled to the depth's size stand in for the missing ones.
+    assert _values(rows, "world/camera/depth", "Pinhole:resolution")[0] == [[32.0, 32.0]]
 
 
 def test_log_without_pose_or_enhanced_depth(tmp_path: Path) -> None:
