@@ -617,6 +617,9 @@ def _stream(
                 continue
             if message.topic == topics.camera:
                 state.camera(message)
+                # The SDK queues what it has not yet written or sent; waiting for it once per
+                # camera frame keeps memory bounded on logs of any length.
+                state.rec.flush()
                 if progress is not None:
                     progress(state.camera_seen, total)
             elif message.topic == topics.tof:
