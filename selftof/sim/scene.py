@@ -351,7 +351,8 @@ def _chair(b: _Builder) -> None:
 
 def _crates(b: _Builder) -> None:
     half = b.rng.uniform(0.12, 0.35, size=2)
-    spot = b.place_free(half)
+    # Upper crates turn on the lower ones: claim the circle any of them can sweep.
+    spot = b.place_free(np.full(2, float(np.hypot(*half))))
     if spot is None:
         return
     z = 0.0
@@ -371,7 +372,8 @@ def _crates(b: _Builder) -> None:
 
 
 def _lamp(b: _Builder) -> None:
-    spot = b.place_free(np.array([0.15, 0.15]))
+    r = b.rng.uniform(0.14, 0.22)  # the shade, the widest part
+    spot = b.place_free(np.array([r, r]))
     if spot is None:
         return
     metal = b.material(("plain", "noise"))
@@ -381,7 +383,6 @@ def _lamp(b: _Builder) -> None:
     b.primitives.append(
         Cylinder(spot[0], 0.03, height, b.rng.uniform(0.008, 0.015), (metal, metal, metal))
     )
-    r = b.rng.uniform(0.14, 0.22)
     b.primitives.append(
         Cylinder(
             spot[0], height, height + b.rng.uniform(0.2, 0.3), r, (shade, shade, shade), b.offset()
