@@ -138,7 +138,7 @@ class ViewResult:
     output: Path | None = None
     url: str | None = None
     """The web viewer's address (mode "serve")."""
-    recording: Any = field(default=None, repr=False)
+    recording: rr.RecordingStream | None = field(default=None, repr=False)
     """The live `rr.RecordingStream` (a served recording lives as long as it)."""
 
     @property

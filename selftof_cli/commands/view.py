@@ -34,16 +34,17 @@ Example:
 """
 
 
-def _floats(text: str, option: str, count: int) -> tuple[float, ...]:
-    """Parse `count` comma-separated numbers, or raise a UsageError naming the option."""
+def _floats(text: str, option: str, counts: tuple[int, ...]) -> tuple[float, ...]:
+    """Parse comma-separated numbers, one of `counts` of them, or raise a UsageError."""
     from selftof.errors import UsageError
 
     try:
         values = tuple(float(v) for v in text.split(","))
     except ValueError:
         raise UsageError(f"{option} takes comma-separated numbers, got {text!r}") from None
-    if len(values) != count:
-        raise UsageError(f"{option} takes {count} numbers, got {text!r}")
+    if len(values) not in counts:
+        need = " or ".join(map(str, counts))
+        raise UsageError(f"{option} takes {need} numbers, got {text!r}")
     return values
 
 
@@ -131,16 +132,16 @@ def command(
     mode = "save" if save is not None else "serve" if serve else "spawn"
     k = None
     if intrinsics is not None:
-        fx, fy, cx, cy = _floats(intrinsics, "--intrinsics", 4)
+        fx, fy, cx, cy = _floats(intrinsics, "--intrinsics", (4,))
         k = (fx, fy, cx, cy)
     fov = None
     if tof_fov is not None:
-        values = _floats(tof_fov, "--tof-fov", 2) if "," in tof_fov else (float(tof_fov),) * 2
-        fov = (values[0], values[1])
+        values = _floats(tof_fov, "--tof-fov", (1, 2))
+        fov = (values[0], values[-1])
     kind, boxes = (layout, None) if layout in ("fov", "full") else ("boxes", layout)
     if boxes is not None and not Path(boxes).is_file():
         raise UsageError(f"--layout {layout}: not fov, full or a zone-box file")
-    lo, hi = _floats(depth_range, "--depth-range", 2)
+    lo, hi = _floats(depth_range, "--depth-range", (2,))
     cfg = ViewConfig(
         depth_range_m=(lo, hi),
         max_points=max_points,

@@ -166,6 +166,8 @@ def test_default_viewer_without_display_is_a_clear_error(enhanced: Path) -> None
         ["--spawn", "--serve"],
         ["--force"],
         ["--depth-range", "1"],
+        ["--save", "{out}", "--tof-fov", "wide"],
+        ["--save", "{out}", "--intrinsics", "1,2,3"],
         ["--save", "{out}", "--stride", "0"],
     ],
 )
