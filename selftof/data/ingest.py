@@ -15,7 +15,7 @@ import dataclasses
 import hashlib
 import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,13 +41,14 @@ from selftof.io.decode import (
 )
 from selftof.io.detect import Detection, detect_topics
 from selftof.io.errors import DecodeError
-from selftof.io.reader import LogReader, open_log
-from selftof.types import Intrinsics, ProgressCallback
+from selftof.io.reader import LogMessage, LogReader, open_log
+from selftof.types import Intrinsics, ProgressCallback, ToFFrame
 
 __all__ = ["IngestSummary", "LogSummary", "ingest_logs"]
 
 log = logging.getLogger(__name__)
 
+# Logs are hashed in pieces of this many bytes, so hashing needs no memory to speak of.
 _HASH_CHUNK = 1 << 22
 # Camera info and images may disagree in size when a driver publishes binned or resized
 # images; the same aspect ratio within this tolerance lets the intrinsics be scaled to fit.
@@ -84,7 +85,6 @@ class IngestSummary:
     train: int
     val: int
     min_motion: float = 0.0
-    warnings: tuple[str, ...] = field(default_factory=tuple)
 
     def to_text(self) -> str:
         """Return a few readable lines: frames read, synced, triplets, and what was dropped."""
@@ -108,10 +108,7 @@ class IngestSummary:
         parts = [f"{n} {what}" for n, what in dropped if n]
         if parts:
             lines.append("dropped: " + "; ".join(parts))
-        for s in self.logs:
-            if s.salvage:
-                lines.append(f"salvaged: {s.salvage}")
-        lines.extend(f"warning: {w}" for w in self.warnings)
+        lines.extend(f"salvaged: {s.salvage}" for s in self.logs if s.salvage)
         return "\n".join(lines)
 
 
@@ -240,7 +237,7 @@ def _plan(path: Path, reader: LogReader, cfg: IngestConfig) -> _Plan:
     return _Plan(path, reader, detection, layout, k, layout.intrinsics(k), fov, total)
 
 
-def _try_tof(message: Any, cfg: IngestConfig) -> Any:
+def _try_tof(message: LogMessage, cfg: IngestConfig) -> ToFFrame | None:
     """Return the decoded ToF frame, or None for an unreadable message."""
     try:
         return decode_tof(message, frozenset(cfg.tof.valid_status), cfg.tof.max_range_m)
@@ -262,7 +259,7 @@ def _read_log(
     images: GrowingArray,
     gt_array: GrowingArray | None,
     summary: LogSummary,
-    tick: Any,
+    tick: Callable[[], None],
 ) -> _Frames:
     """Stream one log: decode, crop and store camera frames (and ground truth), decode zones."""
     camera = plan.detection.topic("camera")
@@ -487,7 +484,11 @@ def ingest_logs(
                     "camera_intrinsics": dataclasses.asdict(plan.k_source),
                     "model_intrinsics": dataclasses.asdict(plan.k_model),
                     "layout": _layout_record(plan),
-                    "counts": dataclasses.asdict(summary),
+                    "counts": {
+                        k: v
+                        for k, v in dataclasses.asdict(summary).items()
+                        if k not in ("path", "topics")
+                    },
                 }
             )
         for name in per_log[0]:

@@ -229,15 +229,16 @@ class _McapSource(_Source):
                 ]
             return list(self._scan_topics)
         summary = self._summary
-        stats = summary.statistics
+        per_channel: dict[int, int] = (
+            summary.statistics.channel_message_counts if summary.statistics else {}
+        )
         out: dict[str, TopicInfo] = {}
         for channel in summary.channels.values():
-            schema = summary.schemas.get(channel.schema_id)
-            name, encoding = _channel_names(channel, schema)
-            count = stats.channel_message_counts.get(channel.id, 0) if stats else None
+            name, encoding = _channel_names(channel, summary.schemas.get(channel.schema_id))
+            count = per_channel.get(channel.id, 0)
             old = out.get(channel.topic)
-            if old is not None and old.count is not None and count is not None:
-                count += old.count
+            if old is not None:  # several channels of one topic
+                count += old.count or 0
             out[channel.topic] = TopicInfo(channel.topic, name, encoding, count)
         return list(out.values())
 

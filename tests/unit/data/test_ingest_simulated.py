@@ -37,7 +37,13 @@ def _simulate(tmp_path: Path, log_format: str, image: str, tof: str) -> Path:
 
 @pytest.mark.parametrize(
     ("log_format", "image", "tof"),
-    [("mcap", "raw", "zones"), ("sqlite3", "jpeg", "image"), ("ros1", "jpeg", "zones")],
+    [
+        ("mcap", "raw", "zones"),
+        ("mcap", "jpeg", "image"),
+        ("sqlite3", "jpeg", "image"),
+        ("ros1", "jpeg", "zones"),
+        ("ros1", "raw", "image"),
+    ],
 )
 def test_simulated_log_ingests(tmp_path: Path, log_format: str, image: str, tof: str) -> None:
     from selftof.io.decode import decode_tof
