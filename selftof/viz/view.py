@@ -84,6 +84,8 @@ GT_POSE_TOPIC = "/ground_truth/pose"
 POSE_SCHEMA = "geometry_msgs/PoseStamped"
 APPLICATION_ID = "selftof"
 _NS_PER_S = 1_000_000_000
+# `rr.serve_web_viewer`'s port when given none.
+_RERUN_WEB_PORT = 9090
 
 ViewMode = Literal["save", "spawn", "serve"]
 
@@ -510,7 +512,7 @@ def _open_recording(
     elif output.mode == "serve":
         grpc_url = rec.serve_grpc(grpc_port=output.grpc_port, default_blueprint=layout)
         rr.serve_web_viewer(web_port=output.web_port, open_browser=False, connect_to=grpc_url)
-        web_port = output.web_port or 9090
+        web_port = output.web_port or _RERUN_WEB_PORT
         url = f"http://localhost:{web_port}/?url={quote(grpc_url, safe='')}"
         if on_url is not None:
             on_url(url)
