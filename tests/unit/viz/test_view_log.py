@@ -253,3 +253,39 @@ def test_pose_matrix_golden() -> None:
     np.testing.assert_allclose(pose_matrix([0, 0, 0], [0, 0, 2 * s, 2 * s])[:3, :3], T[:3, :3])
     with pytest.raises(InputError):
         pose_matrix([0, 0, 0], [0, 0, 0, 0])
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_serve_announces_the_web_viewer_and_stops_on_close(tmp_path: Path) -> None:
+    import urllib.request
+
+    log = write_session(tmp_path / "s.mcap", frames=2)
+    web_port, grpc_port = _free_port(), _free_port()
+    announced: list[str] = []
+    output = ViewOutput("serve", grpc_port=grpc_port, web_port=web_port)
+    result = view_log(log, output, on_url=announced.append)
+    try:
+        assert announced == [result.url]
+        assert result.url is not None and result.url.startswith(f"http://localhost:{web_port}/")
+        assert f"127.0.0.1%3A{grpc_port}" in result.url
+        with urllib.request.urlopen(f"http://localhost:{web_port}/", timeout=10) as page:
+            assert b"Rerun" in page.read()
+        assert result.recording is not None and result.camera_frames == 2
+    finally:
+        result.close()
+    assert result.recording is None
+
+
+def test_tof_frames_carry_the_latest_camera_frame_index(tmp_path: Path) -> None:
+    log = write_session(tmp_path / "s.mcap", frames=6)
+    view_log(log, _save(tmp_path))
+    rows = read_rrd(tmp_path / "out.rrd")
+    # ToF frames come 9 ms after every second camera frame.
+    assert _frames(rows, "tof/depth", "DepthImage:buffer") == [0, 2, 4]
