@@ -22,8 +22,10 @@ from selftof.io.reader import LogMessage
 from selftof.types import CameraFrame, Intrinsics, ToFFrame
 
 __all__ = [
+    "CAMERA_ENCODINGS",
     "CAMERA_INFO_SCHEMAS",
     "COMPRESSED_SCHEMAS",
+    "DEPTH_ENCODINGS",
     "RAW_IMAGE_SCHEMAS",
     "ZONES_SCHEMAS",
     "DepthFrame",
