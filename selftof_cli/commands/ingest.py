@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 import click
 
@@ -155,7 +156,10 @@ def command(
     if tof_fov is not None:
         values = _floats(tof_fov, "--tof-fov", (1, 2))
         fov = (values[0], values[-1])
-    kind, boxes = (layout, None) if layout in ("fov", "full") else ("boxes", layout)
+    kind: Literal["fov", "full", "boxes"] = "boxes"
+    boxes: str | None = layout
+    if layout in ("fov", "full"):
+        kind, boxes = ("fov" if layout == "fov" else "full"), None
     if boxes is not None and not Path(boxes).is_file():
         raise UsageError(f"--layout {layout}: not fov, full or a zone-box file")
     width, height = _size(size)
@@ -165,7 +169,7 @@ def command(
         topics=TopicChoice(camera_topic, camera_info_topic, tof_topic, tof_info_topic, gt_topic),
         intrinsics=k,
         layout=LayoutConfig(
-            kind=kind,  # type: ignore[arg-type]
+            kind=kind,
             boxes_path=boxes,
             tof_fov_deg=fov,
             transpose=transpose_zones,
