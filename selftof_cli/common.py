@@ -55,8 +55,12 @@ def progress_bar(label: str, unit: str = "it") -> Iterator[ProgressCallback]:
 
     try:
         yield callback
-    finally:
-        draw(final=True)
+    except BaseException:
+        # Leave the terminal on a fresh line so the error message reads as one line.
+        if tty and state["done"]:
+            click.echo("", err=True)
+        raise
+    draw(final=True)
 
 
 def check_output_path(path: Path, force: bool, inputs: tuple[Path, ...] = ()) -> None:
