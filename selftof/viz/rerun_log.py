@@ -6,7 +6,7 @@ Entity tree (docs/viewer.md):
 | --- | --- | --- |
 | `world` | ViewCoordinates | the world frame's axes (the camera's, RDF, when the log has no pose) |
 | `world/camera` | Transform3D | `world_T_cam`, the camera optical frame in the world |
-| `world/camera/image` | Pinhole, Image | the camera intrinsics and the RGB image |
+| `world/camera/image` | Pinhole, Image | intrinsics and RGB image (EncodedImage if compressed) |
 | `world/camera/image/zones` | Boxes2D | where the ToF zones fall in the image, by validity |
 | `world/camera/depth` | Pinhole, DepthImage | enhanced depth (metres) on its own pixel grid |
 | `world/camera/points` | Points3D | enhanced depth back-projected, coloured by the RGB it sees |
@@ -60,6 +60,7 @@ __all__ = [
     "blueprint",
     "log_abs_rel",
     "log_camera_pose",
+    "log_encoded_image",
     "log_enhanced_depth",
     "log_ground_truth",
     "log_image",
@@ -165,6 +166,11 @@ def _log_pinhole(rec: rr.RecordingStream, entity: str, K: Intrinsics) -> None:
 def log_image(rec: rr.RecordingStream, image_rgb: npt.NDArray[np.uint8]) -> None:
     """Log the RGB camera image (H, W, 3)."""
     rec.log(IMAGE, rr.Image(image_rgb, color_model="RGB"))
+
+
+def log_encoded_image(rec: rr.RecordingStream, data: bytes, media_type: str) -> None:
+    """Log a compressed camera image as it is (`image/jpeg` or `image/png` bytes)."""
+    rec.log(IMAGE, rr.EncodedImage(contents=data, media_type=media_type))
 
 
 def _depth_image(depth_m: npt.NDArray[np.float32], cfg: ViewConfig) -> rr.DepthImage:

@@ -38,6 +38,7 @@ import rerun as rr
 from selftof.data.layout import ZoneLayout, make_layout
 from selftof.errors import InputError, UsageError
 from selftof.io.decode import (
+    COMPRESSED_SCHEMAS,
     canonical_schema,
     decode_camera,
     decode_depth,
@@ -47,6 +48,7 @@ from selftof.io.decode import (
     tof_fov_from_intrinsics,
 )
 from selftof.io.detect import NONE, Role, TopicChoice, detect_topics
+from selftof.io.errors import DecodeError
 from selftof.io.reader import LogMessage, LogReader, open_log
 from selftof.types import Intrinsics, ProgressCallback, ToFFrame
 from selftof.viz.config import ViewConfig
@@ -56,6 +58,7 @@ from selftof.viz.rerun_log import (
     blueprint,
     log_abs_rel,
     log_camera_pose,
+    log_encoded_image,
     log_enhanced_depth,
     log_ground_truth,
     log_image,
@@ -84,6 +87,8 @@ GT_POSE_TOPIC = "/ground_truth/pose"
 POSE_SCHEMA = "geometry_msgs/PoseStamped"
 APPLICATION_ID = "selftof"
 _NS_PER_S = 1_000_000_000
+_JPEG_MAGIC = b"\xff\xd8"
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 # `rr.serve_web_viewer`'s port when given none.
 _RERUN_WEB_PORT = 9090
 
@@ -135,6 +140,8 @@ class ViewResult:
     depth_frames: int = 0
     gt_frames: int = 0
     poses: int = 0
+    undecodable: int = 0
+    """Messages skipped because they could not be decoded."""
     abs_rel_means: list[float] = field(default_factory=list)
     """Per-frame mean abs-rel of the enhanced depth against ground truth."""
     output: Path | None = None
@@ -240,6 +247,21 @@ def _decode_pose(message: LogMessage) -> npt.NDArray[np.float64]:
     pose = message.decode().pose
     p, q = pose.position, pose.orientation
     return pose_matrix([p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
+
+
+def _encoded_image(message: LogMessage) -> tuple[bytes, str] | None:
+    """Return the bytes and media type of a JPEG or PNG camera message, None for others."""
+    if canonical_schema(message.schema) not in COMPRESSED_SCHEMAS:
+        return None
+    data = message.decode().data
+    if not isinstance(data, bytes | bytearray | memoryview | np.ndarray):
+        return None  # e.g. Foxglove JSON's base64 text: decoded to RGB instead
+    raw = data.tobytes() if isinstance(data, np.ndarray) else bytes(data)
+    if raw.startswith(_JPEG_MAGIC):
+        return raw, "image/jpeg"
+    if raw.startswith(_PNG_MAGIC):
+        return raw, "image/png"
+    return None
 
 
 def _viewer_executable() -> str:
@@ -370,7 +392,12 @@ class _Logger:
                 )
             log_pinhole(self.rec, self.camera_K)
             self.logged_K = self.camera_K
-        log_image(self.rec, frame.image_rgb)
+        encoded = _encoded_image(message)
+        if encoded is not None:
+            # A compressed image is logged as it is: a tenth of the size, the same pixels.
+            log_encoded_image(self.rec, *encoded)
+        else:
+            log_image(self.rec, frame.image_rgb)
         self.result.camera_frames += 1
         self._remember(self.kept, frame.stamp_ns, _Frame(index, frame.image_rgb))
         for key in [k for k in self.pending if k[0] == frame.stamp_ns]:
@@ -419,6 +446,11 @@ class _Logger:
             self.pending[(stamp, message.topic)] = (message, stamp, depth.depth_m)
             while len(self.pending) > self.cfg.match_window:
                 self._unpaired(self.pending.popitem(last=False)[1])
+
+    def undecodable(self, message: LogMessage, err: DecodeError) -> None:
+        """Count a message that cannot be decoded; warn once per topic."""
+        self.result.undecodable += 1
+        self._warn_once(f"bad-{message.topic}", f"skipping undecodable messages: {err}")
 
     def finish(self) -> ViewResult:
         """Log what never met its camera frame, and return the tally."""
@@ -617,18 +649,22 @@ def _stream(
                 if message.topic == topics.camera:
                     state.camera_seen += 1
                 continue
-            if message.topic == topics.camera:
-                state.camera(message)
-                # The SDK queues what it has not yet written or sent; waiting for it once per
-                # camera frame keeps memory bounded on logs of any length.
-                state.rec.flush()
-                if progress is not None:
-                    progress(state.camera_seen, total)
-            elif message.topic == topics.tof:
-                state.tof(message)
-            elif message.topic == topics.pose:
-                state.pose(message)
-            elif message.topic in depths:
-                state.depth(message)
+            try:
+                if message.topic == topics.camera:
+                    state.camera(message)
+                    # The SDK queues what it has not yet written or sent; waiting for it once
+                    # per camera frame keeps memory bounded on logs of any length.
+                    state.rec.flush()
+                    if progress is not None:
+                        progress(state.camera_seen, total)
+                elif message.topic == topics.tof:
+                    state.tof(message)
+                elif message.topic == topics.pose:
+                    state.pose(message)
+                elif message.topic in depths:
+                    state.depth(message)
+            except DecodeError as err:
+                # One corrupt message (a cut JPEG, a bad encoding) should not end the playback.
+                state.undecodable(message, err)
     finally:
         stream.close()

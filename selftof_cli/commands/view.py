@@ -193,6 +193,8 @@ def command(
         parts.append(f"{result.poses} poses")
     where = f" to {result.output}" if result.output is not None else ""
     click.echo(f"logged {', '.join(parts)}{where}")
+    if result.undecodable:
+        click.echo(f"skipped {result.undecodable} messages that could not be decoded", err=True)
     if result.mean_abs_rel is not None:
         click.echo(f"enhanced depth vs ground truth: mean abs-rel {result.mean_abs_rel:.3f}")
     if result.output is not None:

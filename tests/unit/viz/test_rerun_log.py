@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
-from viewlogs import K, ramp_image, read_rrd
+from unit.viz.viewlogs import K, ramp_image, read_rrd
 
 from selftof.data.config import LayoutConfig
 from selftof.data.layout import make_layout

@@ -7,12 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from viewlogs import (
+from unit.viz.viewlogs import (
     CAMERA_PERIOD_NS,
     ENHANCED_M,
     STEP_M,
     T0_NS,
     WALL_M,
+    jpeg_bytes,
     read_rrd,
     write_session,
 )
@@ -289,3 +290,28 @@ def test_tof_frames_carry_the_latest_camera_frame_index(tmp_path: Path) -> None:
     rows = read_rrd(tmp_path / "out.rrd")
     # ToF frames come 9 ms after every second camera frame.
     assert _frames(rows, "tof/depth", "DepthImage:buffer") == [0, 2, 4]
+
+
+def test_jpeg_camera_images_are_logged_as_they_are(tmp_path: Path) -> None:
+    log = write_session(tmp_path / "s.mcap", frames=2, jpeg=True)
+    result = view_log(log, _save(tmp_path))
+    assert result.topics.camera == "/camera/color/image_raw/compressed"
+    rows = read_rrd(tmp_path / "out.rrd")
+    blobs = _values(rows, "world/camera/image", "EncodedImage:blob")
+    assert [bytes(b[0]) for b in blobs] == [jpeg_bytes(), jpeg_bytes()]  # type: ignore[index]
+    assert _values(rows, "world/camera/image", "EncodedImage:media_type") == [["image/jpeg"]] * 2
+    # The points are still coloured from the decoded image.
+    assert len(result.abs_rel_means) == 2
+
+
+def test_an_undecodable_frame_is_skipped_not_fatal(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    log = write_session(tmp_path / "s.mcap", frames=4, jpeg=True, cut_jpeg_frame=1)
+    with caplog.at_level(logging.WARNING):
+        result = view_log(log, _save(tmp_path))
+    assert result.undecodable == 1
+    assert result.camera_frames == 3
+    assert "truncated JPEG" in caplog.text
+    rows = read_rrd(tmp_path / "out.rrd")
+    assert _frames(rows, "world/camera/image", "EncodedImage:blob") == [0, 2, 3]

@@ -22,6 +22,7 @@ from selftof.io.msgdefs import TOF_ZONES_TYPE, typestore
 from selftof.io.writer import (
     LogWriter,
     camera_info_msg,
+    compressed_image_msg,
     header_msg,
     image_msg,
     pose_stamped_msg,
@@ -45,6 +46,15 @@ def ramp_image() -> npt.NDArray[np.uint8]:
     """Return the camera image: red = 4 * column, green = 5 * row, blue = 77."""
     v, u = np.mgrid[0:HEIGHT, 0:WIDTH]
     return np.stack([4 * u, 5 * v, np.full_like(u, 77)], axis=-1).astype(np.uint8)
+
+
+def jpeg_bytes() -> bytes:
+    """Return the camera image as a JPEG file's bytes."""
+    import cv2
+
+    ok, data = cv2.imencode(".jpg", ramp_image()[:, :, ::-1])
+    assert ok
+    return bytes(data.tobytes())
 
 
 def model_intrinsics() -> Intrinsics:
@@ -81,12 +91,15 @@ def write_session(
     enhanced: Literal["none", "camera", "model", "no-info"] = "model",
     depth_first: bool = False,
     stamp_offset_ns: int = 0,
+    jpeg: bool = False,
+    cut_jpeg_frame: int | None = None,
 ) -> Path:
     """Write a session log: camera + info (30 Hz), ToF zones (15 Hz), optional ground truth,
     pose and enhanced depth (at the camera's grid, the model input's, or without its info).
 
     `depth_first` writes the depth images before their camera frame at the same log time;
-    `stamp_offset_ns` stamps the depth images off their camera frame's stamp.
+    `stamp_offset_ns` stamps the depth images off their camera frame's stamp; `jpeg` writes the
+    camera as JPEG CompressedImage (`jpeg_bytes()`), with frame `cut_jpeg_frame` truncated.
     """
     depth_K = model_intrinsics() if enhanced in ("model", "no-info") else K
     image = ramp_image()
@@ -119,11 +132,15 @@ def write_session(
                             camera_info_msg(depth_stamp, "camera_color_optical_frame", depth_K),
                         )
                     )
+            if jpeg:
+                data = jpeg_bytes()[: 100 if i == cut_jpeg_frame else None]
+                topic = "/camera/color/image_raw/compressed"
+                msg = compressed_image_msg(stamp, "camera_color_optical_frame", data)
+            else:
+                topic = "/camera/color/image_raw"
+                msg = image_msg(stamp, "camera_color_optical_frame", image, "rgb8")
             camera = [
-                (
-                    "/camera/color/image_raw",
-                    image_msg(stamp, "camera_color_optical_frame", image, "rgb8"),
-                ),
+                (topic, msg),
                 (
                     "/camera/color/camera_info",
                     camera_info_msg(stamp, "camera_color_optical_frame", K),
