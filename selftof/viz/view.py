@@ -70,7 +70,6 @@ from selftof.viz.rerun_log import (
 
 __all__ = [
     "ENHANCED_DEPTH_TOPIC",
-    "ENHANCED_INFO_TOPIC",
     "GT_POSE_TOPIC",
     "ViewOutput",
     "ViewResult",
@@ -82,7 +81,6 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 ENHANCED_DEPTH_TOPIC = "/selftof/depth"
-ENHANCED_INFO_TOPIC = "/selftof/camera_info"
 GT_POSE_TOPIC = "/ground_truth/pose"
 POSE_SCHEMA = "geometry_msgs/PoseStamped"
 APPLICATION_ID = "selftof"
@@ -163,12 +161,22 @@ class ViewResult:
 
 
 def find_view_topics(
-    reader: LogReader, choice: TopicChoice | None = None, pose_topic: str | None = None
+    reader: LogReader,
+    choice: TopicChoice | None = None,
+    pose_topic: str | None = None,
+    depth_topic: str = ENHANCED_DEPTH_TOPIC,
 ) -> ViewTopics:
-    """Choose the topics to show: the camera (required) and whatever else the log has."""
+    """Choose the topics to show: the camera (required) and whatever else the log has.
+
+    `depth_topic` is the enhanced depth (`enhance`'s), its CameraInfo `camera_info` beside it;
+    "none" leaves them out.
+    """
     choice = choice or TopicChoice()
     by_name = {t.name: t for t in reader.topics()}
-    enhanced = {ENHANCED_DEPTH_TOPIC, ENHANCED_INFO_TOPIC} & set(by_name)
+    depth_info = _sibling(depth_topic, "camera_info")
+    if depth_topic != NONE and depth_topic not in by_name and depth_topic != ENHANCED_DEPTH_TOPIC:
+        raise UsageError(f"--depth-topic {depth_topic}: no such topic")
+    enhanced = {depth_topic, depth_info} & set(by_name) if depth_topic != NONE else set()
     detection = detect_topics(reader, choice)
     # Detection sees the enhanced depth as one more ground-truth depth image and its camera info
     # as one more camera info: take them out of those roles.
@@ -198,9 +206,14 @@ def find_view_topics(
         tof_info=detection.topic("tof_info"),
         gt=detection.topic("gt"),
         pose=_pose_topic(by_name, pose_topic),
-        depth=ENHANCED_DEPTH_TOPIC if ENHANCED_DEPTH_TOPIC in by_name else None,
-        depth_info=ENHANCED_INFO_TOPIC if ENHANCED_INFO_TOPIC in by_name else None,
+        depth=depth_topic if depth_topic in enhanced else None,
+        depth_info=depth_info if depth_info in enhanced else None,
     )
+
+
+def _sibling(topic: str, name: str) -> str:
+    """Return the topic `name` in the namespace of `topic` (/selftof/depth -> /selftof/name)."""
+    return f"{topic.rsplit('/', 1)[0]}/{name}"
 
 
 def _pose_topic(by_name: dict[str, Any], named: str | None) -> str | None:
@@ -507,7 +520,8 @@ class _Logger:
             if camera_K is not None:
                 self._warn_once(
                     "resized-depth-K",
-                    f"no {ENHANCED_INFO_TOPIC} of the enhanced depth's size: assuming the depth "
+                    f"no {self.topics.depth_info or 'camera info'} of the enhanced depth's size: "
+                    "assuming the depth "
                     "is the camera image resized",
                 )
                 depth_K = camera_K.resize(width, height)
@@ -561,6 +575,7 @@ def view_log(
     cfg: ViewConfig | None = None,
     choice: TopicChoice | None = None,
     pose_topic: str | None = None,
+    depth_topic: str = ENHANCED_DEPTH_TOPIC,
     stride: int = 1,
     start_s: float | None = None,
     end_s: float | None = None,
@@ -588,7 +603,7 @@ def view_log(
     end_ns = None if end_s is None else round(end_s * _NS_PER_S)
     log_path = Path(path)
     with open_log(log_path) as reader:
-        topics = find_view_topics(reader, choice, pose_topic)
+        topics = find_view_topics(reader, choice, pose_topic, depth_topic)
         total = next((t.count for t in reader.topics() if t.name == topics.camera), None)
         rec, tmp, url = _open_recording(output, topics, log_path.name, on_url)
         try:

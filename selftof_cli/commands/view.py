@@ -61,6 +61,12 @@ def _floats(text: str, option: str, counts: tuple[int, ...]) -> tuple[float, ...
 @click.option("--end", type=float, help="Stop this many seconds after the log begins.")
 @topic_options
 @click.option("--pose-topic", help="Camera pose topic (PoseStamped); 'none' to leave it out.")
+@click.option(
+    "--depth-topic",
+    default="/selftof/depth",
+    show_default=True,
+    help="Enhanced depth topic (its CameraInfo is camera_info beside it); 'none' to leave it out.",
+)
 @click.option("--intrinsics", help="fx,fy,cx,cy of the camera, for logs without a camera info.")
 @click.option(
     "--layout",
@@ -106,6 +112,7 @@ def command(
     tof_info_topic: str | None,
     gt_topic: str | None,
     pose_topic: str | None,
+    depth_topic: str,
     intrinsics: str | None,
     layout: str,
     tof_fov: str | None,
@@ -178,6 +185,7 @@ def command(
                 camera_topic, camera_info_topic, tof_topic, tof_info_topic, gt_topic
             ),
             pose_topic=pose_topic,
+            depth_topic=depth_topic,
             stride=stride,
             start_s=start,
             end_s=end,

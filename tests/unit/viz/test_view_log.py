@@ -315,3 +315,20 @@ def test_an_undecodable_frame_is_skipped_not_fatal(
     assert "truncated JPEG" in caplog.text
     rows = read_rrd(tmp_path / "out.rrd")
     assert _frames(rows, "world/camera/image", "EncodedImage:blob") == [0, 2, 3]
+
+
+def test_enhanced_depth_on_another_topic(tmp_path: Path) -> None:
+    log = write_session(tmp_path / "s.mcap", frames=2, depth_topic="/enhancer/depth")
+    # Unnamed, the other depth topic is one more ground-truth candidate: detection asks.
+    with pytest.raises(UsageError, match="--gt-topic"):
+        view_log(log, _save(tmp_path, "plain.rrd"))
+    named = view_log(log, _save(tmp_path), depth_topic="/enhancer/depth")
+    assert named.topics.depth == "/enhancer/depth"
+    assert named.topics.depth_info == "/enhancer/camera_info"
+    assert named.depth_frames == 2 and len(named.abs_rel_means) == 2
+    with pytest.raises(UsageError, match="--depth-topic"):
+        view_log(log, _save(tmp_path, "x.rrd"), depth_topic="/nope/depth")
+    off = view_log(
+        log, _save(tmp_path, "off.rrd"), depth_topic="none", choice=TopicChoice(gt="none")
+    )
+    assert off.topics.depth is None and off.depth_frames == 0

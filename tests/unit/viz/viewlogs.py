@@ -93,6 +93,7 @@ def write_session(
     stamp_offset_ns: int = 0,
     jpeg: bool = False,
     cut_jpeg_frame: int | None = None,
+    depth_topic: str = "/selftof/depth",
 ) -> Path:
     """Write a session log: camera + info (30 Hz), ToF zones (15 Hz), optional ground truth,
     pose and enhanced depth (at the camera's grid, the model input's, or without its info).
@@ -121,14 +122,14 @@ def write_session(
                 dense = np.full((depth_K.height, depth_K.width), ENHANCED_M, np.float32)
                 extra.append(
                     (
-                        "/selftof/depth",
+                        depth_topic,
                         image_msg(depth_stamp, "camera_color_optical_frame", dense, "32FC1"),
                     )
                 )
                 if enhanced != "no-info":
                     extra.append(
                         (
-                            "/selftof/camera_info",
+                            depth_topic.rsplit("/", 1)[0] + "/camera_info",
                             camera_info_msg(depth_stamp, "camera_color_optical_frame", depth_K),
                         )
                     )
