@@ -101,6 +101,8 @@ class Hits:
     origin_m: Array
     """(3,) camera position in the world."""
     grid: RayGrid
+    room_axis: npt.NDArray[np.int8] | None = None
+    """(H, W) int8 axis (0 x, 1 y, 2 z) of the room wall each ray leaves through."""
 
 
 def _slab(d: F32, inv: F32, o: Array, lo: Array, hi: Array, near: float) -> F32:
@@ -113,7 +115,7 @@ def _slab(d: F32, inv: F32, o: Array, lo: Array, hi: Array, near: float) -> F32:
         np.maximum(t_near, np.minimum(ta, tb), out=t_near)
         np.minimum(t_far, np.maximum(ta, tb, out=ta), out=t_far)
     miss = (t_near > t_far) | (t_near <= near)
-    t_near[miss] = np.inf
+    np.copyto(t_near, np.float32(np.inf), where=miss)
     return t_near
 
 
@@ -146,13 +148,13 @@ def _argmax3(a: F32, b: F32, c: F32, smallest: bool = False) -> I64:
     return axis
 
 
-def _select3(axis: I64, a: F32, b: F32, c: F32) -> F32:
+def _select3(axis: npt.NDArray[np.integer], a: F32, b: F32, c: F32) -> F32:
     """Return a, b or c per point as `axis` says (arrays broadcast)."""
     out: F32 = np.where(axis == 0, a, np.where(axis == 1, b, c))
     return out
 
 
-def _face_uv(axis: I64, p: F32) -> tuple[F32, F32]:
+def _face_uv(axis: npt.NDArray[np.integer], p: F32) -> tuple[F32, F32]:
     """Return surface coordinates on a face normal to `axis`: the other two coordinates."""
     u: F32 = np.where(axis == 0, p[1], p[0])
     v: F32 = np.where(axis == 2, p[1], p[2])
@@ -184,23 +186,33 @@ class _RoomGeometry(_Geometry):
         ).T.copy()
 
     def intersect(self, d: F32, inv: F32, o: Array, near: float) -> F32:
-        # From inside: the exit through the nearest face plane along the ray.
-        t = np.full(d.shape[1:], np.inf, dtype=np.float32)
-        for a in range(3):
+        return self.exit(inv, o)[0]
+
+    def exit(self, inv: F32, o: Array) -> tuple[F32, npt.NDArray[np.int8]]:
+        """Return where rays from inside leave the room: depth and the axis of the wall."""
+        # Along each axis the ray meets the wall ahead of it; the nearest of the three wins.
+        t = np.maximum(inv[0] * np.float32(self.size[0] - o[0]), inv[0] * np.float32(-o[0]))
+        axis = np.zeros(t.shape, dtype=np.int8)
+        for a in (1, 2):
             far = inv[a] * np.float32(self.size[a] - o[a])
             np.maximum(far, inv[a] * np.float32(-o[a]), out=far)
-            np.minimum(t, far, out=t)
-        return t
+            closer = far < t
+            np.copyto(t, far, where=closer)
+            np.copyto(axis, np.int8(a), where=closer)
+        return t, axis
 
     def surface(self, p: F32) -> Surface:
         # The face is the one the point lies on: the axis with the smallest gap to a wall.
         half = (self.size / 2.0).astype(np.float32)
         gaps = [np.float32(half[a]) - np.abs(p[a] - half[a]) for a in range(3)]
-        axis = _argmax3(gaps[0], gaps[1], gaps[2], smallest=True)
+        return self.surface_on(p, _argmax3(gaps[0], gaps[1], gaps[2], smallest=True))
+
+    def surface_on(self, p: F32, axis: npt.NDArray[np.integer]) -> Surface:
+        """Return the surface at points (3, n) known to lie on walls normal to `axis` (n,)."""
+        half = (self.size / 2.0).astype(np.float32)
         coord = _select3(axis, p[0], p[1], p[2])
         centre = _select3(axis, *(np.full(1, h, np.float32) for h in half))
-        positive = coord > centre
-        face = axis * 2 + positive
+        face = axis * 2 + (coord > centre)
         normal = self.normals[:, face]
         u, v = _face_uv(axis, p)
         return normal, u, v, self.materials[face]
@@ -348,7 +360,8 @@ class Renderer:
         self.scene = scene
         self.near_m = near_m
         self.atlas = TextureAtlas(scene.materials)
-        geoms: list[_Geometry] = [_RoomGeometry(scene.room.size_m, scene.room.materials)]
+        self._room = _RoomGeometry(scene.room.size_m, scene.room.materials)
+        geoms: list[_Geometry] = [self._room]
         for prim in scene.primitives:
             if isinstance(prim, Box):
                 geoms.append(_BoxGeometry(prim))
@@ -410,7 +423,7 @@ class Renderer:
             np.add((rot[a, 1] * ys + rot[a, 2])[:, None], (rot[a, 0] * xs)[None, :], out=dirs[a])
         with np.errstate(divide="ignore"):
             inv = 1.0 / dirs
-        depth = self.geoms[0].intersect(dirs, inv, origin, self.near_m)
+        depth, room_axis = self._room.exit(inv, origin)
         prim = np.zeros(depth.shape, dtype=np.int16)
         with np.errstate(invalid="ignore"):
             for k, rect in enumerate(self._rects(rotation, origin, grid)):
@@ -422,10 +435,12 @@ class Renderer:
                 )
                 current = depth[r0:r1, c0:c1]
                 closer = t < current
-                current[closer] = t[closer]
-                prim[r0:r1, c0:c1][closer] = k + 1
+                np.copyto(current, t, where=closer)
+                np.copyto(prim[r0:r1, c0:c1], np.int16(k + 1), where=closer)
         prim[~np.isfinite(depth)] = -1
-        return Hits(depth_m=depth, prim=prim, dirs=dirs, origin_m=origin, grid=grid)
+        return Hits(
+            depth_m=depth, prim=prim, dirs=dirs, origin_m=origin, grid=grid, room_axis=room_axis
+        )
 
     def _shade_sorted(self, hits: Hits) -> tuple[I64, F32]:
         """Return the hit rays' flat indices (n,), sorted by primitive, and radiance (n, 3)."""
@@ -447,7 +462,11 @@ class Renderer:
             if count == 0:
                 continue
             end = start + count
-            nk, uk, vk, mk = self.geoms[k].surface(p[:, start:end])
+            if k == 0 and hits.room_axis is not None:
+                axis = hits.room_axis.reshape(-1).take(order[:count])
+                nk, uk, vk, mk = self._room.surface_on(p[:, :count], axis)
+            else:
+                nk, uk, vk, mk = self.geoms[k].surface(p[:, start:end])
             normal[:, start:end] = nk
             u[start:end] = uk
             v[start:end] = vk

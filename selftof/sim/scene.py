@@ -30,6 +30,8 @@ _OBJECT_TILE = 256
 # Placement: tries per object before giving up on it, and the gap kept between objects.
 _PLACE_TRIES = 40
 _GAP_M = 0.05
+# Texture start offsets (m): more than any object's half size.
+_UV_OFFSET_M = (2.0, 12.0)
 # Rounding slack for footprints flush with a wall.
 _EPS_M = 1e-9
 # Lighting: lights hang this far under the ceiling; irradiance is 1 at this distance.
@@ -119,7 +121,8 @@ class _Builder:
     path_xy: Vec
     materials: list[Material] = field(default_factory=list)
     primitives: list[Primitive] = field(default_factory=list)
-    footprints: list[tuple[Vec, Vec, float]] = field(default_factory=list)
+    footprints: list[tuple[Vec, Vec]] = field(default_factory=list)
+    """Axis-aligned bounds (lo, hi) of every placed footprint."""
 
     def material(self, kinds: tuple[str, ...], tile: int = _OBJECT_TILE) -> int:
         """Add a material of a kind drawn from `kinds` (or plain paint) and return its index."""
@@ -130,18 +133,19 @@ class _Builder:
         return len(self.materials) - 1
 
     def offset(self) -> tuple[float, float]:
-        return (float(self.rng.uniform(0, 10)), float(self.rng.uniform(0, 10)))
+        """Draw where a surface starts in its texture; positive past any local coordinate, so
+        texture coordinates stay positive (the sampler's wrap assumes it)."""
+        low, high = _UV_OFFSET_M
+        return (float(self.rng.uniform(low, high)), float(self.rng.uniform(low, high)))
 
-    def fits(self, centre_xy: Vec, half_xy: Vec, yaw: float, keep_path: bool = True) -> bool:
+    def fits(self, centre_xy: Vec, half_xy: Vec, yaw: float) -> bool:
         """Return whether a footprint is inside the room, off the path and clear of the rest."""
-        c, s = math.cos(yaw), math.sin(yaw)
-        ext = np.array(
-            [abs(c) * half_xy[0] + abs(s) * half_xy[1], abs(s) * half_xy[0] + abs(c) * half_xy[1]]
-        )
+        ext = _extent(half_xy, yaw)
         lo, hi = centre_xy - ext, centre_xy + ext
         if np.any(lo < -_EPS_M) or np.any(hi > self.room_size[:2] + _EPS_M):
             return False
-        if keep_path and len(self.path_xy):
+        if len(self.path_xy):
+            c, s = math.cos(yaw), math.sin(yaw)
             rel = self.path_xy - centre_xy
             local = np.stack(
                 [c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=1
@@ -149,17 +153,14 @@ class _Builder:
             outside = np.maximum(np.abs(local) - half_xy, 0.0)
             if np.min(np.hypot(outside[:, 0], outside[:, 1])) < self.cfg.keep_out_m:
                 return False
-        for other_lo, other_hi, _ in self.footprints:
+        for other_lo, other_hi in self.footprints:
             if np.all(lo < other_hi + _GAP_M) and np.all(hi > other_lo - _GAP_M):
                 return False
         return True
 
     def claim(self, centre_xy: Vec, half_xy: Vec, yaw: float) -> None:
-        c, s = math.cos(yaw), math.sin(yaw)
-        ext = np.array(
-            [abs(c) * half_xy[0] + abs(s) * half_xy[1], abs(s) * half_xy[0] + abs(c) * half_xy[1]]
-        )
-        self.footprints.append((centre_xy - ext, centre_xy + ext, yaw))
+        ext = _extent(half_xy, yaw)
+        self.footprints.append((centre_xy - ext, centre_xy + ext))
 
     def place_free(self, half_xy: Vec) -> tuple[Vec, float] | None:
         """Find a spot anywhere on the floor with a random heading."""
@@ -218,6 +219,12 @@ class _Builder:
                 uv_offset_m=self.offset(),
             )
         )
+
+
+def _extent(half_xy: Vec, yaw: float) -> Vec:
+    """Return the half extents along x and y of a rectangle turned by `yaw`."""
+    c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
+    return np.array([c * half_xy[0] + s * half_xy[1], s * half_xy[0] + c * half_xy[1]])
 
 
 def _canonical_yaw(yaw: float) -> float:
