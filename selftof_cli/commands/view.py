@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Literal
 
 import click
 
@@ -136,7 +137,9 @@ def command(
         raise UsageError("choose one of --save, --spawn and --serve")
     if force and save is None:
         raise UsageError("--force only applies to --save")
-    mode = "save" if save is not None else "serve" if serve else "spawn"
+    mode: Literal["save", "spawn", "serve"] = (
+        "save" if save is not None else "serve" if serve else "spawn"
+    )
     k = None
     if intrinsics is not None:
         fx, fy, cx, cy = _floats(intrinsics, "--intrinsics", (4,))
@@ -145,7 +148,10 @@ def command(
     if tof_fov is not None:
         values = _floats(tof_fov, "--tof-fov", (1, 2))
         fov = (values[0], values[-1])
-    kind, boxes = (layout, None) if layout in ("fov", "full") else ("boxes", layout)
+    kind: Literal["fov", "full", "boxes"] = "boxes"
+    boxes: str | None = layout
+    if layout in ("fov", "full"):
+        kind, boxes = ("fov" if layout == "fov" else "full"), None
     if boxes is not None and not Path(boxes).is_file():
         raise UsageError(f"--layout {layout}: not fov, full or a zone-box file")
     lo, hi = _floats(depth_range, "--depth-range", (2,))
@@ -154,7 +160,7 @@ def command(
         max_points=max_points,
         intrinsics=k,
         layout=LayoutConfig(
-            kind=kind,  # type: ignore[arg-type]
+            kind=kind,
             boxes_path=boxes,
             tof_fov_deg=fov,
             transpose=transpose_zones,
@@ -166,7 +172,7 @@ def command(
         ),
     )
     output = ViewOutput(
-        mode=mode,  # type: ignore[arg-type]
+        mode=mode,
         path=save,
         overwrite=force,
         grpc_port=grpc_port,
