@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing as mp
+import signal
 from collections.abc import Generator, Iterator
 from contextlib import closing, contextmanager
 from dataclasses import dataclass
@@ -72,6 +73,8 @@ TOPICS = {
 STATUS_VALID, STATUS_MERGED, STATUS_LOW_SIGNAL, STATUS_NO_TARGET = 5, 9, 1, 255
 _NS_PER_S = 1_000_000_000
 _MM_PER_M = 1000.0
+# A dropped zone reports "signal too low" (1) this often, "no target" (255) otherwise.
+_DROP_LOW_SIGNAL_SHARE = 0.5
 # int16 distance_mm holds at most 32.767 m.
 _MAX_DISTANCE_MM = 32767
 # Random streams, one per purpose (the second word of the seed sequence).
@@ -145,7 +148,7 @@ class SimSession:
         offset = clock.uniform(0.0, period) if tof.clock_offset_s is None else tof.clock_offset_s
         count = max(0, math.floor((self.duration_s - offset) * tof.rate_hz + 1e-9) + 1)
         jitter = np.clip(clock.standard_normal(count), -3.0, 3.0) * tof.jitter_std_s
-        times = offset + np.arange(count) / tof.rate_hz + jitter
+        times = np.sort(offset + np.arange(count) / tof.rate_hz + jitter)
         self.tof_times_s = times[(times >= 0.0) & (times <= self.duration_s)]
         self.tof_stamps_ns = [cfg.start_time_ns + _ns(t) for t in self.tof_times_s]
 
@@ -206,7 +209,9 @@ class SimSession:
         noise = rng.standard_normal(mean.shape)
         dropped = rng.uniform(size=mean.shape) < tof.drop_rate
         drop_status = np.where(
-            rng.uniform(size=mean.shape) < 0.5, STATUS_LOW_SIGNAL, STATUS_NO_TARGET
+            rng.uniform(size=mean.shape) < _DROP_LOW_SIGNAL_SHARE,
+            STATUS_LOW_SIGNAL,
+            STATUS_NO_TARGET,
         )
         if tof.range_noise:
             mean = mean + noise * tof.range_noise_sigma_scale * sigma
@@ -238,7 +243,7 @@ class SimSession:
         global _FORKED_SESSION
         _FORKED_SESSION = self
         try:
-            with mp.get_context("fork").Pool(workers) as pool:
+            with mp.get_context("fork").Pool(workers, initializer=_ignore_interrupts) as pool:
                 yield from pool.imap(_render_in_worker, indices, chunksize=_WORKER_CHUNK)
         finally:
             _FORKED_SESSION = None
@@ -253,6 +258,11 @@ class SimSession:
 
 
 _FORKED_SESSION: SimSession | None = None
+
+
+def _ignore_interrupts() -> None:
+    """Leave Ctrl-C to the parent, which stops the pool and discards the partial log."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _render_in_worker(index: int) -> SimCameraFrame:
