@@ -15,7 +15,14 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["METRIC_NAMES", "EvalProtocol", "depth_metrics", "mean_metrics"]
+__all__ = [
+    "METRIC_NAMES",
+    "EvalProtocol",
+    "depth_metrics",
+    "evaluated_pixels",
+    "mean_metrics",
+    "median_scale_factor",
+]
 
 METRIC_NAMES: tuple[str, ...] = (
     "abs_rel",
@@ -44,6 +51,48 @@ class EvalProtocol:
     """Threshold base of the accuracy metrics a_k = mean(max(g/p, p/g) < delta**k)."""
 
 
+def evaluated_pixels(
+    pred_m: npt.ArrayLike,
+    gt_m: npt.ArrayLike,
+    protocol: EvalProtocol | None = None,
+    mask: npt.ArrayLike | None = None,
+) -> npt.NDArray[np.bool_]:
+    """Return the (H, W) pixels the protocol evaluates: finite ground truth inside its range,
+    a finite prediction, and `mask` (if given)."""
+    protocol = protocol or EvalProtocol()
+    pred = np.asarray(pred_m)
+    gt = np.asarray(gt_m)
+    if pred.shape != gt.shape:
+        raise ValueError(f"prediction shape {pred.shape} differs from ground truth {gt.shape}")
+    with np.errstate(invalid="ignore"):
+        keep = (
+            np.isfinite(gt)
+            & (gt > protocol.min_depth_m)
+            & (gt < protocol.max_depth_m)
+            & np.isfinite(pred)
+        )
+    if mask is not None:
+        keep &= np.asarray(mask, dtype=bool)
+    return np.asarray(keep, dtype=bool)
+
+
+def median_scale_factor(
+    pred_m: npt.ArrayLike,
+    gt_m: npt.ArrayLike,
+    protocol: EvalProtocol | None = None,
+    mask: npt.ArrayLike | None = None,
+) -> float | None:
+    """Return median(g) / median(p) over the evaluated pixels, the per-image scale the
+    protocol gives scale-ambiguous methods; None when no pixel qualifies or median(p) <= 0."""
+    pred = np.asarray(pred_m, dtype=np.float64)
+    gt = np.asarray(gt_m, dtype=np.float64)
+    keep = evaluated_pixels(pred, gt, protocol, mask)
+    if not keep.any():
+        return None
+    median_p = float(np.median(pred[keep]))
+    return float(np.median(gt[keep])) / median_p if median_p > 0 else None
+
+
 def depth_metrics(
     pred_m: npt.ArrayLike,
     gt_m: npt.ArrayLike,
@@ -59,17 +108,7 @@ def depth_metrics(
     protocol = protocol or EvalProtocol()
     pred = np.asarray(pred_m, dtype=np.float64)
     gt = np.asarray(gt_m, dtype=np.float64)
-    if pred.shape != gt.shape:
-        raise ValueError(f"prediction shape {pred.shape} differs from ground truth {gt.shape}")
-    with np.errstate(invalid="ignore"):
-        keep = (
-            np.isfinite(gt)
-            & (gt > protocol.min_depth_m)
-            & (gt < protocol.max_depth_m)
-            & np.isfinite(pred)
-        )
-    if mask is not None:
-        keep &= np.asarray(mask, dtype=bool)
+    keep = evaluated_pixels(pred, gt, protocol, mask)
     if not keep.any():
         return None
     g = gt[keep]

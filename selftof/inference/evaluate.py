@@ -1,0 +1,343 @@
+"""Evaluate depth methods against ground truth, with the paper's protocol and sparsity study.
+
+`evaluate_frames(frames, methods, cfg)` is the core: for every frame with ground truth and at
+least one valid zone, and for every drop rate, it drops zones with one seeded mask per (frame,
+rate) (the same for every method), runs each method on the remaining zones and scores it per
+image (`selftof.evaluation.metrics`), over all pixels and, when zones are dropped, in the kept
+and in the dropped zones apart; the means over images are the result rows. Scale-ambiguous
+methods (a model without scale recovery, e.g. the `monodepth2` preset) get per-image median
+scaling first, and their rows say so.
+
+Everything happens at the dataset's model input resolution, against its ground truth: the
+frames and zones a method sees are exactly those training saw. `run_evaluation` (in
+`selftof.inference.evaluate_run`) wraps this for a dataset folder or a log and writes the files.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from selftof.data.frames import FRAME_SPLITS, FrameBatch, GroundTruthFrames
+from selftof.errors import UsageError
+from selftof.evaluation.baselines import BASELINES, BaselineConfig, upsample_zones
+from selftof.evaluation.figures import FigureConfig
+from selftof.evaluation.metrics import (
+    EvalProtocol,
+    depth_metrics,
+    mean_metrics,
+    median_scale_factor,
+)
+from selftof.evaluation.report import DepthBinErrors, MetricRow
+from selftof.evaluation.sparsity import drop_keep_mask, zone_pixels
+from selftof.types import ProgressCallback
+
+__all__ = [
+    "METHODS",
+    "MODEL_METHOD",
+    "BaselineMethod",
+    "DepthMethod",
+    "EvaluateConfig",
+    "Evaluation",
+    "FrameSnapshot",
+    "evaluate_frames",
+]
+
+MODEL_METHOD = "selftof"
+"""The method name of the trained model given with `--model` (whatever its preset)."""
+METHODS: tuple[str, ...] = (MODEL_METHOD, *BASELINES)
+"""Every method `selftof evaluate --methods` knows."""
+
+FloatArray = npt.NDArray[np.float32]
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """What to evaluate and how."""
+
+    methods: tuple[str, ...] = BASELINES
+    """Methods by name (METHODS); `selftof` needs a model."""
+    drop_rates: tuple[float, ...] = (0.0,)
+    """Zone drop rates to evaluate at (the paper's sparsity study: 0, 0.2, 0.4)."""
+    seed: int = 0
+    """Seed of the drop masks; the same seed drops the same zones of the same frames."""
+    split: str = "all"
+    """Frames of a dataset to use: all, train or val (by time, as the triplet split)."""
+    max_frames: int | None = None
+    """Evaluate at most this many frames, evenly spaced over the selection; None: all."""
+    protocol: EvalProtocol = field(default_factory=EvalProtocol)
+    """Depth range and accuracy threshold (median scaling is decided per method)."""
+    baselines: BaselineConfig = field(default_factory=BaselineConfig)
+    """Guided-filter radius and eps (the paper's comparison: 10 and 1.0)."""
+    batch_size: int = 8
+    """Frames per model forward pass."""
+    depth_bin_m: float = 0.25
+    """Width of the ground-truth depth bins of the error-against-depth curves."""
+    figure_frames: int = 3
+    """Frames drawn as error maps (evenly spaced over the evaluated ones); 0: none."""
+    figures: FigureConfig = field(default_factory=FigureConfig)
+    """How the figures look."""
+
+    def __post_init__(self) -> None:
+        """Reject settings that cannot be evaluated."""
+        if not self.methods:
+            raise UsageError("evaluate: name at least one method")
+        if len(set(self.methods)) != len(self.methods):
+            raise UsageError(f"evaluate: a method is named twice in {','.join(self.methods)}")
+        if not self.drop_rates:
+            raise UsageError("evaluate: give at least one drop rate (0 for none)")
+        if any(not 0.0 <= r < 1.0 for r in self.drop_rates):
+            raise UsageError(f"evaluate: drop rates must be in [0, 1), got {self.drop_rates}")
+        if len(set(self.drop_rates)) != len(self.drop_rates):
+            raise UsageError(f"evaluate: a drop rate is given twice in {self.drop_rates}")
+        if self.seed < 0:
+            raise UsageError(f"evaluate: the seed must be >= 0, got {self.seed}")
+        if self.split not in FRAME_SPLITS:
+            raise UsageError(f"evaluate: split must be one of {', '.join(FRAME_SPLITS)}")
+        if self.max_frames is not None and self.max_frames < 1:
+            raise UsageError("evaluate: max_frames must be >= 1")
+        if self.batch_size < 1 or self.figure_frames < 0 or self.depth_bin_m <= 0:
+            raise UsageError("evaluate: need batch_size >= 1, figure_frames >= 0, depth_bin_m > 0")
+        if self.baselines.guided_radius_px < 1 or self.baselines.guided_eps <= 0:
+            raise UsageError("evaluate: the guided filter needs radius >= 1 and eps > 0")
+
+
+class DepthMethod(Protocol):
+    """A way to turn a frame's image and zones into dense depth."""
+
+    name: str
+    """Key in the results (`selftof`, `nearest`, ...)."""
+    label: str
+    """What tables and figures call it."""
+    scale_aware: bool
+    """False: the output has no metric scale and is median-scaled per image."""
+
+    def predict(self, batch: FrameBatch) -> FloatArray:
+        """Return (B, H, W) depth in metres (or relative units when not scale-aware), NaN
+        where there is none, for the batch's images and (possibly dropped) zones."""
+        ...
+
+
+class BaselineMethod:
+    """A classic zone upsampling (`selftof.evaluation.baselines`): needs no model."""
+
+    scale_aware = True
+
+    def __init__(self, name: str, cfg: BaselineConfig) -> None:
+        if name not in BASELINES:
+            raise UsageError(f"unknown baseline {name!r}; choose from {', '.join(BASELINES)}")
+        self.name = name
+        self.label = name
+        self.cfg = cfg
+
+    def predict(self, batch: FrameBatch) -> FloatArray:
+        """Upsample each frame's zones to its image size."""
+        return np.stack(
+            [
+                upsample_zones(
+                    self.name, batch.tof_depth_m[i], batch.tof_valid[i], batch.images[i], self.cfg
+                )
+                for i in range(len(batch))
+            ]
+        )
+
+
+@dataclass(frozen=True)
+class FrameSnapshot:
+    """One frame at one drop rate with every method's prediction, for its error-map figure."""
+
+    row: int
+    drop_rate: float
+    image_rgb: npt.NDArray[np.uint8]
+    gt_depth_m: FloatArray
+    tof_depth_m: FloatArray
+    """(R, C) the zones the methods saw (after the drop)."""
+    tof_valid: npt.NDArray[np.bool_]
+    dropped: npt.NDArray[np.bool_]
+    """(R, C) zones the drop removed."""
+    predictions: dict[str, npt.NDArray[np.float64]]
+    """Method name to (H, W) depth after any median scaling."""
+    abs_rel: dict[str, float | None]
+    """Method name to the frame's abs_rel over all pixels."""
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """What `evaluate_frames` found."""
+
+    rows: tuple[MetricRow, ...]
+    """Ordered by drop rate, then region, then method."""
+    depth_edges_m: npt.NDArray[np.float64]
+    """(bins + 1,) edges of the error-against-depth bins."""
+    depth_bins: dict[tuple[str, float], DepthBinErrors]
+    """(method name, drop rate) to its abs_rel per ground-truth depth bin (all pixels)."""
+    methods: tuple[tuple[str, str, bool], ...]
+    """(name, label, scale_aware) of each method, in order."""
+    drop_rates: tuple[float, ...]
+    frames: int
+    """Frames evaluated."""
+    frames_without_zones: int
+    """Selected frames skipped because no zone of theirs was valid (no method has a scale)."""
+    snapshots: tuple[FrameSnapshot, ...]
+    """The frames drawn as error maps, at every drop rate."""
+
+
+def _selected_rows(frames: GroundTruthFrames, max_frames: int | None) -> npt.NDArray[np.int64]:
+    """Return the dataset rows to evaluate: all selected frames or an evenly spaced subset."""
+    rows = frames.rows
+    if max_frames is None or max_frames >= len(rows):
+        return rows
+    picks = np.unique(np.round(np.linspace(0, len(rows) - 1, max_frames)).astype(np.int64))
+    return rows[picks]
+
+
+def _figure_rows(rows: npt.NDArray[np.int64], count: int) -> set[int]:
+    """Return `count` evenly spaced rows to draw (the first, the last and between)."""
+    if count <= 0 or not len(rows):
+        return set()
+    picks = np.unique(np.round(np.linspace(0, len(rows) - 1, count)).astype(np.int64))
+    return {int(r) for r in rows[picks]}
+
+
+def _regions(drop_rate: float) -> tuple[str, ...]:
+    """Return the regions reported at a drop rate (kept and dropped zones only when dropping)."""
+    return ("all", "in_zone", "out_of_zone") if drop_rate > 0 else ("all",)
+
+
+def evaluate_frames(
+    frames: GroundTruthFrames,
+    methods: Sequence[DepthMethod],
+    cfg: EvaluateConfig | None = None,
+    progress: ProgressCallback | None = None,
+) -> Evaluation:
+    """Score every method on the frames at every drop rate of `cfg`; see the module docstring.
+
+    Frames without a valid zone are skipped for every method (none would have a metric scale),
+    so all methods are scored on the same frames and, at each rate, with the same zones.
+    """
+    cfg = cfg or EvaluateConfig()
+    if not methods:
+        raise UsageError("evaluate: no method to evaluate")
+    # Median scaling is per method, applied below before the protocol; the protocol never does it.
+    protocol = EvalProtocol(
+        min_depth_m=cfg.protocol.min_depth_m,
+        max_depth_m=cfg.protocol.max_depth_m,
+        delta=cfg.protocol.delta,
+    )
+    edges = np.arange(0.0, protocol.max_depth_m + cfg.depth_bin_m / 2, cfg.depth_bin_m)
+    if edges[-1] < protocol.max_depth_m:
+        edges = np.append(edges, edges[-1] + cfg.depth_bin_m)
+    rows = _selected_rows(frames, cfg.max_frames)
+    drawn = _figure_rows(rows, cfg.figure_frames)
+    per_image: dict[tuple[float, str, str], list[dict[str, float] | None]] = {
+        (rate, region, m.name): []
+        for rate in cfg.drop_rates
+        for region in _regions(rate)
+        for m in methods
+    }
+    bins = {(m.name, rate): DepthBinErrors(edges) for m in methods for rate in cfg.drop_rates}
+    snapshots: list[FrameSnapshot] = []
+    evaluated = skipped = done = 0
+    total = len(rows) * len(cfg.drop_rates)
+    for batch in frames.batches(cfg.batch_size, rows):
+        usable = np.asarray(batch.tof_valid.reshape(len(batch), -1).any(axis=1), bool)
+        skipped += int(np.count_nonzero(~usable))
+        if not usable.any():
+            done += len(batch) * len(cfg.drop_rates)
+            if progress is not None:
+                progress(done, total)
+            continue
+        batch = _subset(batch, usable)
+        evaluated += len(batch)
+        height, width = batch.gt_depth_m.shape[1:]
+        for rate in cfg.drop_rates:
+            keep = np.stack(
+                [
+                    drop_keep_mask(batch.tof_valid[i], rate, cfg.seed, int(batch.rows[i]))
+                    for i in range(len(batch))
+                ]
+            )
+            valid = batch.tof_valid & keep
+            dropped = batch.tof_valid & ~keep
+            seen = batch.with_zones(
+                np.where(valid, batch.tof_depth_m, 0.0).astype(np.float32), valid
+            )
+            outputs = {m.name: m.predict(seen) for m in methods}
+            for i in range(len(batch)):
+                gt = batch.gt_depth_m[i]
+                masks = {
+                    "all": None,
+                    "in_zone": zone_pixels(valid[i], height, width),
+                    "out_of_zone": zone_pixels(dropped[i], height, width),
+                }
+                shown: dict[str, npt.NDArray[np.float64]] = {}
+                frame_abs_rel: dict[str, float | None] = {}
+                for m in methods:
+                    pred = np.asarray(outputs[m.name][i], np.float64)
+                    if not m.scale_aware:
+                        factor = median_scale_factor(pred, gt, protocol)
+                        pred = pred * factor if factor is not None else np.full_like(pred, np.nan)
+                    for region in _regions(rate):
+                        result = depth_metrics(pred, gt, protocol, masks[region])
+                        per_image[(rate, region, m.name)].append(result)
+                        if region == "all":
+                            frame_abs_rel[m.name] = None if result is None else result["abs_rel"]
+                    bins[(m.name, rate)].add(pred, gt, protocol)
+                    shown[m.name] = pred
+                row = int(batch.rows[i])
+                if row in drawn:
+                    snapshots.append(
+                        FrameSnapshot(
+                            row=row,
+                            drop_rate=rate,
+                            image_rgb=batch.images[i],
+                            gt_depth_m=gt,
+                            tof_depth_m=seen.tof_depth_m[i],
+                            tof_valid=valid[i],
+                            dropped=dropped[i],
+                            predictions=shown,
+                            abs_rel=frame_abs_rel,
+                        )
+                    )
+            done += len(batch)
+            if progress is not None:
+                progress(done, total)
+        done += int(np.count_nonzero(~usable)) * len(cfg.drop_rates)
+    result_rows = []
+    for rate in cfg.drop_rates:
+        for region in _regions(rate):
+            for m in methods:
+                mean = mean_metrics(per_image[(rate, region, m.name)])
+                count = int(mean.pop("count"))
+                result_rows.append(
+                    MetricRow(
+                        m.name, m.label, m.scale_aware, rate, region, count, mean if count else None
+                    )
+                )
+    snapshots.sort(key=lambda s: (s.row, cfg.drop_rates.index(s.drop_rate)))
+    return Evaluation(
+        rows=tuple(result_rows),
+        depth_edges_m=edges,
+        depth_bins=bins,
+        methods=tuple((m.name, m.label, m.scale_aware) for m in methods),
+        drop_rates=tuple(cfg.drop_rates),
+        frames=evaluated,
+        frames_without_zones=skipped,
+        snapshots=tuple(snapshots),
+    )
+
+
+def _subset(batch: FrameBatch, keep: npt.NDArray[np.bool_]) -> FrameBatch:
+    """Return the frames of a batch where `keep` is true."""
+    return FrameBatch(
+        batch.rows[keep],
+        batch.images[keep],
+        batch.K[keep],
+        batch.tof_depth_m[keep],
+        batch.tof_valid[keep],
+        batch.gt_depth_m[keep],
+    )

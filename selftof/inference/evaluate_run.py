@@ -1,0 +1,327 @@
+"""`selftof evaluate`'s one library call: a dataset folder or a log in, a results folder out.
+
+A log is first ingested into a temporary dataset with the given `IngestConfig` (the same code
+as `selftof ingest`), so a log and its ingested dataset evaluate alike. The results folder:
+
+- `metrics.json`: settings, provenance, every result row, the error-against-depth curves;
+- `metrics.csv`: the result rows (method, drop rate, region, frames, the eight metrics);
+- `figures/error_maps_<row>_sr<rate>.png`: a few frames, with RGB, ground truth, the zones, and
+  each method's depth and error;
+- `figures/error_vs_depth.png`: abs_rel per ground-truth depth bin, a line per method, a panel
+  per drop rate.
+
+The folder is written under a temporary name beside its destination and renamed into place when
+complete; an existing one is replaced only with `force`, and only if it is an evaluation folder
+(it holds `metrics.json`) or empty. Nothing in `metrics.json` depends on the time or machine, so
+the same inputs and settings give the same file byte for byte.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from selftof._version import __version__
+from selftof.config import to_dict
+from selftof.data.config import IngestConfig
+from selftof.data.frames import GroundTruthFrames
+from selftof.data.ingest import ingest_logs
+from selftof.data.store import MANIFEST
+from selftof.errors import DatasetError, InputError, UsageError
+from selftof.evaluation.figures import Curve, MethodPanel, error_map_figure, error_vs_depth_figure
+from selftof.evaluation.figures import write_png as _write_png
+from selftof.evaluation.report import REGION_TEXT, format_table, rate_text, rows_to_csv
+from selftof.inference.evaluate import (
+    METHODS,
+    MODEL_METHOD,
+    BaselineMethod,
+    DepthMethod,
+    EvaluateConfig,
+    Evaluation,
+    evaluate_frames,
+)
+from selftof.types import ProgressCallback
+
+__all__ = ["EVAL_FORMAT", "EvaluateSummary", "default_output", "run_evaluation"]
+
+EVAL_FORMAT = "selftof-evaluation"
+EVAL_VERSION = 1
+METRICS_JSON = "metrics.json"
+METRICS_CSV = "metrics.csv"
+FIGURES = "figures"
+
+
+@dataclass(frozen=True)
+class EvaluateSummary:
+    """What `run_evaluation` wrote."""
+
+    out_dir: Path
+    table: str
+    """The result table as text, laid out like the paper's."""
+    evaluation: Evaluation
+    files: tuple[Path, ...]
+    """Paths of the files written, inside `out_dir`."""
+
+
+def default_output(source: str | os.PathLike[str]) -> Path:
+    """Return the default results folder of an input: `<input>.eval` beside it."""
+    path = Path(source)
+    return path.with_name(path.name + ".eval")
+
+
+def _check_output(out: Path, source: Path, force: bool) -> None:
+    """Refuse an output that overlaps the input, or exists without `force`, or is not ours."""
+    o, s = out.resolve(), source.resolve()
+    if o == s or s in o.parents or o in s.parents:
+        raise UsageError(f"output {out} overlaps the input {source}; choose another folder")
+    if not out.parent.is_dir():
+        raise UsageError(f"folder {out.parent} does not exist")
+    if not out.exists():
+        return
+    if not force:
+        raise UsageError(f"{out} already exists; pass --force to replace it")
+    if not out.is_dir():
+        raise UsageError(f"{out} is a file, not an evaluation folder; refusing to replace it")
+    if any(out.iterdir()) and not (out / METRICS_JSON).is_file():
+        raise UsageError(f"{out} is a folder with other content; refusing to replace it")
+
+
+def _check_methods(cfg: EvaluateConfig, model: str | os.PathLike[str] | None) -> None:
+    unknown = [m for m in cfg.methods if m not in METHODS]
+    if unknown:
+        raise UsageError(f"unknown method {unknown[0]!r}; choose from {', '.join(METHODS)}")
+    if MODEL_METHOD in cfg.methods and model is None:
+        raise UsageError(f"method {MODEL_METHOD} needs a trained model: pass --model CKPT")
+    if model is not None and MODEL_METHOD not in cfg.methods:
+        raise UsageError(f"--model is given but --methods does not name {MODEL_METHOD}")
+
+
+def _write_text(path: Path, text: str) -> Path:
+    """Write text atomically (temporary file beside it, then rename)."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as stream:
+            stream.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _results_json(
+    evaluation: Evaluation, cfg: EvaluateConfig, info: dict[str, Any]
+) -> dict[str, Any]:
+    """Return everything `metrics.json` holds (no time, no host: reproducible)."""
+    curves = []
+    for rate in evaluation.drop_rates:
+        for name, label, _ in evaluation.methods:
+            curves.append(
+                {
+                    "method": name,
+                    "label": label,
+                    "drop_rate": rate,
+                    **evaluation.depth_bins[(name, rate)].to_dict(),
+                }
+            )
+    return {
+        "format": EVAL_FORMAT,
+        "version": EVAL_VERSION,
+        "created_by": f"selftof {__version__}",
+        **info,
+        "frames": evaluation.frames,
+        "frames_without_zones": evaluation.frames_without_zones,
+        "settings": to_dict(cfg),
+        "results": [row.to_dict() for row in evaluation.rows],
+        "error_vs_depth": {
+            "bin_edges_m": [float(e) for e in evaluation.depth_edges_m],
+            "region": "all",
+            "curves": curves,
+        },
+    }
+
+
+def _figures(evaluation: Evaluation, cfg: EvaluateConfig, folder: Path, name: str) -> list[Path]:
+    """Draw the error maps and the error-against-depth plot into `folder`."""
+    folder.mkdir()
+    written = []
+    labels = {m: label for m, label, _ in evaluation.methods}
+    for snap in evaluation.snapshots:
+        panels = [MethodPanel(labels[m], snap.predictions[m], snap.abs_rel[m]) for m in labels]
+        valid_before = int(snap.tof_valid.sum() + snap.dropped.sum())
+        heading = (
+            f"{name}, frame {snap.row} | SR {rate_text(snap.drop_rate)}: "
+            f"{int(snap.dropped.sum())} of {valid_before} valid zones dropped (crossed)"
+        )
+        image = error_map_figure(
+            snap.image_rgb,
+            snap.gt_depth_m,
+            snap.tof_depth_m,
+            snap.tof_valid,
+            snap.dropped,
+            panels,
+            heading,
+            cfg.figures,
+        )
+        file = folder / f"error_maps_{snap.row:05d}_sr{rate_text(snap.drop_rate)}.png"
+        written.append(_write_png(file, image))
+    plot_panels = []
+    for rate in evaluation.drop_rates:
+        curves = [
+            Curve(label, evaluation.depth_bins[(m, rate)].abs_rel())
+            for m, label, _ in evaluation.methods
+        ]
+        pixels = evaluation.depth_bins[(evaluation.methods[0][0], rate)].pixels
+        title = f"SR {rate_text(rate)}: {REGION_TEXT['all']} pixels, {evaluation.frames} frames"
+        plot_panels.append((title, curves, pixels))
+    plot = error_vs_depth_figure(evaluation.depth_edges_m, plot_panels, cfg.figures)
+    written.append(_write_png(folder / "error_vs_depth.png", plot))
+    return written
+
+
+def _dataset_info(root: Path, frames: GroundTruthFrames) -> dict[str, Any]:
+    m = frames.manifest
+    return {
+        "created_by": m.get("created_by"),
+        "frames": m.get("frames"),
+        "gt_frames": m.get("gt_frames"),
+        "image_size": {"height": frames.image_size[0], "width": frames.image_size[1]},
+        "grid": {"rows": frames.grid[0], "cols": frames.grid[1]},
+        "sources": [
+            {"path": s.get("path"), "files": s.get("files"), "topics": s.get("topics")}
+            for s in m.get("sources", [])
+        ],
+    }
+
+
+def run_evaluation(
+    source: str | os.PathLike[str],
+    cfg: EvaluateConfig | None = None,
+    *,
+    out_dir: str | os.PathLike[str] | None = None,
+    model: str | os.PathLike[str] | None = None,
+    device: str = "auto",
+    ingest: IngestConfig | None = None,
+    size_from_model: bool = False,
+    force: bool = False,
+    progress: ProgressCallback | None = None,
+    ingest_progress: ProgressCallback | None = None,
+    methods: list[DepthMethod] | None = None,
+) -> EvaluateSummary:
+    """Evaluate the methods of `cfg` on a dataset folder or a log and write the results folder.
+
+    `source`: a dataset folder from `selftof ingest`, or a log (ingested with `ingest`, default
+    `IngestConfig()`, into a temporary dataset; with `size_from_model` at the model's input
+    size instead of the config's). `model`: a checkpoint or run directory, for the `selftof`
+    method. `out_dir` defaults to `<source>.eval`. `methods`, for tests and tools, are extra
+    ready-made methods scored after those `cfg` names.
+    """
+    cfg = cfg or EvaluateConfig()
+    src = Path(source)
+    if not src.exists():
+        raise InputError(f"{src} does not exist")
+    _check_methods(cfg, model)
+    out = Path(out_dir) if out_dir is not None else default_output(src)
+    _check_output(out, src, force)
+    is_dataset = src.is_dir() and (src / MANIFEST).is_file()
+    info: dict[str, Any] = {"input": {"path": str(src), "kind": "dataset"}, "model": None}
+    loaded = _load_model(model, device, info) if model is not None else None
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f"{out.name}.partial-"))
+    try:
+        root = src
+        if not is_dataset:
+            ingest_cfg = ingest or IngestConfig()
+            if size_from_model and loaded is not None:
+                height, width = loaded.input_size
+                layout = dataclasses.replace(ingest_cfg.layout, width=width, height=height)
+                ingest_cfg = dataclasses.replace(ingest_cfg, layout=layout)
+            root = tmp / "dataset"
+            ingest_logs([src], root, ingest_cfg, ingest_progress)
+            info["input"] = {"path": str(src), "kind": "log", "ingest": to_dict(ingest_cfg)}
+        try:
+            frames = GroundTruthFrames(root, cfg.split)
+        except DatasetError as err:
+            if is_dataset:
+                raise
+            raise InputError(f"{src}: {str(err).replace(str(root), 'the ingested log')}") from err
+        info["dataset"] = _dataset_info(root, frames)
+        chosen: list[DepthMethod] = []
+        for name in cfg.methods:
+            if name == MODEL_METHOD:
+                assert loaded is not None
+                chosen.append(_model_method(loaded, frames))
+            else:
+                chosen.append(BaselineMethod(name, cfg.baselines))
+        chosen.extend(methods or [])
+        evaluation = evaluate_frames(frames, chosen, cfg, progress)
+        if evaluation.frames == 0:
+            raise InputError(f"{src}: no frame with ground truth has a valid ToF zone")
+        if not is_dataset:
+            shutil.rmtree(root)
+        files = [
+            _write_text(
+                tmp / METRICS_JSON,
+                json.dumps(_results_json(evaluation, cfg, info), indent=2, allow_nan=False) + "\n",
+            ),
+            _write_text(tmp / METRICS_CSV, rows_to_csv(evaluation.rows)),
+        ]
+        files += _figures(evaluation, cfg, tmp / FIGURES, src.name)
+        _commit(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    title = (
+        f"{src}: {evaluation.frames} frames with ground truth (split {cfg.split}), "
+        f"{frames.image_size[1]}x{frames.image_size[0]} px, {frames.grid[0]}x{frames.grid[1]} "
+        "zones; metrics per image, then the mean"
+    )
+    if evaluation.frames_without_zones:
+        title += f"; {evaluation.frames_without_zones} frames without a valid zone skipped"
+    return EvaluateSummary(
+        out_dir=out,
+        table=format_table(evaluation.rows, title),
+        evaluation=evaluation,
+        files=tuple(out / f.relative_to(tmp) for f in files),
+    )
+
+
+def _load_model(model: str | os.PathLike[str], device: str, info: dict[str, Any]) -> Any:
+    """Load the model and record where it came from (torch is imported only here)."""
+    from selftof.inference.device import resolve_device
+    from selftof.models.loading import load_depth_model
+
+    loaded = load_depth_model(Path(model), resolve_device(device))
+    info["model"] = {
+        "path": str(loaded.path),
+        "sha256": loaded.sha256,
+        "step": loaded.step,
+        "preset": loaded.config.name,
+        "scale_recovery": loaded.config.scale_recovery,
+        "input_size": {"height": loaded.input_size[0], "width": loaded.input_size[1]},
+        "config": to_dict(loaded.config),
+    }
+    return loaded
+
+
+def _model_method(loaded: Any, frames: GroundTruthFrames) -> DepthMethod:
+    """Return the loaded model as a method for these frames (checks the zone grid)."""
+    from selftof.inference.evaluate_model import ModelMethod
+
+    return ModelMethod(loaded, frames.grid)
+
+
+def _commit(tmp: Path, out: Path) -> None:
+    """Move the finished folder into place, replacing an old evaluation folder."""
+    old = None
+    if out.exists():
+        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f"{out.name}.old-"))
+        os.replace(out, old / "previous")
+    os.replace(tmp, out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)

@@ -1,0 +1,266 @@
+"""`selftof evaluate`: how good is the depth, against ground truth, and against the baselines."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import click
+
+from selftof_cli.commands.inspect import (
+    lazy_progress,
+    parse_ints,
+    topic_options,
+    valid_status_option,
+)
+
+HELP = """\
+Score dense depth against ground truth: a trained model (--model) and the baselines that need
+none (nearest and bilinear upsampling of the zones, the guided filter on inverse depth guided by
+the RGB image), with the paper's metrics (abs_rel, sq_rel, rmse, rmse_log, log10, a1-a3: valid
+ground truth 0.01-10 m, predictions clamped to it, per image, then the mean).
+
+SOURCE is a dataset folder from `selftof ingest` (every frame with ground truth), or a log with
+a depth topic (32FC1 metres or 16UC1 millimetres), ingested first into a temporary dataset by
+the same code as `selftof ingest` (its topic and layout options apply; --size defaults to the
+model's input size). Evaluation is at the dataset's resolution, on the zones' region.
+
+A model without scale recovery (the monodepth2 preset) is median-scaled per image and marked so
+(SA = No). --drop-rate re-evaluates with zones dropped by a seeded mask per frame, the same for
+every method, and reports the kept (in-zone) and dropped (out-of-zone) pixels apart.
+
+Writes OUT_DIR (default SOURCE.eval): metrics.json, metrics.csv and figures/ (error maps of a
+few frames, abs_rel against depth). See docs/evaluate.md.
+
+Example:
+
+\b
+  selftof evaluate ds/                                  # the three baselines
+  selftof evaluate ds/ --model runs/a --split val
+  selftof evaluate demo.mcap --model runs/a/model.pt --drop-rate 0,0.2,0.4
+  selftof evaluate robot.mcap --methods nearest,guided --gt-topic /depth -o eval/ --force
+"""
+
+
+def _methods(text: str | None, has_model: bool) -> tuple[str, ...]:
+    """Parse --methods; by default the model (when given) and every baseline."""
+    from selftof.evaluation.baselines import BASELINES
+    from selftof.inference.evaluate import MODEL_METHOD
+
+    if text is None:
+        return ((MODEL_METHOD,) if has_model else ()) + BASELINES
+    return tuple(m.strip() for m in text.split(",") if m.strip())
+
+
+def _rates(text: str) -> tuple[float, ...]:
+    """Parse --drop-rate: comma-separated fractions."""
+    from selftof.errors import UsageError
+
+    try:
+        return tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise UsageError(f"--drop-rate takes comma-separated fractions, got {text!r}") from None
+
+
+def _ingest_config(options: dict[str, Any]) -> Any:
+    """Build the IngestConfig of a log from the ingest options (defaults as `selftof ingest`)."""
+    from selftof.data.config import IngestConfig, LayoutConfig, SyncConfig, ToFConfig
+    from selftof.errors import UsageError
+    from selftof.io.detect import TopicChoice
+    from selftof_cli.commands.ingest import _floats, _size
+
+    base = IngestConfig()
+    k = None
+    if options["intrinsics"] is not None:
+        fx, fy, cx, cy = _floats(options["intrinsics"], "--intrinsics", (4,))
+        k = (fx, fy, cx, cy)
+    fov = None
+    if options["tof_fov"] is not None:
+        values = _floats(options["tof_fov"], "--tof-fov", (1, 2))
+        fov = (values[0], values[-1])
+    layout = options["layout"]
+    kind, boxes = (layout, None) if layout in ("fov", "full") else ("boxes", layout)
+    if boxes is not None and not Path(boxes).is_file():
+        raise UsageError(f"--layout {layout}: not fov, full or a zone-box file")
+    width, height = (
+        _size(options["size"]) if options["size"] else (base.layout.width, base.layout.height)
+    )
+    return IngestConfig(
+        topics=TopicChoice(
+            options["camera_topic"],
+            options["camera_info_topic"],
+            options["tof_topic"],
+            options["tof_info_topic"],
+            options["gt_topic"],
+        ),
+        intrinsics=k,
+        layout=LayoutConfig(
+            kind=kind,
+            boxes_path=boxes,
+            tof_fov_deg=fov,
+            transpose=options["transpose_zones"],
+            flip_x=options["flip_zones_x"],
+            flip_y=options["flip_zones_y"],
+            width=width,
+            height=height,
+        ),
+        tof=ToFConfig(
+            valid_status=parse_ints(options["valid_status"], "--valid-status"),
+            max_range_m=options["max_range"],
+        ),
+        sync=SyncConfig(tolerance_s=options["sync_tolerance_s"]),
+        triplets=base.triplets,
+    )
+
+
+_INGEST_DEFAULTS: dict[str, Any] = {
+    "intrinsics": None,
+    "camera_topic": None,
+    "camera_info_topic": None,
+    "tof_topic": None,
+    "tof_info_topic": None,
+    "gt_topic": None,
+    "layout": "fov",
+    "tof_fov": None,
+    "transpose_zones": False,
+    "flip_zones_x": False,
+    "flip_zones_y": False,
+    "size": None,
+    "valid_status": "5,9",
+    "max_range": 4.0,
+    "sync_tolerance_s": None,
+}
+
+
+@click.command("evaluate", help=HELP)
+@click.argument("source", type=click.Path(exists=True, path_type=Path))
+@click.option(
+    "--model",
+    type=click.Path(exists=True, path_type=Path),
+    help="Checkpoint or run directory of the model to score (method `selftof`).",
+)
+@click.option(
+    "--methods",
+    help="Comma-separated: selftof, nearest, bilinear, guided [default: the model if given, "
+    "and all baselines].",
+)
+@click.option(
+    "--drop-rate",
+    "drop_rates",
+    default="0",
+    show_default=True,
+    help="Zone drop rates to evaluate at, comma-separated (the paper: 0,0.2,0.4).",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the drop masks.")
+@click.option(
+    "--split",
+    type=click.Choice(["all", "train", "val"]),
+    default="all",
+    show_default=True,
+    help="Frames of a dataset to score (split by time, as ingest splits triplets).",
+)
+@click.option("--max-frames", type=int, help="Score at most N frames, evenly spaced.")
+@click.option(
+    "--figure-frames",
+    type=int,
+    default=3,
+    show_default=True,
+    help="Frames drawn as error maps (0: none).",
+)
+@click.option(
+    "--guided-radius", type=int, default=10, show_default=True, help="Guided-filter radius (px)."
+)
+@click.option(
+    "--guided-eps",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="Guided-filter eps (in squared 0-255 RGB units).",
+)
+@click.option(
+    "--min-depth", type=float, default=0.01, show_default=True, help="Ground truth range low (m)."
+)
+@click.option(
+    "--max-depth", type=float, default=10.0, show_default=True, help="Ground truth range high (m)."
+)
+@click.option("--batch-size", type=int, default=8, show_default=True, help="Frames per forward.")
+@click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda, cuda:1, ...")
+@click.option("-o", "--output", type=click.Path(path_type=Path), help="Results folder.")
+@click.option("--force", is_flag=True, help="Replace an existing results folder.")
+@click.option("--intrinsics", help="Log only: fx,fy,cx,cy of the camera, without camera info.")
+@topic_options
+@click.option("--layout", default="fov", show_default=True, help="Log only: fov, full or boxes.")
+@click.option("--tof-fov", help="Log only: ToF field of view in degrees, H or H,V.")
+@click.option("--transpose-zones", is_flag=True, help="Log only: transpose the zone grid.")
+@click.option("--flip-zones-x", is_flag=True, help="Log only: mirror the zone columns.")
+@click.option("--flip-zones-y", is_flag=True, help="Log only: mirror the zone rows.")
+@click.option("--size", help="Log only: evaluation size N or WxH [default: the model's, or 256].")
+@valid_status_option
+@click.option(
+    "--max-range", type=float, default=4.0, show_default=True, help="Log only: zones beyond (m)."
+)
+@click.option("--sync-tolerance-s", type=float, help="Log only: camera-ToF pairing tolerance.")
+def command(
+    source: Path,
+    model: Path | None,
+    methods: str | None,
+    drop_rates: str,
+    seed: int,
+    split: str,
+    max_frames: int | None,
+    figure_frames: int,
+    guided_radius: int,
+    guided_eps: float,
+    min_depth: float,
+    max_depth: float,
+    batch_size: int,
+    device: str,
+    output: Path | None,
+    force: bool,
+    **ingest_options: Any,
+) -> None:
+    from selftof.data.store import MANIFEST
+    from selftof.errors import UsageError
+    from selftof.evaluation.baselines import BaselineConfig
+    from selftof.evaluation.metrics import EvalProtocol
+    from selftof.inference.evaluate import EvaluateConfig
+    from selftof.inference.evaluate_run import run_evaluation
+
+    if not 0.0 < min_depth < max_depth:
+        raise UsageError("need 0 < --min-depth < --max-depth")
+    cfg = EvaluateConfig(
+        methods=_methods(methods, model is not None),
+        drop_rates=_rates(drop_rates),
+        seed=seed,
+        split=split,
+        max_frames=max_frames,
+        protocol=EvalProtocol(min_depth_m=min_depth, max_depth_m=max_depth),
+        baselines=BaselineConfig(guided_radius_px=guided_radius, guided_eps=guided_eps),
+        batch_size=batch_size,
+        figure_frames=figure_frames,
+    )
+    is_dataset = source.is_dir() and (source / MANIFEST).is_file()
+    changed = sorted(k for k, v in ingest_options.items() if v != _INGEST_DEFAULTS[k])
+    if is_dataset and changed:
+        names = ", ".join("--" + k.replace("_", "-") for k in changed)
+        raise UsageError(f"{names}: only for a log; {source} is an ingested dataset")
+    ingest = None if is_dataset else _ingest_config(ingest_options)
+    with (
+        lazy_progress("ingesting", unit="msg") as ingest_progress,
+        lazy_progress("evaluating", unit="frame") as progress,
+    ):
+        summary = run_evaluation(
+            source,
+            cfg,
+            out_dir=output,
+            model=model,
+            device=device,
+            ingest=ingest,
+            size_from_model=ingest_options["size"] is None,
+            force=force,
+            progress=progress,
+            ingest_progress=ingest_progress,
+        )
+    click.echo(summary.table)
+    figures = sum(1 for f in summary.files if f.suffix == ".png")
+    click.echo(f"wrote {summary.out_dir}: metrics.json, metrics.csv, {figures} figures")

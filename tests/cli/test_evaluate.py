@@ -1,0 +1,78 @@
+"""`selftof evaluate`: the table, the files, a log input, one-line refusals."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from unit.inference.evalkit import tiny_model
+
+from selftof_cli.main import cli
+
+
+@pytest.fixture(scope="module")
+def model_run(tmp_path_factory: pytest.TempPathFactory, tiny_dataset: Path) -> Path:
+    return tiny_model(tmp_path_factory, tiny_dataset)
+
+
+def test_evaluate_a_dataset_with_a_model(
+    tiny_dataset: Path, model_run: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "eval"
+    args = ["evaluate", str(tiny_dataset), "--model", str(model_run), "-o", str(out)]
+    more = ["--drop-rate", "0,0.4", "--figure-frames", "2", "--max-frames", "8"]
+    result = CliRunner().invoke(cli, [*args, *more])
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    assert any("lower is better" in line for line in lines)
+    rows = [line.split() for line in lines if line.split()[:1] in (["selftof"], ["guided"])]
+    assert [r[:4] for r in rows[:2]] == [
+        ["selftof", "Yes", "0.0", "all"],
+        ["guided", "Yes", "0.0", "all"],
+    ]
+    assert len(rows) == 2 * 4  # both methods at SR 0 (all) and SR 0.4 (all, in, out of zone)
+    assert "wrote" in lines[-1] and "5 figures" in lines[-1]
+    data = json.loads((out / "metrics.json").read_text())
+    assert data["settings"]["methods"] == ["selftof", "nearest", "bilinear", "guided"]
+    assert (out / "metrics.csv").is_file() and (out / "figures" / "error_vs_depth.png").is_file()
+    again = CliRunner().invoke(cli, args)
+    assert again.exit_code == 2 and "--force" in again.output
+
+
+def test_evaluate_a_log_with_the_ingest_options(tiny_dataset: Path, tmp_path: Path) -> None:
+    log = tmp_path / "session.mcap"
+    shutil.copy(tiny_dataset.parent / "session.mcap", log)
+    args = ["evaluate", str(log), "--size", "64", "--methods", "nearest,guided"]
+    result = CliRunner().invoke(cli, [*args, "--guided-radius", "3", "--figure-frames", "0"])
+    assert result.exit_code == 0, result.output
+    data = json.loads((tmp_path / "session.mcap.eval" / "metrics.json").read_text())
+    assert data["input"]["kind"] == "log"
+    assert data["dataset"]["image_size"] == {"height": 64, "width": 64}
+    assert data["settings"]["baselines"]["guided_radius_px"] == 3
+    assert [r["method"] for r in data["results"]] == ["nearest", "guided"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["session.mcap", "session.mcap.eval"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "text"),
+    [
+        (["--methods", "selftof"], "needs a trained model"),
+        (["--methods", "nearest,cubic"], "unknown method 'cubic'"),
+        (["--drop-rate", "0,abc"], "--drop-rate takes"),
+        (["--drop-rate", "1.5"], "drop rates must be in [0, 1)"),
+        (["--size", "128"], "--size: only for a log"),
+        (["--min-depth", "5", "--max-depth", "1"], "--min-depth"),
+    ],
+)
+def test_refusals_are_one_line_usage_errors(
+    tiny_dataset: Path, tmp_path: Path, extra: list[str], text: str
+) -> None:
+    out = tmp_path / "eval"
+    result = CliRunner().invoke(cli, ["evaluate", str(tiny_dataset), "-o", str(out), *extra])
+    assert result.exit_code == 2, result.output
+    (line,) = result.output.strip().splitlines()
+    assert line.startswith("error: ") and text in line
+    assert not out.exists()

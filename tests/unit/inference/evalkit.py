@@ -1,0 +1,118 @@
+"""Shared by the evaluation tests: a simulated dataset with ground truth, a tiny trained model,
+and methods that know the answer."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pytest
+
+from selftof.data.frames import FrameBatch
+
+EVAL_SIZE = 128
+"""Side of the evaluation dataset: its 16 px zones suit the guided filter's paper radius (10 px);
+at 64 px (8 px zones) that radius spans more than a zone and the guided filter loses to nearest."""
+
+
+def simulated_log(folder: Path, frames: int = 20) -> Path:
+    """Write a short simulated session: a 160x120 camera with ground-truth depth."""
+    from selftof.sim.config import CameraConfig, SimConfig
+    from selftof.sim.session import simulate_session
+
+    log = folder / "session.mcap"
+    sim = SimConfig(
+        seed=3, frames=frames, camera=CameraConfig(width=160, height=120, fx=131.0, fy=131.0)
+    )
+    simulate_session(sim, log)
+    return log
+
+
+def ingest_config(size: int) -> object:
+    """Return the IngestConfig the tests ingest with: `size` x `size`, every frame kept."""
+    from selftof.data.config import IngestConfig
+
+    base = IngestConfig()
+    return dataclasses.replace(
+        base,
+        layout=dataclasses.replace(base.layout, width=size, height=size),
+        triplets=dataclasses.replace(base.triplets, stride=2, min_motion=0.0),
+    )
+
+
+def eval_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Return a 128x128 dataset of `simulated_log` (made once per test session; the log is
+    `<dataset>/../session.mcap`)."""
+    from selftof.data.ingest import ingest_logs
+
+    folder = tmp_path_factory.getbasetemp() / "evaluate-sim"
+    dataset = folder / "ds"
+    if not (dataset / "manifest.json").is_file():
+        folder.mkdir(exist_ok=True)
+        ingest_logs([simulated_log(folder)], dataset, ingest_config(EVAL_SIZE))  # type: ignore[arg-type]
+    return dataset
+
+
+def tiny_model(tmp_path_factory: pytest.TempPathFactory, dataset: Path) -> Path:
+    """Return the run directory of a SelfToF model trained one step at 64x64 on `dataset`.
+
+    Trained once per test session: the run is kept under the session's base temp folder, so the
+    unit and CLI tests share it.
+    """
+    from selftof.train.config import train_preset
+    from selftof.train.trainer import train
+
+    run = tmp_path_factory.getbasetemp() / "evaluate-tiny-model"
+    if (run / "model.pt").is_file():
+        return run
+    cfg = dataclasses.replace(
+        train_preset("cpu", "selftof"),
+        height=64,
+        width=64,
+        batch_size=2,
+        max_steps=1,
+        num_workers=0,
+        precision="fp32",
+        save_every_steps=0,
+        val_max_frames=2,
+    )
+    train([dataset], run, cfg)
+    return run
+
+
+class Oracle:
+    """A method that returns the ground truth (times `scale`): a perfect prediction, or a
+    perfect one up to scale when `scale_aware` is False."""
+
+    def __init__(self, name: str = "oracle", scale: float = 1.0, scale_aware: bool = True):
+        self.name = name
+        self.label = name
+        self.scale = scale
+        self.scale_aware = scale_aware
+
+    def predict(self, batch: FrameBatch) -> npt.NDArray[np.float32]:
+        gt = batch.gt_depth_m.astype(np.float32)
+        return np.where(gt > 0, gt * np.float32(self.scale), np.nan).astype(np.float32)
+
+
+class Recorder:
+    """A method that upsamples like `nearest` and records the zones it was given per frame."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.label = name
+        self.scale_aware = True
+        self.seen: list[tuple[int, npt.NDArray[np.bool_], npt.NDArray[np.float32]]] = []
+
+    def predict(self, batch: FrameBatch) -> npt.NDArray[np.float32]:
+        from selftof.evaluation.baselines import upsample_zones
+
+        out = []
+        for i in range(len(batch)):
+            self.seen.append((int(batch.rows[i]), batch.tof_valid[i], batch.tof_depth_m[i]))
+            out.append(
+                upsample_zones("nearest", batch.tof_depth_m[i], batch.tof_valid[i], batch.images[i])
+            )
+        return np.stack(out)
