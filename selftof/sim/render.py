@@ -101,7 +101,7 @@ class Hits:
     origin_m: Array
     """(3,) camera position in the world."""
     grid: RayGrid
-    room_axis: npt.NDArray[np.int8] | None = None
+    room_axis: npt.NDArray[np.int8]
     """(H, W) int8 axis (0 x, 1 y, 2 z) of the room wall each ray leaves through."""
 
 
@@ -462,7 +462,7 @@ class Renderer:
             if count == 0:
                 continue
             end = start + count
-            if k == 0 and hits.room_axis is not None:
+            if k == 0:  # the room: the cast already knows which wall each ray met
                 axis = hits.room_axis.reshape(-1).take(order[:count])
                 nk, uk, vk, mk = self._room.surface_on(p[:, :count], axis)
             else:
