@@ -129,6 +129,10 @@ class GroundTruthFrames:
     def __len__(self) -> int:
         return len(self.rows)
 
+    def zone_valid(self, rows: npt.ArrayLike) -> npt.NDArray[np.bool_]:
+        """Return (len(rows), R, C) the zone validity of these dataset rows (no image read)."""
+        return np.array(self._arrays["tof_valid"][np.asarray(rows, np.int64)], np.bool_)
+
     def batch(self, rows: npt.ArrayLike) -> FrameBatch:
         """Read the frames at these dataset rows (a sorted selection reads fastest)."""
         r = np.asarray(rows, np.int64)

@@ -204,8 +204,12 @@ def _figure_rows(rows: npt.NDArray[np.int64], count: int) -> set[int]:
 
 
 def _regions(drop_rate: float) -> tuple[str, ...]:
-    """Return the regions reported at a drop rate (kept and dropped zones only when dropping)."""
-    return ("all", "in_zone", "out_of_zone") if drop_rate > 0 else ("all",)
+    """Return the regions reported at a drop rate (dropped zones only when dropping).
+
+    `in_zone` is kept at rate 0 too: zones the sensor itself reported invalid (out of range, no
+    target) count in `all` but in neither zone region, so `in_zone` is what compares across rates.
+    """
+    return ("all", "in_zone", "out_of_zone") if drop_rate > 0 else ("all", "in_zone")
 
 
 def evaluate_frames(
@@ -231,7 +235,9 @@ def evaluate_frames(
     edges = np.arange(0.0, protocol.max_depth_m + cfg.depth_bin_m / 2, cfg.depth_bin_m)
     if edges[-1] < protocol.max_depth_m:
         edges = np.append(edges, edges[-1] + cfg.depth_bin_m)
-    rows = _selected_rows(frames, cfg.max_frames)
+    selected = _selected_rows(frames, cfg.max_frames)
+    usable = frames.zone_valid(selected).reshape(len(selected), -1).any(axis=1)
+    rows = selected[usable]
     drawn = _figure_rows(rows, cfg.figure_frames)
     per_image: dict[tuple[float, str, str], list[dict[str, float] | None]] = {
         (rate, region, m.name): []
@@ -241,18 +247,9 @@ def evaluate_frames(
     }
     bins = {(m.name, rate): DepthBinErrors(edges) for m in methods for rate in cfg.drop_rates}
     snapshots: list[FrameSnapshot] = []
-    evaluated = skipped = done = 0
+    done = 0
     total = len(rows) * len(cfg.drop_rates)
     for batch in frames.batches(cfg.batch_size, rows):
-        usable = np.asarray(batch.tof_valid.reshape(len(batch), -1).any(axis=1), bool)
-        skipped += int(np.count_nonzero(~usable))
-        if not usable.any():
-            done += len(batch) * len(cfg.drop_rates)
-            if progress is not None:
-                progress(done, total)
-            continue
-        batch = _subset(batch, usable)
-        evaluated += len(batch)
         height, width = batch.gt_depth_m.shape[1:]
         for rate in cfg.drop_rates:
             keep = np.stack(
@@ -306,7 +303,6 @@ def evaluate_frames(
             done += len(batch)
             if progress is not None:
                 progress(done, total)
-        done += int(np.count_nonzero(~usable)) * len(cfg.drop_rates)
     result_rows = []
     for rate in cfg.drop_rates:
         for region in _regions(rate):
@@ -325,19 +321,7 @@ def evaluate_frames(
         depth_bins=bins,
         methods=tuple((m.name, m.label, m.scale_aware) for m in methods),
         drop_rates=tuple(cfg.drop_rates),
-        frames=evaluated,
-        frames_without_zones=skipped,
+        frames=len(rows),
+        frames_without_zones=int(np.count_nonzero(~usable)),
         snapshots=tuple(snapshots),
-    )
-
-
-def _subset(batch: FrameBatch, keep: npt.NDArray[np.bool_]) -> FrameBatch:
-    """Return the frames of a batch where `keep` is true."""
-    return FrameBatch(
-        batch.rows[keep],
-        batch.images[keep],
-        batch.K[keep],
-        batch.tof_depth_m[keep],
-        batch.tof_valid[keep],
-        batch.gt_depth_m[keep],
     )

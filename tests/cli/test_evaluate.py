@@ -33,7 +33,7 @@ def test_evaluate_a_dataset_with_a_model(
         ["selftof", "Yes", "0.0", "all"],
         ["guided", "Yes", "0.0", "all"],
     ]
-    assert len(rows) == 2 * 4  # both methods at SR 0 (all) and SR 0.4 (all, in, out of zone)
+    assert len(rows) == 2 * 5  # both methods at SR 0 (all, in) and SR 0.4 (all, in, out of zone)
     assert "wrote" in lines[-1] and "5 figures" in lines[-1]
     data = json.loads((out / "metrics.json").read_text())
     assert data["settings"]["methods"] == ["selftof", "nearest", "bilinear", "guided"]
@@ -52,7 +52,7 @@ def test_evaluate_a_log_with_the_ingest_options(tiny_dataset: Path, tmp_path: Pa
     assert data["input"]["kind"] == "log"
     assert data["dataset"]["image_size"] == {"height": 64, "width": 64}
     assert data["settings"]["baselines"]["guided_radius_px"] == 3
-    assert [r["method"] for r in data["results"]] == ["nearest", "guided"]
+    assert [r["method"] for r in data["results"]] == ["nearest", "guided"] * 2  # all, in zone
     assert sorted(p.name for p in tmp_path.iterdir()) == ["session.mcap", "session.mcap.eval"]
 
 

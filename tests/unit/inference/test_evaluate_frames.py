@@ -85,7 +85,13 @@ def test_dropping_zones_hurts_out_of_zone_pixels_most(dataset: Path) -> None:
     cfg = EvaluateConfig(drop_rates=(0.0, 0.4), figure_frames=0)
     evaluation = evaluate_frames(frames, [BaselineMethod("nearest", BaselineConfig())], cfg)
     regions = [(r.drop_rate, r.region) for r in evaluation.rows]
-    assert regions == [(0.0, "all"), (0.4, "all"), (0.4, "in_zone"), (0.4, "out_of_zone")]
+    assert regions == [
+        (0.0, "all"),
+        (0.0, "in_zone"),
+        (0.4, "all"),
+        (0.4, "in_zone"),
+        (0.4, "out_of_zone"),
+    ]
     clean = _row(evaluation, "nearest").metrics["abs_rel"]  # type: ignore[index]
     kept = _row(evaluation, "nearest", 0.4, "in_zone").metrics["abs_rel"]  # type: ignore[index]
     lost = _row(evaluation, "nearest", 0.4, "out_of_zone").metrics["abs_rel"]  # type: ignore[index]

@@ -50,11 +50,11 @@ def test_writes_the_results_folder(dataset: Path, tmp_path: Path) -> None:
     assert data["format"] == "selftof-evaluation" and data["frames"] == 20
     assert data["input"] == {"path": str(dataset), "kind": "dataset"}
     assert data["settings"]["drop_rates"] == [0.0, 0.4]
-    assert len(data["results"]) == 3 * 4  # 3 baselines x (all; all, in, out of zone)
+    assert len(data["results"]) == 3 * 5  # 3 baselines x (all, in zone; all, in, out of zone)
     curve = data["error_vs_depth"]["curves"][0]
     assert len(curve["abs_rel"]) == len(data["error_vs_depth"]["bin_edges_m"]) - 1
     csv_lines = (out / "metrics.csv").read_text().splitlines()
-    assert csv_lines[0].startswith("method,label,scale_aware") and len(csv_lines) == 13
+    assert csv_lines[0].startswith("method,label,scale_aware") and len(csv_lines) == 16
     assert "guided" in summary.table and "lower is better" in summary.table
 
 
@@ -67,8 +67,8 @@ def test_same_seed_same_bytes_other_seed_other_masks(dataset: Path, tmp_path: Pa
     c = run_evaluation(dataset, other, out_dir=tmp_path / "c").out_dir / "metrics.json"
     rows_a = json.loads(a.read_text())["results"]
     rows_c = json.loads(c.read_text())["results"]
-    assert rows_a[:3] == rows_c[:3]  # no drop: the seed does not matter
-    assert rows_a[3:] != rows_c[3:]
+    assert rows_a[:6] == rows_c[:6]  # no drop: the seed does not matter
+    assert rows_a[6:] != rows_c[6:]
 
 
 def test_a_log_evaluates_like_its_ingested_dataset(dataset: Path, tmp_path: Path) -> None:
@@ -100,7 +100,7 @@ def test_the_trained_model_is_a_method(dataset: Path, model_run: Path, tmp_path:
     )
     first = run_evaluation(dataset, cfg, out_dir=tmp_path / "a", model=model_run, device="cpu")
     rows = [r for r in first.evaluation.rows if r.method == "selftof"]
-    assert [r.label for r in rows] == ["selftof"] * 4 and all(r.scale_aware for r in rows)
+    assert [r.label for r in rows] == ["selftof"] * 5 and all(r.scale_aware for r in rows)
     assert all(r.metrics is not None and np.isfinite(r.metrics["abs_rel"]) for r in rows)
     data = json.loads((tmp_path / "a" / "metrics.json").read_text())
     assert data["model"]["preset"] == "selftof" and data["model"]["step"] == 1
@@ -123,8 +123,8 @@ def test_a_scale_ambiguous_model_is_median_scaled(dataset: Path) -> None:
     assert not method.scale_aware and method.label == "monodepth2 (median-scaled)"
     frames = GroundTruthFrames(dataset)
     cfg = EvaluateConfig(max_frames=2, figure_frames=0)
-    (row,) = evaluate_frames(frames, [method], cfg).rows
-    assert not row.scale_aware and row.metrics is not None
+    row = evaluate_frames(frames, [method], cfg).rows[0]
+    assert row.region == "all" and not row.scale_aware and row.metrics is not None
     assert 0 < row.metrics["abs_rel"] < 1.0  # median scaling brings even an untrained net near
 
 
@@ -178,6 +178,6 @@ def test_a_perfect_method_through_the_whole_pipeline(dataset: Path, tmp_path: Pa
     summary = run_evaluation(dataset, cfg, out_dir=tmp_path / "e", methods=[Oracle()])
     data = json.loads((tmp_path / "e" / "metrics.json").read_text())
     oracle = [r for r in data["results"] if r["method"] == "oracle"]
-    assert len(oracle) == 4
+    assert len(oracle) == 5
     assert all(r["abs_rel"] == 0.0 and r["a1"] == 1.0 for r in oracle)
     assert "oracle" in summary.table
