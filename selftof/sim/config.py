@@ -98,7 +98,10 @@ class SceneConfig:
     wall_decor_count: tuple[int, int] = (2, 6)
     """Posters, doors and window panes flat on the walls."""
     plain_fraction: float = 0.25
-    """Share of materials that are nearly uniform paint: the low-texture patches of real rooms."""
+    """Share of object materials that are nearly uniform paint: the low-texture patches of real
+    rooms."""
+    plain_wall_fraction: float = 0.15
+    """Share of walls, floors and ceilings that are nearly uniform paint."""
     lights: tuple[int, int] = (1, 2)
     """Point lights under the ceiling."""
     ambient: float = 0.30
@@ -123,7 +126,7 @@ class MotionConfig:
     """Mean camera height above the floor (robot to hand-held)."""
     wall_margin_m: float = 0.6
     """The path keeps at least this far from the walls."""
-    yaw_sweep_deg: Range = (25.0, 60.0)
+    yaw_sweep_deg: Range = (20.0, 45.0)
     """Amplitude of the left-right panning."""
     pitch_deg: Range = (-25.0, -5.0)
     """Mean pitch (negative looks down, at the floor and the furniture)."""

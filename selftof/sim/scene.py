@@ -124,9 +124,14 @@ class _Builder:
     footprints: list[tuple[Vec, Vec]] = field(default_factory=list)
     """Axis-aligned bounds (lo, hi) of every placed footprint."""
 
-    def material(self, kinds: tuple[str, ...], tile: int = _OBJECT_TILE) -> int:
-        """Add a material of a kind drawn from `kinds` (or plain paint) and return its index."""
-        plain = self.rng.uniform() < self.cfg.plain_fraction
+    def material(self, kinds: tuple[str, ...], room: bool = False) -> int:
+        """Add a material of a kind drawn from `kinds` (or plain paint) and return its index.
+
+        `room` materials (walls, floor, ceiling) get big tiles: their period is several metres.
+        """
+        share = self.cfg.plain_wall_fraction if room else self.cfg.plain_fraction
+        tile = _ROOM_TILE if room else _OBJECT_TILE
+        plain = self.rng.uniform() < share
         kind = "plain" if plain else str(self.rng.choice(kinds))
         texel = self.rng.uniform(*self.cfg.texel_m)
         self.materials.append(make_material(kind, self.rng, tile, texel))
@@ -497,9 +502,9 @@ def furnish(cfg: SceneConfig, rng: np.random.Generator, room_size: Vec, path_xy:
     b = _Builder(
         cfg, rng, np.asarray(room_size, dtype=np.float64), np.asarray(path_xy, dtype=np.float64)
     )
-    walls = [b.material(("noise", "stripes", "bricks", "tiles"), _ROOM_TILE) for _ in range(4)]
-    floor = b.material(("wood", "tiles", "noise", "fabric"), _ROOM_TILE)
-    ceiling = b.material(("noise",), _ROOM_TILE)
+    walls = [b.material(("noise", "stripes", "bricks", "tiles"), room=True) for _ in range(4)]
+    floor = b.material(("wood", "tiles", "noise", "fabric"), room=True)
+    ceiling = b.material(("noise",), room=True)
     room = Room(b.room_size, (walls[0], walls[1], walls[2], walls[3], floor, ceiling))
     builders = [f for f, _ in _FURNITURE]
     weights = np.array([w for _, w in _FURNITURE])
