@@ -1,0 +1,1 @@
+"""Inference loops: enhancing logs with dense metric depth (`enhance`), and evaluation."""

@@ -1,0 +1,57 @@
+"""Choose where and in what precision a network runs for inference."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+
+from selftof.errors import UsageError
+
+__all__ = ["DEVICES", "PRECISIONS", "Precision", "autocast_dtype", "resolve_device"]
+
+DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
+Precision = Literal["auto", "fp32", "bf16"]
+PRECISIONS: tuple[str, ...] = ("auto", "fp32", "bf16")
+
+
+def resolve_device(name: str) -> torch.device:
+    """Return the device `name` asks for: auto (a GPU when there is one), cpu, cuda or cuda:N."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except RuntimeError as err:
+        raise UsageError(f"unknown device {name!r}; choose auto, cpu or cuda") from err
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise UsageError("--device cuda: no CUDA GPU is available (torch sees none)")
+    if device.type not in ("cpu", "cuda"):
+        raise UsageError(f"unsupported device {name!r}; choose auto, cpu or cuda")
+    return device
+
+
+def _cpu_has_bf16_matmul() -> bool:
+    """Return whether the CPU multiplies bf16 in hardware (AMX or AVX-512 BF16)."""
+    capabilities = getattr(torch.cpu, "get_capabilities", None)
+    if capabilities is None:
+        return False
+    found = capabilities()
+    return bool(found.get("amx_bf16") or found.get("avx512_bf16"))
+
+
+def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
+    """Return the autocast dtype for `precision` on `device`, None for plain float32.
+
+    auto picks bf16 where it is fast: GPUs that support it, and CPUs with AMX or AVX-512 BF16
+    (2-3x faster than fp32 on this project's Sapphire Rapids machines, this-machine.md); float32
+    elsewhere, where bf16 would be emulated and slow.
+    """
+    if precision not in PRECISIONS:
+        raise UsageError(f"unknown precision {precision!r}; choose {', '.join(PRECISIONS)}")
+    if precision == "fp32":
+        return None
+    if precision == "bf16":
+        return torch.bfloat16
+    if device.type == "cuda":
+        return torch.bfloat16 if torch.cuda.is_bf16_supported() else None
+    return torch.bfloat16 if _cpu_has_bf16_matmul() else None

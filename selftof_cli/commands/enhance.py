@@ -1,0 +1,234 @@
+"""`selftof enhance`: the log plus dense metric depth, as a new MCAP file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import click
+
+from selftof_cli.commands.inspect import lazy_progress, parse_ints, valid_status_option
+
+HELP = """\
+Write a copy of LOG with dense metric depth added: every message, schema, channel, metadata
+record and attachment of the input unchanged (ROS 1 / ROS 2 bags become MCAP with the ros2
+profile), plus for every camera frame a 32FC1 depth image in metres (NaN where there is no
+depth) with the camera frame's header, the CameraInfo that matches it exactly, optionally a
+point cloud, and a `selftof.enhance` metadata record (model, checkpoint sha256, settings,
+version). Foxglove, Rerun (`rerun OUT.mcap`) and ROS 2 tools read it as it is.
+
+--method selftof (the default) runs a trained model (--model: a run directory from `selftof
+train` or a checkpoint file); nearest, bilinear and guided are the classic zone upsampling
+baselines and need no model. Camera frames are paired with ToF frames as `selftof ingest`
+pairs them; the topic and layout options are ingest's. Depth comes at the model's resolution,
+or --output-size native (the zones' region at the camera's resolution) or WxH.
+
+The input is never modified; OUT is written to a temporary file and renamed when complete,
+and an existing OUT is replaced only with --force. Details: docs/enhance.md.
+
+Example:
+
+\b
+  selftof enhance demo.mcap -o out.mcap --model runs/a
+  selftof enhance demo.mcap -o out.mcap --method bilinear --output-size native
+  selftof enhance robot.bag -o robot.enhanced.mcap --model runs/a/model.pt --points
+  selftof enhance log/ -o out.mcap --model runs/a --device cuda --batch-size 32 --force
+"""
+
+
+def _topic_options(func: Any) -> Any:
+    """Add the input --*-topic options (ingest's, less ground truth, which enhance ignores)."""
+    for option in reversed(
+        [
+            click.option("--camera-topic", help="Camera image topic, when several fit."),
+            click.option("--camera-info-topic", help="Camera intrinsics topic (CameraInfo)."),
+            click.option("--tof-topic", help="ToF topic (zones message or 8x8 / 4x4 image)."),
+            click.option("--tof-info-topic", help="CameraInfo of a ToF image topic (its FoV)."),
+        ]
+    ):
+        func = option(func)
+    return func
+
+
+def _floats(text: str, option: str, count: tuple[int, ...]) -> tuple[float, ...]:
+    """Parse comma-separated numbers, requiring one of `count` values."""
+    from selftof.errors import UsageError
+
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"{option} takes comma-separated numbers, got {text!r}") from None
+    if len(values) not in count:
+        need = " or ".join(map(str, count))
+        raise UsageError(f"{option} takes {need} numbers, got {text!r}")
+    return values
+
+
+def _size(text: str) -> tuple[int, int]:
+    """Parse --size: N (square) or WxH."""
+    from selftof.errors import UsageError
+
+    parts = text.lower().split("x")
+    try:
+        values = [int(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) not in (1, 2) or min(values) <= 0:
+        raise UsageError(f"--size takes N or WxH (pixels), got {text!r}")
+    return (values[0], values[0]) if len(values) == 1 else (values[0], values[1])
+
+
+@click.command("enhance", help=HELP)
+@click.argument("log", type=click.Path(exists=True, path_type=Path))
+@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="MCAP file.")
+@click.option(
+    "--method",
+    type=click.Choice(["selftof", "nearest", "bilinear", "guided"]),
+    default="selftof",
+    show_default=True,
+    help="A trained model, or a zone upsampling baseline.",
+)
+@click.option("--model", help="Training run directory or checkpoint file (method selftof).")
+@click.option(
+    "--depth-topic", default="/selftof/depth", show_default=True, help="Topic of the depth."
+)
+@click.option(
+    "--depth-info-topic",
+    help="Topic of the depth's CameraInfo [default: camera_info beside the depth topic].",
+)
+@click.option(
+    "--output-size",
+    default="model",
+    show_default=True,
+    help="Depth resolution: model, native (the zone region at camera resolution) or WxH.",
+)
+@click.option("--points", is_flag=True, help="Also write a PointCloud2 (x, y, z, rgb).")
+@click.option(
+    "--points-stride", type=int, default=2, show_default=True, help="Every N-th pixel as a point."
+)
+@click.option("--batch-size", type=int, default=8, show_default=True, help="Frames per batch.")
+@click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda or cuda:N.")
+@click.option(
+    "--precision",
+    type=click.Choice(["auto", "fp32", "bf16"]),
+    default="auto",
+    show_default=True,
+    help="auto: bf16 where the hardware runs it fast (AMX CPUs, GPUs).",
+)
+@click.option("--intrinsics", help="fx,fy,cx,cy of the camera, for logs without a camera info.")
+@_topic_options
+@click.option(
+    "--layout",
+    default="fov",
+    show_default=True,
+    help="Zone layout: fov, full, or a JSON file of per-zone boxes (as for ingest).",
+)
+@click.option("--tof-fov", help="ToF field of view in degrees: H or H,V (fov layout).")
+@click.option("--transpose-zones", is_flag=True, help="Transpose the zone grid.")
+@click.option("--flip-zones-x", is_flag=True, help="Mirror the zone columns (after transpose).")
+@click.option("--flip-zones-y", is_flag=True, help="Mirror the zone rows (after transpose).")
+@click.option(
+    "--size", help="Working size of the baselines: N or WxH [default: 256; a model: its own]."
+)
+@valid_status_option
+@click.option(
+    "--max-range", type=float, default=4.0, show_default=True, help="Farther zones are invalid (m)."
+)
+@click.option(
+    "--sync-tolerance-s",
+    type=float,
+    help="Largest camera-ToF stamp difference of a pair [default: half the ToF period].",
+)
+@click.option(
+    "--compression",
+    type=click.Choice(["zstd", "lz4", "none"]),
+    default="zstd",
+    show_default=True,
+    help="Chunk compression of OUT.",
+)
+@click.option("--force", is_flag=True, help="Replace an existing OUT.")
+def command(
+    log: Path,
+    output: Path,
+    method: str,
+    model: str | None,
+    depth_topic: str,
+    depth_info_topic: str | None,
+    output_size: str,
+    points: bool,
+    points_stride: int,
+    batch_size: int,
+    device: str,
+    precision: str,
+    intrinsics: str | None,
+    camera_topic: str | None,
+    camera_info_topic: str | None,
+    tof_topic: str | None,
+    tof_info_topic: str | None,
+    layout: str,
+    tof_fov: str | None,
+    transpose_zones: bool,
+    flip_zones_x: bool,
+    flip_zones_y: bool,
+    size: str | None,
+    valid_status: str,
+    max_range: float,
+    sync_tolerance_s: float | None,
+    compression: str,
+    force: bool,
+) -> None:
+    from selftof.data.config import IngestConfig, LayoutConfig, SyncConfig, ToFConfig
+    from selftof.errors import UsageError
+    from selftof.inference.enhance import EnhanceConfig, enhance_log
+    from selftof.io.detect import NONE, TopicChoice
+
+    if model is not None and method != "selftof":
+        raise UsageError(f"--model is for --method selftof, not {method}")
+    if size is not None and method == "selftof":
+        raise UsageError("--size is for the baselines; a model runs at its training size")
+    k = None
+    if intrinsics is not None:
+        fx, fy, cx, cy = _floats(intrinsics, "--intrinsics", (4,))
+        k = (fx, fy, cx, cy)
+    fov = None
+    if tof_fov is not None:
+        values = _floats(tof_fov, "--tof-fov", (1, 2))
+        fov = (values[0], values[-1])
+    kind, boxes = (layout, None) if layout in ("fov", "full") else ("boxes", layout)
+    if boxes is not None and not Path(boxes).is_file():
+        raise UsageError(f"--layout {layout}: not fov, full or a zone-box file")
+    width, height = _size(size or "256")
+    cfg = EnhanceConfig(
+        method=method,
+        model=model,
+        ingest=IngestConfig(
+            topics=TopicChoice(camera_topic, camera_info_topic, tof_topic, tof_info_topic, NONE),
+            intrinsics=k,
+            layout=LayoutConfig(
+                kind=kind,  # type: ignore[arg-type]
+                boxes_path=boxes,
+                tof_fov_deg=fov,
+                transpose=transpose_zones,
+                flip_x=flip_zones_x,
+                flip_y=flip_zones_y,
+                width=width,
+                height=height,
+            ),
+            tof=ToFConfig(
+                valid_status=parse_ints(valid_status, "--valid-status"), max_range_m=max_range
+            ),
+            sync=SyncConfig(tolerance_s=sync_tolerance_s),
+        ),
+        depth_topic=depth_topic,
+        camera_info_topic=depth_info_topic,
+        points=points,
+        points_stride=points_stride,
+        output_size=output_size,
+        batch_size=batch_size,
+        device=device,
+        precision=precision,
+        compression=compression,  # type: ignore[arg-type]
+    )
+    with lazy_progress("enhancing", unit="frames") as progress:
+        summary = enhance_log(log, output, cfg, progress, force=force)
+    click.echo(summary.to_text())
