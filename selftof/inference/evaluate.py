@@ -70,7 +70,8 @@ class EvaluateConfig:
     max_frames: int | None = None
     """Evaluate at most this many frames, evenly spaced over the selection; None: all."""
     protocol: EvalProtocol = field(default_factory=EvalProtocol)
-    """Depth range and accuracy threshold (median scaling is decided per method)."""
+    """Depth range and accuracy threshold; median scaling is per method, so `median_scale`
+    stays off."""
     baselines: BaselineConfig = field(default_factory=BaselineConfig)
     """Guided-filter radius and eps (the paper's comparison: 10 and 1.0)."""
     batch_size: int = 8
@@ -102,6 +103,11 @@ class EvaluateConfig:
             raise UsageError("evaluate: max_frames must be >= 1")
         if self.batch_size < 1 or self.figure_frames < 0 or self.depth_bin_m <= 0:
             raise UsageError("evaluate: need batch_size >= 1, figure_frames >= 0, depth_bin_m > 0")
+        if self.protocol.median_scale:
+            raise UsageError(
+                "evaluate: median scaling is per method (the scale-ambiguous ones get it); "
+                "leave protocol.median_scale off"
+            )
         if self.baselines.guided_radius_px < 1 or self.baselines.guided_eps <= 0:
             raise UsageError("evaluate: the guided filter needs radius >= 1 and eps > 0")
 
@@ -212,6 +218,22 @@ def _regions(drop_rate: float) -> tuple[str, ...]:
     return ("all", "in_zone", "out_of_zone") if drop_rate > 0 else ("all", "in_zone")
 
 
+def _scored(
+    pred_m: npt.ArrayLike, gt_m: npt.NDArray[np.float32], scale_aware: bool, protocol: EvalProtocol
+) -> npt.NDArray[np.float64]:
+    """Return a prediction as it is scored: median-scaled per image over all its valid pixels
+    when the method is not scale-aware (all NaN when nothing can be scaled)."""
+    pred = np.asarray(pred_m, np.float64)
+    if scale_aware:
+        return pred
+    factor = median_scale_factor(pred, gt_m, protocol)
+    return pred * factor if factor is not None else np.full_like(pred, np.nan)
+
+
+def _abs_rel(metrics: dict[str, float] | None) -> float | None:
+    return None if metrics is None else metrics["abs_rel"]
+
+
 def evaluate_frames(
     frames: GroundTruthFrames,
     methods: Sequence[DepthMethod],
@@ -224,14 +246,11 @@ def evaluate_frames(
     so all methods are scored on the same frames and, at each rate, with the same zones.
     """
     cfg = cfg or EvaluateConfig()
-    if not methods:
-        raise UsageError("evaluate: no method to evaluate")
-    # Median scaling is per method, applied below before the protocol; the protocol never does it.
-    protocol = EvalProtocol(
-        min_depth_m=cfg.protocol.min_depth_m,
-        max_depth_m=cfg.protocol.max_depth_m,
-        delta=cfg.protocol.delta,
-    )
+    names = [m.name for m in methods]
+    if not names or len(set(names)) != len(names):
+        raise UsageError(f"evaluate: need methods of distinct names, got {names}")
+    # Median scaling is per method (`_scored`), before the protocol, which never does it.
+    protocol = cfg.protocol
     edges = np.arange(0.0, protocol.max_depth_m + cfg.depth_bin_m / 2, cfg.depth_bin_m)
     if edges[-1] < protocol.max_depth_m:
         edges = np.append(edges, edges[-1] + cfg.depth_bin_m)
@@ -271,20 +290,14 @@ def evaluate_frames(
                     "in_zone": zone_pixels(valid[i], height, width),
                     "out_of_zone": zone_pixels(dropped[i], height, width),
                 }
-                shown: dict[str, npt.NDArray[np.float64]] = {}
-                frame_abs_rel: dict[str, float | None] = {}
+                scored = {}
                 for m in methods:
-                    pred = np.asarray(outputs[m.name][i], np.float64)
-                    if not m.scale_aware:
-                        factor = median_scale_factor(pred, gt, protocol)
-                        pred = pred * factor if factor is not None else np.full_like(pred, np.nan)
+                    scored[m.name] = _scored(outputs[m.name][i], gt, m.scale_aware, protocol)
                     for region in _regions(rate):
-                        result = depth_metrics(pred, gt, protocol, masks[region])
-                        per_image[(rate, region, m.name)].append(result)
-                        if region == "all":
-                            frame_abs_rel[m.name] = None if result is None else result["abs_rel"]
-                    bins[(m.name, rate)].add(pred, gt, protocol)
-                    shown[m.name] = pred
+                        per_image[(rate, region, m.name)].append(
+                            depth_metrics(scored[m.name], gt, protocol, masks[region])
+                        )
+                    bins[(m.name, rate)].add(scored[m.name], gt, protocol)
                 row = int(batch.rows[i])
                 if row in drawn:
                     snapshots.append(
@@ -296,8 +309,11 @@ def evaluate_frames(
                             tof_depth_m=seen.tof_depth_m[i],
                             tof_valid=valid[i],
                             dropped=dropped[i],
-                            predictions=shown,
-                            abs_rel=frame_abs_rel,
+                            predictions=scored,
+                            abs_rel={
+                                m.name: _abs_rel(per_image[(rate, "all", m.name)][-1])
+                                for m in methods
+                            },
                         )
                     )
             done += len(batch)

@@ -25,7 +25,7 @@ import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from selftof._version import __version__
 from selftof.config import to_dict
@@ -47,6 +47,9 @@ from selftof.inference.evaluate import (
     evaluate_frames,
 )
 from selftof.types import ProgressCallback
+
+if TYPE_CHECKING:  # torch loads only when a model is evaluated
+    from selftof.models.loading import LoadedModel
 
 __all__ = ["EVAL_FORMAT", "EvaluateSummary", "default_output", "run_evaluation"]
 
@@ -185,7 +188,8 @@ def _figures(evaluation: Evaluation, cfg: EvaluateConfig, folder: Path, name: st
     return written
 
 
-def _dataset_info(root: Path, frames: GroundTruthFrames) -> dict[str, Any]:
+def _dataset_info(frames: GroundTruthFrames) -> dict[str, Any]:
+    """Return what the results record of the dataset: size, grid and sources with hashes."""
     m = frames.manifest
     return {
         "created_by": m.get("created_by"),
@@ -250,7 +254,7 @@ def run_evaluation(
             if is_dataset:
                 raise
             raise InputError(f"{src}: {str(err).replace(str(root), 'the ingested log')}") from err
-        info["dataset"] = _dataset_info(root, frames)
+        info["dataset"] = _dataset_info(frames)
         chosen: list[DepthMethod] = []
         for name in cfg.methods:
             if name == MODEL_METHOD:
@@ -291,7 +295,7 @@ def run_evaluation(
     )
 
 
-def _load_model(model: str | os.PathLike[str], device: str, info: dict[str, Any]) -> Any:
+def _load_model(model: str | os.PathLike[str], device: str, info: dict[str, Any]) -> LoadedModel:
     """Load the model and record where it came from (torch is imported only here)."""
     from selftof.inference.device import resolve_device
     from selftof.models.loading import load_depth_model
@@ -309,7 +313,7 @@ def _load_model(model: str | os.PathLike[str], device: str, info: dict[str, Any]
     return loaded
 
 
-def _model_method(loaded: Any, frames: GroundTruthFrames) -> DepthMethod:
+def _model_method(loaded: LoadedModel, frames: GroundTruthFrames) -> DepthMethod:
     """Return the loaded model as a method for these frames (checks the zone grid)."""
     from selftof.inference.evaluate_model import ModelMethod
 

@@ -12,7 +12,7 @@ from unit.inference.evalkit import Oracle, Recorder, eval_dataset
 from selftof.data.frames import GroundTruthFrames
 from selftof.errors import UsageError
 from selftof.evaluation.baselines import BASELINES, BaselineConfig
-from selftof.evaluation.metrics import METRIC_NAMES
+from selftof.evaluation.metrics import METRIC_NAMES, EvalProtocol
 from selftof.evaluation.sparsity import drop_keep_mask
 from selftof.inference.evaluate import BaselineMethod, EvaluateConfig, evaluate_frames
 
@@ -146,6 +146,7 @@ def test_config_refuses_what_cannot_be_evaluated() -> None:
         {"split": "test"},
         {"max_frames": 0},
         {"baselines": BaselineConfig(guided_radius_px=0)},
+        {"protocol": EvalProtocol(median_scale=True)},
     ):
         with pytest.raises(UsageError):
             EvaluateConfig(**changes)  # type: ignore[arg-type]
