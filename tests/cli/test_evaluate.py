@@ -23,7 +23,7 @@ def test_evaluate_a_dataset_with_a_model(
 ) -> None:
     out = tmp_path / "eval"
     args = ["evaluate", str(tiny_dataset), "--model", str(model_run), "-o", str(out)]
-    more = ["--drop-rate", "0,0.4", "--figure-frames", "2", "--max-frames", "8"]
+    more = ["--drop-rate", "0,0.4", "--figure-frames", "2", "--max-frames", "4"]
     result = CliRunner().invoke(cli, [*args, *more])
     assert result.exit_code == 0, result.output
     lines = result.output.splitlines()

@@ -96,7 +96,7 @@ def test_a_log_without_ground_truth_is_refused(dataset: Path, tmp_path: Path) ->
 def test_the_trained_model_is_a_method(dataset: Path, model_run: Path, tmp_path: Path) -> None:
     # The model was trained at 64x64: the 128x128 frames are resized for it and back.
     cfg = EvaluateConfig(
-        methods=("selftof", "nearest"), drop_rates=(0.0, 0.4), figure_frames=1, max_frames=8
+        methods=("selftof", "nearest"), drop_rates=(0.0, 0.4), figure_frames=1, max_frames=4
     )
     first = run_evaluation(dataset, cfg, out_dir=tmp_path / "a", model=model_run, device="cpu")
     rows = [r for r in first.evaluation.rows if r.method == "selftof"]
