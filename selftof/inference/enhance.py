@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import threading
 import time
 from collections import deque
@@ -137,6 +138,10 @@ class EnhanceConfig:
             raise UsageError("queue_mb and max_backlog_mb must be positive")
         if not self.depth_topic:
             raise UsageError("the depth topic needs a name")
+        if not re.fullmatch(r"auto|cpu|cuda(:\d+)?", self.device):
+            raise UsageError(f"unknown device {self.device!r}; choose auto, cpu, cuda or cuda:N")
+        if self.precision not in ("auto", "fp32", "bf16"):
+            raise UsageError(f"unknown precision {self.precision!r}; choose auto, fp32 or bf16")
         parse_output_size(self.output_size)
 
     @property
@@ -245,46 +250,54 @@ class EnhanceSummary:
 
 @dataclass(frozen=True)
 class _SyncPlan:
-    """How frames are paired: ingest's time base and tolerance, from a pass over the stamps."""
+    """How frames are paired: ingest's time base and tolerance."""
 
     use_log_time: bool
     tolerance_ns: int
-    camera_messages: int
+    camera_messages: int | None
+    """For the progress bar; None when the log does not say."""
 
 
 def _sync_plan(
     reader: LogReader, camera: str, tof: str, layout: ZoneLayout, cfg: IngestConfig
 ) -> _SyncPlan:
-    """Read the camera and ToF stamps once and settle the pairing as ingest does.
+    """Settle the pairing as ingest does, from a pass over the ToF topic.
 
     Ingest pairs by log time when any camera or ToF stamp is 0, and takes half the median ToF
-    period as the tolerance unless one is given (selftof/data/ingest.py).
+    period as the tolerance unless one is given (selftof/data/ingest.py). The ToF stamps are
+    read first (all of them, unless the tolerance is given: then the first); camera stamps are
+    judged by the first frame, as reading them all would cost a second pass over the images.
     """
-    cam_zero = False
-    camera_messages = 0
+    first_camera = reader.first(camera)
+    if first_camera is None:
+        raise InputError(f"{reader.path}: the camera topic {camera} has no messages")
+    try:
+        camera_unstamped = message_stamp_ns(first_camera.decode()) == 0
+    except DecodeError:
+        camera_unstamped = False
     tof_stamps: list[int] = []
     tof_log: list[int] = []
-    for message in reader.messages([camera, tof]):
-        if message.topic == camera:
-            camera_messages += 1
-            try:
-                cam_zero = cam_zero or message_stamp_ns(message.decode()) == 0
-            except DecodeError:
-                continue
-        else:
+    stream = reader.messages([tof])
+    try:
+        for message in stream:
             zones = _try_tof(message, cfg)
             if zones is not None and zones.grid == layout.grid:
                 tof_stamps.append(zones.stamp_ns)
                 tof_log.append(message.log_time_ns)
-    if camera_messages == 0:
-        raise InputError(f"{reader.path}: the camera topic {camera} has no messages")
+                if cfg.sync.tolerance_s is not None:
+                    break
+    finally:
+        stream.close()
     if not tof_stamps:
         raise InputError(f"{reader.path}: no readable ToF message on {tof}")
-    use_log_time = cam_zero or 0 in tof_stamps
+    use_log_time = camera_unstamped or 0 in tof_stamps
     if use_log_time:
         log.warning("%s: messages without header stamps; pairing by log time", reader.path)
     stamps = np.asarray(tof_log if use_log_time else tof_stamps, np.int64)
-    return _SyncPlan(use_log_time, sync_tolerance_ns(stamps, cfg.sync.tolerance_s), camera_messages)
+    counts = {t.name: t.count for t in reader.topics()}
+    return _SyncPlan(
+        use_log_time, sync_tolerance_ns(stamps, cfg.sync.tolerance_s), counts.get(camera)
+    )
 
 
 def _output_layout(layout: ZoneLayout, size: str | tuple[int, int]) -> ZoneLayout:
@@ -460,6 +473,7 @@ class _Reader:
         self.backlog_bytes = 0
         self.frames = 0
         self._cap_bytes = cfg.max_backlog_mb * _MB
+        self._warned_unstamped = False
 
     def run(self) -> None:
         for record in self.source.records():
@@ -520,6 +534,13 @@ class _Reader:
         )
         frame.stamp_ns = message_stamp_ns(decoded)
         frame.time_ns = record.log_time_ns if self.sync.use_log_time else frame.stamp_ns
+        if frame.time_ns == 0 and not self._warned_unstamped:
+            # Ingest, reading the whole log first, would pair all of it by log time.
+            log.warning(
+                "camera frame at log time %d ns has no header stamp; it gets no ToF frame",
+                record.log_time_ns,
+            )
+            self._warned_unstamped = True
         return self.pairer.add_camera(frame.time_ns, record.log_time_ns, frame)
 
     def _prepare(self, pair: Pair[_Frame, tuple[Any, Any]]) -> None:
