@@ -167,7 +167,9 @@ def main() -> None:
     parser.add_argument("--device", default="auto")
     parser.add_argument("--precision", default="auto")
     parser.add_argument("--output-size", default="model")
+    parser.add_argument("--compression", default="zstd", help="output chunk compression")
     parser.add_argument("--threads", type=int, help="torch threads [default: torch's]")
+    parser.add_argument("--no-accuracy", action="store_true", help="skip bf16 vs fp32")
     parser.add_argument("--repeat", type=int, default=2, help="timed runs of each, best kept")
     parser.add_argument("--work", type=Path, help="folder for the log and the outputs")
     args = parser.parse_args()
@@ -184,6 +186,7 @@ def main() -> None:
         device=args.device,
         precision=args.precision,
         output_size=args.output_size,
+        compression=args.compression,
     )
     print(f"machine: {machine()}")
     print(f"log: {log} ({log.stat().st_size / 2**20:.0f} MiB); model: {model}")
@@ -213,6 +216,8 @@ def main() -> None:
         f"{best_e2e[2] / model_fps:.2f}); aim >= 0.8"
     )
 
+    if args.no_accuracy:
+        return
     fp32_out, bf16_out = work / "fp32.mcap", work / "bf16.mcap"
     enhance_log(log, fp32_out, dataclasses.replace(cfg, precision="fp32"), force=True)
     enhance_log(log, bf16_out, dataclasses.replace(cfg, precision="bf16"), force=True)

@@ -13,15 +13,14 @@ plus, for every camera frame:
 and a metadata record `selftof.enhance` naming the model, its sha256, the settings and the
 selftof version.
 
-Frames are paired with ToF frames exactly as ingest pairs them (`StreamPairer` is
-`pair_nearest` in one pass; the tolerance and the time base come from a first, light pass over
-the ToF and camera topics, as ingest derives them), laid out with ingest's zone layout, and
+Topics and the zone layout are chosen by ingest's own planning code; frames are paired with
+ToF frames as ingest pairs them (`StreamPairer` gives `pair_nearest`'s pairs in one pass; the
+tolerance comes from a first pass over the small ToF messages, as ingest derives it) and
 enhanced by a trained DepthNet (`method="selftof"`) or a classic baseline.
 
-One pass, constant memory, three threads joined by bounded queues: a reader (records, pairing,
-image decoding and layout), the caller's thread (the network, in batches) and a writer
-(resampling, messages, compression, the file). The output is written to a temporary file and
-renamed into place only when complete (`LogWriter`); an error or an interruption leaves nothing.
+The log is read once more, in time order and in constant memory, by the three threads of
+`selftof.inference.pipeline`. The output is written to a temporary file and renamed into
+place only when complete (`LogWriter`); an error or an interruption leaves nothing behind.
 """
 
 from __future__ import annotations
@@ -31,44 +30,41 @@ import logging
 import re
 import threading
 import time
-from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import numpy.typing as npt
 
 from selftof._version import __version__
 from selftof.config import to_dict
 from selftof.data.config import IngestConfig
 from selftof.data.ingest import _plan, _try_tof
 from selftof.data.layout import ZoneLayout
-from selftof.data.stream import Pair, StreamPairer, StreamSyncConfig, sync_tolerance_ns
+from selftof.data.stream import StreamSyncConfig, sync_tolerance_ns
 from selftof.errors import InputError, UsageError
 from selftof.evaluation.baselines import BASELINES, BaselineConfig
-from selftof.inference.estimate import (
-    BaselineEstimator,
-    DepthEstimator,
-    FrameInput,
-    ModelEstimator,
+from selftof.inference.estimate import BaselineEstimator, DepthEstimator, ModelEstimator
+from selftof.inference.pipeline import (
+    MB,
+    ByteQueue,
+    Counts,
+    FrameReader,
+    OutputSpec,
+    RecordWriter,
+    SyncPlan,
+    Worker,
+    raise_worker_error,
+    run_batches,
 )
-from selftof.inference.points import backproject, point_cloud_msg
-from selftof.io.decode import decode_camera, message_stamp_ns
+from selftof.io.decode import message_stamp_ns
 from selftof.io.detect import NONE, TopicChoice
 from selftof.io.errors import DecodeError
-from selftof.io.passthrough import (
-    PassthroughReader,
-    RawAttachment,
-    RawChannel,
-    RawMessage,
-    RawMetadata,
-    RawRecord,
-    RawSchema,
-)
-from selftof.io.reader import LogMessage, LogReader, open_log
-from selftof.io.writer import LogWriter, camera_info_msg, image_msg
+from selftof.io.passthrough import PassthroughReader
+from selftof.io.reader import LogReader, open_log
+from selftof.io.writer import LogWriter
 from selftof.types import Intrinsics, ProgressCallback
 
 __all__ = ["METHODS", "EnhanceConfig", "EnhanceSummary", "enhance_log", "parse_output_size"]
@@ -77,12 +73,6 @@ log = logging.getLogger(__name__)
 
 METHODS: tuple[str, ...] = ("selftof", *BASELINES)
 """`selftof` (a trained model) and the classic baselines."""
-
-_MB = 1 << 20
-# How long a blocked queue operation waits before it looks whether the run was stopped.
-_POLL_S = 0.1
-
-Status = Literal["ok", "no_tof", "no_zones", "corrupt"]
 
 
 @dataclass(frozen=True)
@@ -117,6 +107,9 @@ class EnhanceConfig:
     """auto (a GPU when there is one), cpu, cuda or cuda:N."""
     precision: str = "auto"
     """auto (bf16 where the hardware runs it fast), fp32 or bf16."""
+    threads: int | None = None
+    """CPU threads for the network; None: torch's default (one per core). Reading and writing
+    take two more threads, so fewer than the cores can be faster on a many-core machine."""
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     stream: StreamSyncConfig = field(default_factory=StreamSyncConfig)
     queue_mb: float = 64.0
@@ -134,6 +127,8 @@ class EnhanceConfig:
             raise UsageError(f"unknown method {self.method!r}; choose {', '.join(METHODS)}")
         if self.batch_size < 1 or self.points_stride < 1:
             raise UsageError("batch size and points stride must be at least 1")
+        if self.threads is not None and self.threads < 1:
+            raise UsageError(f"threads must be at least 1, got {self.threads}")
         if self.queue_mb <= 0 or self.max_backlog_mb <= 0:
             raise UsageError("queue_mb and max_backlog_mb must be positive")
         if not self.depth_topic:
@@ -220,7 +215,7 @@ class EnhanceSummary:
         )
         width, height = self.depth_size
         lines = [
-            f"wrote {self.output} ({self.output_bytes / _MB:.1f} MiB): {self.enhanced} of "
+            f"wrote {self.output} ({self.output_bytes / MB:.1f} MiB): {self.enhanced} of "
             f"{self.camera_frames} camera frames enhanced with {self.method}{model}",
             f"added {', '.join(self.topics)}: {width}x{height} 32FC1 metres, NaN where no depth",
         ]
@@ -248,19 +243,9 @@ class EnhanceSummary:
 # -- planning --------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class _SyncPlan:
-    """How frames are paired: ingest's time base and tolerance."""
-
-    use_log_time: bool
-    tolerance_ns: int
-    camera_messages: int | None
-    """For the progress bar; None when the log does not say."""
-
-
 def _sync_plan(
     reader: LogReader, camera: str, tof: str, layout: ZoneLayout, cfg: IngestConfig
-) -> _SyncPlan:
+) -> SyncPlan:
     """Settle the pairing as ingest does, from a pass over the ToF topic.
 
     Ingest pairs by log time when any camera or ToF stamp is 0, and takes half the median ToF
@@ -295,7 +280,7 @@ def _sync_plan(
         log.warning("%s: messages without header stamps; pairing by log time", reader.path)
     stamps = np.asarray(tof_log if use_log_time else tof_stamps, np.int64)
     counts = {t.name: t.count for t in reader.topics()}
-    return _SyncPlan(
+    return SyncPlan(
         use_log_time, sync_tolerance_ns(stamps, cfg.sync.tolerance_s), counts.get(camera)
     )
 
@@ -324,378 +309,13 @@ def _check_paths(log_path: Path, out: Path, force: bool) -> None:
         raise UsageError(f"{out} is a folder; name an .mcap file")
 
 
-# -- the frames --------------------------------------------------------------------------------
-
-
-@dataclass
-class _Frame:
-    """One camera frame on its way through the pipeline."""
-
-    index: int
-    message: LogMessage | None
-    time_ns: int
-    """The stamp pairing uses (header stamp, or log time)."""
-    stamp_ns: int = 0
-    frame_id: str = ""
-    log_time_ns: int = 0
-    publish_time_ns: int = 0
-    status: Status = "corrupt"
-    inputs: FrameInput | None = None
-    color: npt.NDArray[np.uint8] | None = None
-    """(H, W, 3) RGB at the output size, for point colours."""
-    depth_m: npt.NDArray[np.float32] | None = None
-    """(h, w) depth at the estimator's size, set by the network."""
-    ready: bool = False
-
-
-@dataclass
-class _Counts:
-    camera: int = 0
-    enhanced: int = 0
-    no_tof: int = 0
-    no_zones: int = 0
-    corrupt: int = 0
-    messages: int = 0
-    channels: int = 0
-
-
-_END = object()
-
-
-class _Stopped(Exception):
-    """The run was stopped (an error or an interruption elsewhere)."""
-
-
-class _Queue:
-    """A queue bounded in bytes whose blocking calls give up when the run is stopped.
-
-    It always takes one item, however large, so that no item can block the run for good.
-    """
-
-    def __init__(self, max_bytes: float, stop: threading.Event) -> None:
-        self._items: deque[tuple[Any, int]] = deque()
-        self._bytes = 0
-        self._max_bytes = max_bytes
-        self._stop = stop
-        self._cond = threading.Condition()
-
-    def put(self, item: Any) -> None:
-        size = _size_of(item)
-        with self._cond:
-            while self._items and self._bytes + size > self._max_bytes:
-                if self._stop.is_set():
-                    raise _Stopped
-                self._cond.wait(_POLL_S)
-            if self._stop.is_set():
-                raise _Stopped
-            self._items.append((item, size))
-            self._bytes += size
-            self._cond.notify_all()
-
-    def get(self) -> Any:
-        with self._cond:
-            while not self._items:
-                if self._stop.is_set():
-                    raise _Stopped
-                self._cond.wait(_POLL_S)
-            item, size = self._items.popleft()
-            self._bytes -= size
-            self._cond.notify_all()
-            return item
-
-
-# What a record without a payload counts for in a queue's byte bound.
-_RECORD_BYTES = 256
-
-
-def _size_of(item: Any) -> int:
-    """Return about how many bytes an item holds."""
-    if isinstance(item, RawMessage | RawAttachment | RawSchema):
-        return len(item.data) + _RECORD_BYTES
-    if isinstance(item, _Frame):
-        arrays = [item.color, item.depth_m, item.inputs.image_rgb if item.inputs else None]
-        return sum(a.nbytes for a in arrays if a is not None) + _RECORD_BYTES
-    return _RECORD_BYTES
-
-
-class _Worker(threading.Thread):
-    """A thread that records its error and stops the run when it fails."""
-
-    def __init__(self, name: str, target: Callable[[], None], stop: threading.Event) -> None:
-        super().__init__(name=name, daemon=True)
-        self._run = target
-        self._stop_event = stop
-        self.error: BaseException | None = None
-
-    def run(self) -> None:
-        try:
-            self._run()
-        except _Stopped:
-            pass
-        except BaseException as err:  # handed to the caller's thread, which re-raises it
-            self.error = err
-            self._stop_event.set()
-
-
-class _Reader:
-    """Read the log's records, pair and lay out the camera frames, hand on in output order."""
-
-    def __init__(
-        self,
-        source: PassthroughReader,
-        out: _Queue,
-        camera: str,
-        tof: str,
-        decoders: dict[str, Any],
-        sync: _SyncPlan,
-        cfg: EnhanceConfig,
-        ingest: IngestConfig,
-        layout: ZoneLayout,
-        work_layout: ZoneLayout,
-        out_layout: ZoneLayout,
-        camera_size: tuple[int, int],
-    ) -> None:
-        self.source = source
-        self.out = out
-        self.camera, self.tof = camera, tof
-        self.decoders = decoders
-        self.sync = sync
-        self.cfg = cfg
-        self.ingest = ingest
-        self.layout = layout
-        self.work_layout = work_layout
-        self.out_layout = out_layout
-        self.camera_size = camera_size
-        self.pairer: StreamPairer[_Frame, tuple[Any, Any]] = StreamPairer(
-            sync.tolerance_ns, cfg.stream
-        )
-        self.backlog: deque[RawRecord | _Frame] = deque()
-        self.backlog_bytes = 0
-        self.frames = 0
-        self._cap_bytes = cfg.max_backlog_mb * _MB
-        self._warned_unstamped = False
-
-    def run(self) -> None:
-        for record in self.source.records():
-            released: list[Pair[_Frame, tuple[Any, Any]]] = []
-            self.backlog.append(record)
-            if isinstance(record, RawMessage):
-                self.backlog_bytes += len(record.data)
-                released = self._take(record)
-            for pair in released:
-                self._prepare(pair)
-            while self.backlog_bytes > self._cap_bytes and self.pairer.pending:
-                for pair in self.pairer.release_oldest():
-                    self._prepare(pair)
-            self._drain()
-        for pair in self.pairer.flush():
-            self._prepare(pair)
-        self._drain()
-        self.out.put(_END)
-
-    def _message(self, record: RawMessage) -> LogMessage:
-        schema = record.channel.schema.name if record.channel.schema is not None else ""
-        return LogMessage(
-            record.channel.topic,
-            schema,
-            record.log_time_ns,
-            record.source_data,
-            self.decoders[record.channel.topic],
-        )
-
-    def _take(self, record: RawMessage) -> list[Pair[_Frame, tuple[Any, Any]]]:
-        """Feed one message to the pairer; return the pairs it makes final."""
-        topic = record.channel.topic
-        if topic == self.camera:
-            return self._take_camera(record)
-        if topic == self.tof:
-            zones = _try_tof(self._message(record), self.ingest)
-            if zones is not None and zones.grid == self.layout.grid:
-                t = record.log_time_ns if self.sync.use_log_time else zones.stamp_ns
-                arranged = (self.layout.arrange(zones.depth_m), self.layout.arrange(zones.valid))
-                return self.pairer.add_tof(t, record.log_time_ns, arranged)
-        return self.pairer.advance(record.log_time_ns)
-
-    def _take_camera(self, record: RawMessage) -> list[Pair[_Frame, tuple[Any, Any]]]:
-        frame = _Frame(self.frames, None, record.log_time_ns)
-        frame.log_time_ns, frame.publish_time_ns = record.log_time_ns, record.publish_time_ns
-        self.frames += 1
-        self.backlog.append(frame)
-        message = self._message(record)
-        try:
-            decoded = message.decode()
-        except DecodeError as err:
-            log.debug("skipping a camera frame: %s", err)
-            frame.ready = True
-            return self.pairer.advance(record.log_time_ns)
-        # Decode once: the frame's image is read from this same object later.
-        frame.message = LogMessage(
-            message.topic, message.schema, message.log_time_ns, message.raw, lambda _: decoded
-        )
-        frame.stamp_ns = message_stamp_ns(decoded)
-        frame.time_ns = record.log_time_ns if self.sync.use_log_time else frame.stamp_ns
-        if frame.time_ns == 0 and not self._warned_unstamped:
-            # Ingest, reading the whole log first, would pair all of it by log time.
-            log.warning(
-                "camera frame at log time %d ns has no header stamp; it gets no ToF frame",
-                record.log_time_ns,
-            )
-            self._warned_unstamped = True
-        return self.pairer.add_camera(frame.time_ns, record.log_time_ns, frame)
-
-    def _prepare(self, pair: Pair[_Frame, tuple[Any, Any]]) -> None:
-        """Decode and lay out a paired frame's image and zones."""
-        frame = pair.camera
-        frame.ready = True
-        message, frame.message = frame.message, None  # its bytes are not needed after this
-        assert message is not None
-        try:
-            camera = decode_camera(message)
-        except DecodeError as err:
-            log.debug("skipping a camera frame: %s", err)
-            return
-        frame.frame_id = camera.frame_id
-        height, width = camera.image_rgb.shape[:2]
-        if (width, height) != self.camera_size:
-            log.debug("skipping a %dx%d frame of a %dx%d camera", width, height, *self.camera_size)
-            return
-        if pair.tof is None:
-            frame.status = "no_tof"
-        elif not pair.tof[1].any():
-            frame.status = "no_zones"
-        else:
-            frame.status = "ok"
-            image = self.work_layout.image(camera.image_rgb)
-            frame.inputs = FrameInput(image, pair.tof[0], pair.tof[1])
-            if self.cfg.points and self.cfg.points_rgb:
-                same = self.work_layout is self.out_layout
-                frame.color = image if same else self.out_layout.image(camera.image_rgb)
-
-    def _drain(self) -> None:
-        """Hand on the backlog up to the first frame still waiting for its pair."""
-        while self.backlog:
-            head = self.backlog[0]
-            if isinstance(head, _Frame) and not head.ready:
-                return
-            self.backlog.popleft()
-            if isinstance(head, RawMessage):
-                self.backlog_bytes -= len(head.data)
-            self.out.put(head)
-
-
-class _Writer:
-    """Write the copied records and the new channels, in the order they come."""
-
-    def __init__(
-        self,
-        log_writer: LogWriter,
-        items: _Queue,
-        cfg: EnhanceConfig,
-        work_size: tuple[int, int],
-        out_layout: ZoneLayout,
-        depth_k: Intrinsics,
-        valid_box: tuple[int, int, int, int],
-        counts: _Counts,
-    ) -> None:
-        self.log = log_writer
-        self.items = items
-        self.cfg = cfg
-        self.work_size = work_size
-        self.out_size = (out_layout.width, out_layout.height)
-        self.depth_k = depth_k
-        self.valid_box = valid_box
-        self.counts = counts
-        self._schemas: dict[RawSchema, int] = {}
-        self._channels: dict[RawChannel, int] = {}
-
-    def run(self) -> None:
-        while True:
-            item = self.items.get()
-            if item is _END:
-                return
-            if isinstance(item, _Frame):
-                self._write_frame(item)
-            elif isinstance(item, RawMessage):
-                channel = self._channel(item.channel)
-                self.log.write_raw(
-                    channel, item.data, item.log_time_ns, item.publish_time_ns, item.sequence
-                )
-                self.counts.messages += 1
-            elif isinstance(item, RawChannel):
-                self._channel(item)
-            elif isinstance(item, RawSchema):
-                self._schema(item)
-            elif isinstance(item, RawMetadata):
-                self.log.add_metadata(item.name, dict(item.data))
-            elif isinstance(item, RawAttachment):
-                self.log.add_attachment(
-                    item.name, item.media_type, item.data, item.log_time_ns, item.create_time_ns
-                )
-
-    def _schema(self, schema: RawSchema) -> int:
-        found = self._schemas.get(schema)
-        if found is None:
-            found = self._schemas[schema] = self.log.register_schema(
-                schema.name, schema.encoding, schema.data
-            )
-        return found
-
-    def _channel(self, channel: RawChannel) -> int:
-        found = self._channels.get(channel)
-        if found is None:
-            schema_id = self._schema(channel.schema) if channel.schema is not None else 0
-            found = self._channels[channel] = self.log.register_channel(
-                channel.topic, channel.message_encoding, schema_id, dict(channel.metadata)
-            )
-            self.counts.channels += 1
-        return found
-
-    def _output_depth(self, frame: _Frame) -> npt.NDArray[np.float32]:
-        """Return the frame's depth at the output size, NaN outside the camera image."""
-        import cv2
-
-        width, height = self.out_size
-        if frame.depth_m is None:
-            return np.full((height, width), np.nan, np.float32)
-        depth = frame.depth_m
-        if (depth.shape[1], depth.shape[0]) != (width, height):
-            shrink = width < depth.shape[1] or height < depth.shape[0]
-            interpolation = cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
-            depth = np.asarray(cv2.resize(depth, (width, height), interpolation=interpolation))
-        out = np.full((height, width), np.nan, np.float32)
-        x0, y0, x1, y1 = self.valid_box
-        out[y0:y1, x0:x1] = depth[y0:y1, x0:x1]
-        return out
-
-    def _write_frame(self, frame: _Frame) -> None:
-        if frame.status == "corrupt":
-            return
-        depth = self._output_depth(frame)
-        stamp, frame_id, t = frame.stamp_ns, frame.frame_id, frame.log_time_ns
-        publish = frame.publish_time_ns
-        self.log.write(self.cfg.depth_topic, image_msg(stamp, frame_id, depth, "32FC1"), t, publish)
-        self.log.write(
-            self.cfg.info_topic, camera_info_msg(stamp, frame_id, self.depth_k), t, publish
-        )
-        if self.cfg.points:
-            points, rows, cols = backproject(depth, self.depth_k, self.cfg.points_stride)
-            colors = None
-            if self.cfg.points_rgb:
-                colors = (
-                    frame.color[rows, cols]
-                    if frame.color is not None
-                    else np.zeros((len(points), 3), np.uint8)
-                )
-            self.log.write(
-                self.cfg.cloud_topic, point_cloud_msg(stamp, frame_id, points, colors), t, publish
-            )
-
-
 # -- the run ---------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
 class _Estimation:
+    """The depth estimator, where it works, and what to record about it."""
+
     estimator: DepthEstimator
     work_layout: ZoneLayout
     """Where the estimator works: the model input, or the output for baselines."""
@@ -758,10 +378,144 @@ def _estimation(cfg: EnhanceConfig, layout_for: Callable[[int, int], ZoneLayout]
 
 
 def _first_decoder(reader: LogReader, topic: str) -> Any:
+    """Return the decoder `open_log` uses for a topic's messages."""
     first = reader.first(topic)
     if first is None:
         raise InputError(f"{reader.path}: {topic} has no messages")
     return first.decoder
+
+
+@contextmanager
+def _torch_threads(threads: int | None) -> Iterator[None]:
+    """Run the block with `threads` torch CPU threads (unchanged when None), then restore."""
+    if threads is None:
+        yield
+        return
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """A log, opened and settled: topics, layouts, intrinsics, pairing, the estimator."""
+
+    log_path: Path
+    reader: LogReader
+    ingest: IngestConfig
+    ingest_plan: Any
+    """Ingest's plan of the log (detection, layout, camera intrinsics)."""
+    estimation: _Estimation
+    sync: SyncPlan
+    camera: str
+    tof: str
+
+    @property
+    def camera_k(self) -> Intrinsics:
+        """Return the camera's intrinsics (at its own resolution)."""
+        k: Intrinsics = self.ingest_plan.k_source
+        return k
+
+    @property
+    def depth_k(self) -> Intrinsics:
+        """Return the intrinsics of the depth images."""
+        return self.estimation.out_layout.intrinsics(self.camera_k)
+
+
+def _plan_log(log_path: Path, reader: LogReader, cfg: EnhanceConfig) -> _Plan:
+    """Choose topics and layouts as ingest does, load the estimator, settle the pairing."""
+    # Ground truth plays no part; leaving it out keeps detection from asking which depth
+    # image is ground truth in a log that is enhanced already.
+    ingest = replace(cfg.ingest, topics=replace(cfg.ingest.topics, gt=NONE))
+    plans: list[Any] = []
+
+    def layout_for(width: int, height: int) -> ZoneLayout:
+        """Plan the log with ingest's code for a working size; return its layout."""
+        sized = replace(ingest, layout=replace(ingest.layout, width=width, height=height))
+        plans.append(_plan(log_path, reader, sized))
+        layout: ZoneLayout = plans[-1].layout
+        return layout
+
+    estimation = _estimation(cfg, layout_for)
+    plan = plans[-1]
+    camera, tof = plan.detection.topic("camera"), plan.detection.topic("tof")
+    assert camera is not None and tof is not None
+    sync = _sync_plan(reader, camera, tof, plan.layout, ingest)
+    return _Plan(log_path, reader, ingest, plan, estimation, sync, camera, tof)
+
+
+def _output_spec(cfg: EnhanceConfig) -> OutputSpec:
+    """Return what the pipeline needs of the config."""
+    return OutputSpec(
+        depth_topic=cfg.depth_topic,
+        info_topic=cfg.info_topic,
+        cloud_topic=cfg.cloud_topic if cfg.points else None,
+        points_stride=cfg.points_stride,
+        points_rgb=cfg.points_rgb,
+        batch_size=cfg.batch_size,
+        max_backlog_bytes=cfg.max_backlog_mb * MB,
+        stream=cfg.stream,
+    )
+
+
+def _run(
+    plan: _Plan,
+    cfg: EnhanceConfig,
+    source: PassthroughReader,
+    writer: LogWriter,
+    progress: ProgressCallback | None,
+) -> Counts:
+    """Run the reader and writer threads around the estimator, in the caller's thread."""
+    spec = _output_spec(cfg)
+    estimation = plan.estimation
+    out_layout = estimation.out_layout
+    k = plan.camera_k
+    decoders = {t: _first_decoder(plan.reader, t) for t in (plan.camera, plan.tof)}
+    counts = Counts()
+    stop = threading.Event()
+    frames_q = ByteQueue(cfg.queue_mb * MB, stop)
+    writes_q = ByteQueue(cfg.queue_mb * MB, stop)
+    reading = FrameReader(
+        source,
+        frames_q,
+        plan.camera,
+        plan.tof,
+        decoders,
+        plan.sync,
+        spec,
+        plan.ingest,
+        plan.ingest_plan.layout,
+        estimation.work_layout,
+        out_layout,
+        (k.width, k.height),
+    )
+    box = out_layout.valid_box(k.width, k.height)
+    writing = RecordWriter(writer, writes_q, spec, out_layout, plan.depth_k, box, counts)
+    threads = [
+        Worker("selftof-enhance-read", reading.run, stop),
+        Worker("selftof-enhance-write", writing.run, stop),
+    ]
+    for thread in threads:
+        thread.start()
+    try:
+        run_batches(
+            estimation.estimator, frames_q, writes_q, threads, spec, counts, plan.sync, progress
+        )
+        for thread in threads:
+            thread.join()
+    except BaseException:
+        stop.set()
+        for thread in threads:
+            thread.join()
+        raise_worker_error(threads)
+        raise
+    raise_worker_error(threads)
+    return counts
 
 
 def enhance_log(
@@ -780,99 +534,29 @@ def enhance_log(
     cfg = cfg or EnhanceConfig()
     log_path, out = Path(log_path), Path(out_path)
     _check_paths(log_path, out, force)
-    # Ground truth plays no part; leaving it out keeps detection from asking which depth
-    # image is ground truth in a log that is enhanced already.
-    ingest = replace(cfg.ingest, topics=replace(cfg.ingest.topics, gt=NONE))
     new_topics = [cfg.depth_topic, cfg.info_topic] + ([cfg.cloud_topic] if cfg.points else [])
     if len(set(new_topics)) != len(new_topics):
         raise UsageError(f"the depth, camera info and points topics must differ: {new_topics}")
 
-    with open_log(log_path) as reader:
+    with open_log(log_path) as reader, _torch_threads(cfg.threads):
         existing = {t.name for t in reader.topics()} & set(new_topics)
         if existing:
             raise UsageError(
                 f"{log_path} already has {', '.join(sorted(existing))}; choose other topics "
                 "with --depth-topic (an enhanced log can be enhanced again under new names)"
             )
-        plans: dict[tuple[int, int], Any] = {}
-
-        def layout_for(width: int, height: int) -> ZoneLayout:
-            """Plan the log (ingest's code) for a working size; return its layout."""
-            sized = replace(ingest, layout=replace(ingest.layout, width=width, height=height))
-            plans[(width, height)] = plan = _plan(log_path, reader, sized)
-            layout: ZoneLayout = plan.layout
-            return layout
-
-        estimation = _estimation(cfg, layout_for)
-        (plan,) = plans.values()
-        camera, tof = plan.detection.topic("camera"), plan.detection.topic("tof")
-        assert camera is not None and tof is not None
-        layout: ZoneLayout = plan.layout
-        work_layout, out_layout = estimation.work_layout, estimation.out_layout
-        k_source: Intrinsics = plan.k_source
-        depth_k = out_layout.intrinsics(k_source)
-        sync = _sync_plan(reader, camera, tof, layout, ingest)
-        decoders = {t: _first_decoder(reader, t) for t in (camera, tof)}
-
-        counts = _Counts()
-        stop = threading.Event()
-        frames_q = _Queue(cfg.queue_mb * _MB, stop)
-        writes_q = _Queue(cfg.queue_mb * _MB, stop)
+        plan = _plan_log(log_path, reader, cfg)
         with (
             PassthroughReader(log_path) as source,
             LogWriter(out, "mcap", overwrite=force, compression=cfg.compression) as writer,
         ):
-            reading = _Reader(
-                source,
-                frames_q,
-                camera,
-                tof,
-                decoders,
-                sync,
-                cfg,
-                ingest,
-                layout,
-                work_layout,
-                out_layout,
-                (k_source.width, k_source.height),
-            )
-            writing = _Writer(
-                writer,
-                writes_q,
-                cfg,
-                (work_layout.width, work_layout.height),
-                out_layout,
-                depth_k,
-                out_layout.valid_box(k_source.width, k_source.height),
-                counts,
-            )
-            threads = [
-                _Worker("selftof-enhance-read", reading.run, stop),
-                _Worker("selftof-enhance-write", writing.run, stop),
-            ]
-            for thread in threads:
-                thread.start()
-            try:
-                _run_estimator(
-                    estimation.estimator, frames_q, writes_q, threads, cfg, counts, sync, progress
-                )
-                for thread in threads:
-                    thread.join()
-                _raise_worker_error(threads)
-            except BaseException:
-                stop.set()
-                for thread in threads:
-                    thread.join()
-                _raise_worker_error(threads)
-                raise
+            counts = _run(plan, cfg, source, writer, progress)
             salvage = "; ".join(s.describe() for s in source.salvaged) or None
             if salvage:
                 log.warning("%s", salvage)
-            writer.add_metadata(
-                "selftof.enhance",
-                _provenance(cfg, estimation, plan, camera, tof, out_layout, depth_k, counts),
-            )
+            writer.add_metadata("selftof.enhance", _provenance(cfg, plan, counts))
             byte_exact = source.byte_exact
+    estimation = plan.estimation
     return EnhanceSummary(
         output=out,
         method=cfg.method,
@@ -886,8 +570,8 @@ def enhance_log(
         messages_copied=counts.messages,
         channels_copied=counts.channels,
         byte_exact=byte_exact,
-        depth_size=(out_layout.width, out_layout.height),
-        depth_intrinsics=depth_k,
+        depth_size=(estimation.out_layout.width, estimation.out_layout.height),
+        depth_intrinsics=plan.depth_k,
         topics=tuple(new_topics),
         output_bytes=out.stat().st_size,
         seconds=time.monotonic() - start,
@@ -897,104 +581,27 @@ def enhance_log(
     )
 
 
-def _raise_worker_error(threads: list[_Worker]) -> None:
-    for thread in threads:
-        if thread.error is not None:
-            raise thread.error
-
-
-def _run_estimator(
-    estimator: DepthEstimator,
-    frames_q: _Queue,
-    writes_q: _Queue,
-    threads: list[_Worker],
-    cfg: EnhanceConfig,
-    counts: _Counts,
-    sync: _SyncPlan,
-    progress: ProgressCallback | None,
-) -> None:
-    """Take frames in order, run the estimator in batches, pass everything on in order."""
-    batch: list[_Frame] = []
-    held: list[Any] = []  # items behind the batch's first frame, written after it
-    held_bytes = 0
-    cap_bytes = cfg.max_backlog_mb * _MB
-
-    def run_batch() -> None:
-        nonlocal held_bytes
-        if batch:
-            depths = estimator.estimate([f.inputs for f in batch if f.inputs is not None])
-            for frame, depth in zip(batch, depths, strict=True):
-                frame.depth_m = depth
-        frames = 0
-        for item in held:
-            if isinstance(item, _Frame):
-                _count(item, counts)
-                frames += 1
-            writes_q.put(item)
-        batch.clear()
-        held.clear()
-        held_bytes = 0
-        if frames and progress is not None:
-            progress(counts.camera, sync.camera_messages)
-
-    while True:
-        try:
-            item = frames_q.get()
-        except _Stopped:
-            _raise_worker_error(threads)
-            raise
-        if item is _END:
-            break
-        held.append(item)
-        if isinstance(item, RawMessage):
-            held_bytes += len(item.data)
-        if isinstance(item, _Frame) and item.status == "ok":
-            batch.append(item)
-        if len(batch) >= cfg.batch_size or held_bytes > cap_bytes or not batch:
-            run_batch()
-    run_batch()
-    writes_q.put(_END)
-
-
-def _count(frame: _Frame, counts: _Counts) -> None:
-    counts.camera += 1
-    if frame.status == "ok":
-        if frame.depth_m is not None and bool(np.isfinite(frame.depth_m).any()):
-            counts.enhanced += 1
-        else:
-            counts.no_zones += 1
-    elif frame.status == "no_tof":
-        counts.no_tof += 1
-    elif frame.status == "no_zones":
-        counts.no_zones += 1
-    else:
-        counts.corrupt += 1
-
-
-def _provenance(
-    cfg: EnhanceConfig,
-    estimation: _Estimation,
-    plan: Any,
-    camera: str,
-    tof: str,
-    out_layout: ZoneLayout,
-    depth_k: Intrinsics,
-    counts: _Counts,
-) -> dict[str, str]:
+def _provenance(cfg: EnhanceConfig, plan: _Plan, counts: Counts) -> dict[str, str]:
     """Return the `selftof.enhance` metadata record: what made the new channels, and how."""
+    estimation = plan.estimation
+    out_layout = estimation.out_layout
     region = out_layout.region
+    k = plan.depth_k
     record = {
         "selftof_version": __version__,
         "method": cfg.method,
+        "source": str(plan.log_path),
         "depth_topic": cfg.depth_topic,
         "camera_info_topic": cfg.info_topic,
         "points_topic": cfg.cloud_topic if cfg.points else "",
-        "camera_topic": camera,
-        "tof_topic": tof,
+        "camera_topic": plan.camera,
+        "tof_topic": plan.tof,
         "depth_size": f"{out_layout.width}x{out_layout.height}",
-        "depth_intrinsics": json.dumps([depth_k.fx, depth_k.fy, depth_k.cx, depth_k.cy]),
+        "depth_intrinsics": json.dumps([k.fx, k.fy, k.cx, k.cy]),
         "zone_region_px": json.dumps([region.x0, region.y0, region.width, region.height]),
-        "tof_fov_deg": json.dumps(plan.tof_fov_deg),
+        "tof_fov_deg": json.dumps(plan.ingest_plan.tof_fov_deg),
+        "sync_tolerance_ns": str(plan.sync.tolerance_ns),
+        "sync_time_base": "log time" if plan.sync.use_log_time else "header stamps",
         "device": estimation.device,
         "precision": estimation.precision,
         "frames": str(counts.camera),

@@ -115,6 +115,7 @@ def _size(text: str) -> tuple[int, int]:
     show_default=True,
     help="auto: bf16 where the hardware runs it fast (AMX CPUs, GPUs).",
 )
+@click.option("--threads", type=int, help="CPU threads for the network [default: torch's].")
 @click.option("--intrinsics", help="fx,fy,cx,cy of the camera, for logs without a camera info.")
 @_topic_options
 @click.option(
@@ -160,6 +161,7 @@ def command(
     batch_size: int,
     device: str,
     precision: str,
+    threads: int | None,
     intrinsics: str | None,
     camera_topic: str | None,
     camera_info_topic: str | None,
@@ -227,6 +229,7 @@ def command(
         batch_size=batch_size,
         device=device,
         precision=precision,
+        threads=threads,
         compression=compression,  # type: ignore[arg-type]
     )
     with lazy_progress("enhancing", unit="frames") as progress:
