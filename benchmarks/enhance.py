@@ -58,16 +58,47 @@ def machine() -> str:
     )
 
 
-def simulated_log(work: Path, frames: int, seed: int) -> Path:
+def simulated_log(work: Path, frames: int, seed: int, image: str) -> Path:
     """Simulate a session with the default (640x480) camera once; reuse it afterwards."""
     from selftof.sim.config import SimConfig
     from selftof.sim.session import simulate_session
 
-    log = work / f"session-{seed}-{frames}.mcap"
+    log = work / f"session-{seed}-{frames}-{image}.mcap"
     if not log.exists():
         print(f"simulating {frames} frames into {log} ...", flush=True)
-        simulate_session(SimConfig(seed=seed, frames=frames), log)
+        simulate_session(SimConfig(seed=seed, frames=frames, image_format=image), log)  # type: ignore[arg-type]
     return log
+
+
+def without_ground_truth(log: Path) -> Path:
+    """Return a copy of a simulated log without its ground-truth topics, as robots record."""
+    from selftof.io.passthrough import PassthroughReader, RawMessage
+    from selftof.io.writer import LogWriter
+
+    out = log.with_name(log.stem + "-no-gt.mcap")
+    if out.exists():
+        return out
+    with PassthroughReader(log) as source, LogWriter(out) as writer:
+        channels: dict[object, int] = {}
+        for record in source.records():
+            if not isinstance(record, RawMessage) or record.channel.topic.startswith("/ground"):
+                continue
+            channel = record.channel
+            if channel not in channels:
+                assert channel.schema is not None
+                schema = channel.schema
+                schema_id = writer.register_schema(schema.name, schema.encoding, schema.data)
+                channels[channel] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schema_id
+                )
+            writer.write_raw(
+                channels[channel],
+                record.data,
+                record.log_time_ns,
+                record.publish_time_ns,
+                record.sequence,
+            )
+    return out
 
 
 def fresh_model(work: Path, size: int) -> Path:
@@ -161,6 +192,10 @@ def main() -> None:
     parser.add_argument("--log", type=Path, help="log to enhance [default: simulate one]")
     parser.add_argument("--frames", type=int, default=150, help="frames to simulate")
     parser.add_argument("--seed", type=int, default=1, help="simulation seed")
+    parser.add_argument("--image", default="raw", help="simulated camera: raw (rgb8) or jpeg")
+    parser.add_argument(
+        "--no-gt", action="store_true", help="time a copy without the ground-truth topics"
+    )
     parser.add_argument("--model", help="checkpoint or run [default: a fresh SelfToF net]")
     parser.add_argument("--size", type=int, default=256, help="fresh model's input size")
     parser.add_argument("--batch-size", type=int, default=8)
@@ -178,7 +213,8 @@ def main() -> None:
 
     work = args.work or Path(tempfile.mkdtemp(prefix="selftof-bench-enhance-"))
     work.mkdir(parents=True, exist_ok=True)
-    log = args.log or simulated_log(work, args.frames, args.seed)
+    log = args.log or simulated_log(work, args.frames, args.seed, args.image)
+    timed_log = without_ground_truth(log) if args.no_gt else log
     model = args.model or str(fresh_model(work, args.size))
     cfg = EnhanceConfig(
         model=model,
@@ -189,12 +225,12 @@ def main() -> None:
         compression=args.compression,
     )
     print(f"machine: {machine()}")
-    print(f"log: {log} ({log.stat().st_size / 2**20:.0f} MiB); model: {model}")
+    print(f"log: {timed_log} ({timed_log.stat().st_size / 2**20:.0f} MiB); model: {model}")
 
     best_model, best_e2e = (float("inf"), 0.0), (float("inf"), 0.0, 0.0)
     frames = 0
     for _ in range(args.repeat):
-        wall, cpu, steady, frames = end_to_end(log, work / "out.mcap", cfg)
+        wall, cpu, steady, frames = end_to_end(timed_log, work / "out.mcap", cfg)
         if wall < best_e2e[0]:
             best_e2e = (wall, cpu, steady)
         m_wall, m_cpu = model_only(cfg, frames)
@@ -205,7 +241,8 @@ def main() -> None:
     e2e_fps = frames / best_e2e[0]
     print(
         f"\n{frames} frames, batch {cfg.batch_size}, "
-        f"{'fp32' if precision is None else precision}, best of {args.repeat}"
+        f"{'fp32' if precision is None else precision}, output {cfg.compression}, "
+        f"best of {args.repeat}"
     )
     print(f"{'':<28}{'frames/s':>10}{'wall s':>9}{'CPU s':>9}")
     print(f"{'model only':<28}{model_fps:>10.1f}{best_model[0]:>9.2f}{best_model[1]:>9.2f}")

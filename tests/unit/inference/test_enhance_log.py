@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 from unit.inference.enhancelogs import (
     CAMERA,
@@ -117,6 +118,63 @@ def test_every_input_record_is_copied_unchanged(rich: Path, tmp_path: Path) -> N
     assert summary.camera_frames == n_camera == len(after.messages[DEPTH])
     assert summary.messages_copied == sum(len(m) for m in before.messages.values())
     assert summary.byte_exact and summary.output_bytes == out.stat().st_size
+
+
+def test_the_output_is_in_log_time_order_with_depth_after_its_frame(
+    rich: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "out.mcap"
+    enhance_log(rich, out, _small())
+    with out.open("rb") as f:
+        in_file_order = [
+            (c.topic, m.log_time) for _, c, m in make_reader(f).iter_messages(log_time_order=False)
+        ]
+    times = [t for _, t in in_file_order]
+    assert times == sorted(times)
+    for i, (topic, t) in enumerate(in_file_order):
+        if topic == CAMERA:
+            assert in_file_order[i + 1] == (DEPTH, t) and in_file_order[i + 2] == (DEPTH_INFO, t)
+
+
+def test_tiny_queues_and_backlog_still_copy_everything(rich: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out.mcap"
+    # Every queue holds one item at a time and every frame is paired as soon as it arrives.
+    summary = enhance_log(rich, out, _small(queue_mb=1e-6, max_backlog_mb=1e-6, batch_size=3))
+    before, after = read_mcap(rich), read_mcap(out)
+    for topic, messages in before.messages.items():
+        assert after.messages[topic] == messages
+    assert len(after.messages[DEPTH]) == summary.camera_frames == len(before.messages[CAMERA])
+
+
+def test_split_files_are_merged_into_one_log(planar: Path, tmp_path: Path) -> None:
+    source = read_mcap(planar)
+    folder = tmp_path / "split"
+    folder.mkdir()
+    events = sorted((m[0], topic, m) for topic, ms in source.messages.items() for m in ms)
+    half = len(events) // 2
+    for part, chunk in enumerate((events[:half], events[half:])):
+        with (folder / f"part_{part}.mcap").open("wb") as f:
+            writer = Writer(f)
+            writer.start(profile="ros2", library="a recorder")
+            ids = {}
+            for topic, encoding, schema_id, _ in source.channels.values():
+                name, schema_encoding, data = source.schemas[schema_id]
+                sid = writer.register_schema(name=name, encoding=schema_encoding, data=data)
+                ids[topic] = writer.register_channel(
+                    topic=topic, message_encoding=encoding, schema_id=sid
+                )
+            for _, topic, (log_time, publish, seq, data) in chunk:
+                writer.add_message(
+                    ids[topic], log_time=log_time, data=data, publish_time=publish, sequence=seq
+                )
+            writer.finish()
+    out = tmp_path / "out.mcap"
+    summary = enhance_log(folder, out, _small())
+    after = read_mcap(out)
+    for topic, messages in source.messages.items():
+        assert after.messages[topic] == messages
+    assert summary.channels_copied == len(source.channels)
+    assert len(after.messages[DEPTH]) == len(source.messages[CAMERA])
 
 
 def test_depth_is_32fc1_metres_with_the_camera_header(rich: Path, tmp_path: Path) -> None:
