@@ -63,7 +63,7 @@ from selftof.io.decode import message_stamp_ns
 from selftof.io.detect import NONE, TopicChoice
 from selftof.io.errors import DecodeError
 from selftof.io.passthrough import PassthroughReader
-from selftof.io.reader import LogReader, open_log
+from selftof.io.reader import LogMessage, LogReader, open_log
 from selftof.io.writer import LogWriter
 from selftof.types import Intrinsics, ProgressCallback
 
@@ -244,7 +244,11 @@ class EnhanceSummary:
 
 
 def _sync_plan(
-    reader: LogReader, camera: str, tof: str, layout: ZoneLayout, cfg: IngestConfig
+    reader: LogReader,
+    first_camera: LogMessage,
+    tof: str,
+    layout: ZoneLayout,
+    cfg: IngestConfig,
 ) -> SyncPlan:
     """Settle the pairing as ingest does, from a pass over the ToF topic.
 
@@ -253,9 +257,6 @@ def _sync_plan(
     read first (all of them, unless the tolerance is given: then the first); camera stamps are
     judged by the first frame, as reading them all would cost a second pass over the images.
     """
-    first_camera = reader.first(camera)
-    if first_camera is None:
-        raise InputError(f"{reader.path}: the camera topic {camera} has no messages")
     try:
         camera_unstamped = message_stamp_ns(first_camera.decode()) == 0
     except DecodeError:
@@ -281,7 +282,9 @@ def _sync_plan(
     stamps = np.asarray(tof_log if use_log_time else tof_stamps, np.int64)
     counts = {t.name: t.count for t in reader.topics()}
     return SyncPlan(
-        use_log_time, sync_tolerance_ns(stamps, cfg.sync.tolerance_s), counts.get(camera)
+        use_log_time,
+        sync_tolerance_ns(stamps, cfg.sync.tolerance_s),
+        counts.get(first_camera.topic),
     )
 
 
@@ -377,12 +380,12 @@ def _estimation(cfg: EnhanceConfig, layout_for: Callable[[int, int], ZoneLayout]
     )
 
 
-def _first_decoder(reader: LogReader, topic: str) -> Any:
-    """Return the decoder `open_log` uses for a topic's messages."""
+def _first(reader: LogReader, topic: str) -> LogMessage:
+    """Return a topic's first message (its decoder is the one `open_log` uses for the topic)."""
     first = reader.first(topic)
     if first is None:
         raise InputError(f"{reader.path}: {topic} has no messages")
-    return first.decoder
+    return first
 
 
 @contextmanager
@@ -414,6 +417,8 @@ class _Plan:
     sync: SyncPlan
     camera: str
     tof: str
+    decoders: dict[str, Any]
+    """Topic -> the decoder of its messages."""
 
     @property
     def camera_k(self) -> Intrinsics:
@@ -445,8 +450,10 @@ def _plan_log(log_path: Path, reader: LogReader, cfg: EnhanceConfig) -> _Plan:
     plan = plans[-1]
     camera, tof = plan.detection.topic("camera"), plan.detection.topic("tof")
     assert camera is not None and tof is not None
-    sync = _sync_plan(reader, camera, tof, plan.layout, ingest)
-    return _Plan(log_path, reader, ingest, plan, estimation, sync, camera, tof)
+    firsts = {topic: _first(reader, topic) for topic in (camera, tof)}
+    sync = _sync_plan(reader, firsts[camera], tof, plan.layout, ingest)
+    decoders = {topic: first.decoder for topic, first in firsts.items()}
+    return _Plan(log_path, reader, ingest, plan, estimation, sync, camera, tof, decoders)
 
 
 def _output_spec(cfg: EnhanceConfig) -> OutputSpec:
@@ -475,7 +482,6 @@ def _run(
     estimation = plan.estimation
     out_layout = estimation.out_layout
     k = plan.camera_k
-    decoders = {t: _first_decoder(plan.reader, t) for t in (plan.camera, plan.tof)}
     counts = Counts()
     stop = threading.Event()
     frames_q = ByteQueue(cfg.queue_mb * MB, stop)
@@ -485,7 +491,7 @@ def _run(
         frames_q,
         plan.camera,
         plan.tof,
-        decoders,
+        plan.decoders,
         plan.sync,
         spec,
         plan.ingest,

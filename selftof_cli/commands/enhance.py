@@ -7,6 +7,7 @@ from typing import Any
 
 import click
 
+from selftof_cli.commands.ingest import _floats, _size
 from selftof_cli.commands.inspect import lazy_progress, parse_ints, valid_status_option
 
 HELP = """\
@@ -48,34 +49,6 @@ def _topic_options(func: Any) -> Any:
     ):
         func = option(func)
     return func
-
-
-def _floats(text: str, option: str, count: tuple[int, ...]) -> tuple[float, ...]:
-    """Parse comma-separated numbers, requiring one of `count` values."""
-    from selftof.errors import UsageError
-
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise UsageError(f"{option} takes comma-separated numbers, got {text!r}") from None
-    if len(values) not in count:
-        need = " or ".join(map(str, count))
-        raise UsageError(f"{option} takes {need} numbers, got {text!r}")
-    return values
-
-
-def _size(text: str) -> tuple[int, int]:
-    """Parse --size: N (square) or WxH."""
-    from selftof.errors import UsageError
-
-    parts = text.lower().split("x")
-    try:
-        values = [int(p) for p in parts]
-    except ValueError:
-        values = []
-    if len(values) not in (1, 2) or min(values) <= 0:
-        raise UsageError(f"--size takes N or WxH (pixels), got {text!r}")
-    return (values[0], values[0]) if len(values) == 1 else (values[0], values[1])
 
 
 @click.command("enhance", help=HELP)
