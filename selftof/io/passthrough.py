@@ -22,6 +22,7 @@ Each message also carries `source_data`, the bytes as the log stores them, which
 from __future__ import annotations
 
 import heapq
+import logging
 import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -98,6 +99,8 @@ class RawAttachment:
 
 
 RawRecord = RawSchema | RawChannel | RawMessage | RawMetadata | RawAttachment
+
+log = logging.getLogger(__name__)
 
 # Non-message records keep their place in a file's stream when split files are merged.
 _IN_PLACE = -1
@@ -284,8 +287,10 @@ class _BagFiles:
         store = self._store if msgtype in self._store.fielddefs else self._reader.typestore
         try:
             text, _ = store.generate_msgdef(msgtype, ros_version=2)
-        except Exception as err:  # a type neither the bag nor rosbags defines
-            raise LogError(f"{self.paths[0]}: no definition of {msgtype} to copy") from err
+        except Exception:  # a type neither the bag nor rosbags defines
+            # The bytes are still copied; only tools that decode this topic will miss it.
+            log.warning("%s: no definition of %s; its schema is left empty", self.paths[0], msgtype)
+            text = ""
         return RawSchema(msgtype, "ros2msg", text.encode())
 
     def _ros1_converter(self, msgtype: str) -> Callable[[bytes], bytes]:

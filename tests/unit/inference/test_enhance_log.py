@@ -464,3 +464,16 @@ def test_config_is_checked() -> None:
     assert EnhanceConfig(depth_topic="/a/depth").info_topic == "/a/camera_info"
     assert EnhanceConfig(depth_topic="depth").cloud_topic == "points"
     assert math.isclose(EnhanceConfig().max_backlog_mb, 256.0)
+
+
+def test_real_bags_are_read_whole_for_copying(shared_dir: Path) -> None:
+    from selftof.io.passthrough import PassthroughReader, RawMessage
+
+    for bag in sorted((shared_dir / "fixtures" / "rosbag2").iterdir()):
+        with PassthroughReader(bag) as source:
+            copied = [r for r in source.records() if isinstance(r, RawMessage)]
+        with open_log(bag) as reader:
+            read = [(m.topic, m.log_time_ns, m.raw) for m in reader.messages()]
+        assert sorted((r.channel.topic, r.log_time_ns, r.data) for r in copied) == sorted(read)
+        times = [r.log_time_ns for r in copied]
+        assert times == sorted(times), bag.name
