@@ -1,11 +1,14 @@
 """Multiply-accumulates and CPU speed of the networks for every preset.
 
 Run: .venv/bin/python benchmarks/speed.py [--runs 5] [--size 256] [--threads 2]
+     .venv/bin/python benchmarks/speed.py --device cuda [--compile]
 
 MACs come from PyTorch's own FLOP counter (torch.utils.flop_counter, 2 FLOPs per MAC) at the
 paper's 256x256 input with an 8x8 zone grid, for the DepthNet and for one PoseNet pair. Speed is
-DepthNet inference frames per second at batch 1 and 8, in fp32 and in bf16 autocast with
-channels-last memory: the median of `--runs` timed runs after two warm-up runs.
+DepthNet inference frames per second at batch 1 and 8, in fp32 and in mixed precision (bf16
+autocast on the CPU, fp16 on a GPU) with channels-last memory: the median of `--runs` timed runs
+after two warm-up runs. `--compile` adds a column with the mixed-precision net through
+`torch.compile`.
 """
 
 from __future__ import annotations
@@ -36,18 +39,35 @@ def gmacs(net: nn.Module, *inputs: torch.Tensor) -> float:
     return counter.get_total_flops() / 2e9
 
 
+def mixed_dtype(device: torch.device) -> torch.dtype:
+    """Return the autocast dtype of the mixed-precision column: bf16 on the CPU (AMX), fp16 on a
+    GPU (tensor cores on every CUDA card, bf16 only on recent ones)."""
+    return torch.bfloat16 if device.type == "cpu" else torch.float16
+
+
 def median_fps(
-    net: nn.Module, image: torch.Tensor, tof: torch.Tensor, runs: int, bf16: bool
+    net: nn.Module,
+    image: torch.Tensor,
+    tof: torch.Tensor,
+    runs: int,
+    bf16: bool,
+    compiled: bool = False,
 ) -> float:
-    """Return the median frames per second of DepthNet inference."""
+    """Return the median frames per second of DepthNet inference (`bf16`: mixed precision and
+    channels-last; `compiled`: through torch.compile as well)."""
+    device = image.device
     if bf16:
         net = net.to(memory_format=torch.channels_last)
         image = image.contiguous(memory_format=torch.channels_last)
+    run = torch.compile(net) if compiled else net
     times = []
-    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+    autocast = torch.autocast(device.type, dtype=mixed_dtype(device), enabled=bf16)
+    with torch.inference_mode(), autocast:
         for i in range(WARMUP_RUNS + runs):
             start = time.perf_counter()
-            net(image, tof)
+            run(image, tof)
+            if device.type == "cuda":  # kernels run asynchronously: wait for them
+                torch.cuda.synchronize(device)
             if i >= WARMUP_RUNS:
                 times.append(time.perf_counter() - start)
     net.to(memory_format=torch.contiguous_format)
@@ -60,10 +80,16 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=5, help="timed runs per figure")
     parser.add_argument("--size", type=int, default=256, help="square input size, pixels")
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    parser.add_argument("--device", default="cpu", help="device of the speed table: cpu, cuda")
+    parser.add_argument("--compile", action="store_true", help="add a torch.compile column")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
     size = args.size
-    print(f"torch {torch.__version__}, {args.threads} threads, input {size}x{size}, grid 8x8")
+    where = torch.cuda.get_device_name(device) if device.type == "cuda" else "CPU"
+    print(
+        f"torch {torch.__version__}, {args.threads} threads, {where}, input {size}x{size}, grid 8x8"
+    )
 
     gen = torch.Generator().manual_seed(0)
     image = torch.rand(1, 3, size, size, generator=gen)
@@ -88,14 +114,20 @@ def main() -> None:
             f"{paper:>6} {pose_macs:8.3f}"
         )
 
-    print("\npreset         batch  fp32 fps  bf16+channels-last fps")
+    mixed_name = "bf16" if mixed_dtype(device) is torch.bfloat16 else "fp16"
+    header = f"\npreset         batch  fp32 fps  {mixed_name}+channels-last fps"
+    print(header + ("  + torch.compile fps" if args.compile else ""))
     for name, net in nets.items():
+        net.to(device)
         for batch in BATCHES:
-            images = torch.rand(batch, 3, size, size, generator=gen)
-            zones = 0.5 + 3.0 * torch.rand(batch, 1, GRID, GRID, generator=gen)
+            images = torch.rand(batch, 3, size, size, generator=gen).to(device)
+            zones = (0.5 + 3.0 * torch.rand(batch, 1, GRID, GRID, generator=gen)).to(device)
             fp32 = median_fps(net, images, zones, args.runs, bf16=False)
             mixed = median_fps(net, images, zones, args.runs, bf16=True)
-            print(f"{name:<14} {batch:5d} {fp32:9.1f} {mixed:23.1f}")
+            line = f"{name:<14} {batch:5d} {fp32:9.1f} {mixed:23.1f}"
+            if args.compile:
+                line += f" {median_fps(net, images, zones, args.runs, True, True):20.1f}"
+            print(line)
 
 
 if __name__ == "__main__":
