@@ -149,6 +149,7 @@ class ByteQueue:
         self._cond = threading.Condition()
 
     def put(self, item: Any) -> None:
+        """Add an item, waiting while the queue is full."""
         size = _size_of(item)
         with self._cond:
             while self._items and self._bytes + size > self._max_bytes:
@@ -162,6 +163,7 @@ class ByteQueue:
             self._cond.notify_all()
 
     def get(self) -> Any:
+        """Take the oldest item, waiting while there is none."""
         with self._cond:
             while not self._items:
                 if self._stop.is_set():
@@ -197,6 +199,7 @@ class Worker(threading.Thread):
         self.error: BaseException | None = None
 
     def run(self) -> None:
+        """Run the target; keep its error for the caller."""
         try:
             self._run()
         except Stopped:
@@ -245,6 +248,7 @@ class FrameReader:
         self._warned_unstamped = False
 
     def run(self) -> None:
+        """Read the whole log; end with END."""
         for record in self.source.records():
             released: list[Pair[Frame, tuple[Any, Any]]] = []
             self.backlog.append(record)
@@ -263,6 +267,7 @@ class FrameReader:
         self.out.put(END)
 
     def _message(self, record: RawMessage) -> LogMessage:
+        """Return a record as `open_log` would give it, to decode with ingest's decoders."""
         schema = record.channel.schema.name if record.channel.schema is not None else ""
         return LogMessage(
             record.channel.topic,
@@ -286,6 +291,7 @@ class FrameReader:
         return self.pairer.advance(record.log_time_ns)
 
     def _take_camera(self, record: RawMessage) -> list[Pair[Frame, tuple[Any, Any]]]:
+        """Queue a camera frame in the backlog and give it to the pairer."""
         frame = Frame(self.frames, None, record.log_time_ns)
         frame.log_time_ns, frame.publish_time_ns = record.log_time_ns, record.publish_time_ns
         self.frames += 1
@@ -376,6 +382,7 @@ class RecordWriter:
         self._channels: dict[RawChannel, int] = {}
 
     def run(self) -> None:
+        """Write items until END."""
         while True:
             item = self.items.get()
             if item is END:
@@ -400,6 +407,7 @@ class RecordWriter:
                 )
 
     def _schema(self, schema: RawSchema) -> int:
+        """Return the output id of a schema, registering it on first sight."""
         found = self._schemas.get(schema)
         if found is None:
             found = self._schemas[schema] = self.log.register_schema(
@@ -408,6 +416,7 @@ class RecordWriter:
         return found
 
     def _channel(self, channel: RawChannel) -> int:
+        """Return the output id of a channel, registering it on first sight."""
         found = self._channels.get(channel)
         if found is None:
             schema_id = self._schema(channel.schema) if channel.schema is not None else 0
@@ -435,6 +444,8 @@ class RecordWriter:
         return out
 
     def _write_frame(self, frame: Frame) -> None:
+        """Write a frame's depth image, its CameraInfo and its point cloud (not for corrupt
+        frames, which have no header to give them)."""
         if frame.status == "corrupt":
             return
         depth = self._output_depth(frame)
