@@ -105,7 +105,7 @@ class ModelEstimator:
 
         if not frames:
             return []
-        # NHWC uint8 -> NCHW float view: already channels-last in memory, no copy needed.
+        # A NCHW view of NHWC memory is channels-last already; the float copy keeps that layout.
         images = torch.from_numpy(np.stack([f.image_rgb for f in frames])).to(self.device)
         image = images.permute(0, 3, 1, 2).float().div_(255.0)
         if not self.channels_last:
