@@ -18,6 +18,12 @@ from selftof_cli.main import cli
 FRAMES = 20
 
 
+@pytest.fixture(autouse=True)
+def _restore_omp_policy(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The command sets OMP_WAIT_POLICY for its process; keep it from outliving each test."""
+    monkeypatch.setenv("OMP_WAIT_POLICY", os.environ.get("OMP_WAIT_POLICY", "PASSIVE"))
+
+
 @pytest.fixture(scope="module")
 def session(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return simulate(tmp_path_factory.mktemp("enhance-cli") / "sim.mcap", frames=FRAMES)
