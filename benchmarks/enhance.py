@@ -12,6 +12,8 @@ times, taking turns, best of `--repeat`:
   file, and in steady state (from the first batch out to the last).
 
 The aim (issue 7) is end-to-end frames/s >= 0.8 x model-only frames/s on the same machine.
+Like `selftof enhance`, the script lets OpenMP threads sleep while they wait
+(OMP_WAIT_POLICY=PASSIVE) unless the environment says otherwise.
 Then it compares the depth of a bf16 run with an fp32 run (relative difference) and both with
 the ground truth (abs-rel, each depth pixel against the ground truth it projects onto).
 
@@ -22,9 +24,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import tempfile
 import time
 from pathlib import Path
+
+# As `selftof enhance` does, before torch loads (set OMP_WAIT_POLICY yourself to compare).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np
 import torch
@@ -54,7 +60,7 @@ def machine() -> str:
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
     return (
         f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads, "
-        f"torch {torch.__version__}, {gpu}"
+        f"torch {torch.__version__}, {gpu}, OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}"
     )
 
 
