@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+import os
 import pkgutil
 import sys
 from typing import Any
@@ -71,6 +72,11 @@ class _SelftofGroup(click.Group):
     "-v", "--verbose", count=True, help="More log output (-vv for debug); show tracebacks on error."
 )
 def cli(verbose: int) -> None:
+    # Threads that spin while they wait take the CPU from threads with work: on a loaded 2-core
+    # machine, OpenMP's default spinning made a training step 5x slower and enhancement 3x slower
+    # than sleeping at once (measured; docs/benchmarks.md). Set before any command loads torch;
+    # a user's own setting wins.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     level = logging.WARNING if verbose == 0 else logging.INFO if verbose == 1 else logging.DEBUG
     logging.basicConfig(
         level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr
