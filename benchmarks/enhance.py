@@ -12,7 +12,7 @@ times, taking turns, best of `--repeat`:
   file, and in steady state (from the first batch out to the last).
 
 The aim (issue 7) is end-to-end frames/s >= 0.8 x model-only frames/s on the same machine.
-Like `selftof enhance`, the script lets OpenMP threads sleep while they wait
+Like the `selftof` command, the script lets OpenMP threads sleep while they wait
 (OMP_WAIT_POLICY=PASSIVE) unless the environment says otherwise.
 Then it compares the depth of a bf16 run with an fp32 run (relative difference) and both with
 the ground truth (abs-rel, each depth pixel against the ground truth it projects onto).
@@ -29,7 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
-# As `selftof enhance` does, before torch loads (set OMP_WAIT_POLICY yourself to compare).
+# As the `selftof` command does, before torch loads (set OMP_WAIT_POLICY yourself to compare).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np

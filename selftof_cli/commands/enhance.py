@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
@@ -153,11 +152,6 @@ def command(
     compression: str,
     force: bool,
 ) -> None:
-    # The network's OpenMP threads share the cores with the reader and writer threads (and, on
-    # a shared machine, with other processes): threads that spin while they wait take the CPU
-    # from the ones with work. Sleeping at once was 3x faster end to end on a loaded 2-core
-    # machine (docs/enhance.md). It must be set before torch loads; a user's setting wins.
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from selftof.data.config import IngestConfig, LayoutConfig, SyncConfig, ToFConfig
     from selftof.errors import UsageError
     from selftof.inference.enhance import EnhanceConfig, enhance_log

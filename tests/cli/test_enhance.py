@@ -20,7 +20,7 @@ FRAMES = 20
 
 @pytest.fixture(autouse=True)
 def _restore_omp_policy(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The command sets OMP_WAIT_POLICY for its process; keep it from outliving each test."""
+    """The CLI group sets OMP_WAIT_POLICY for its process; keep it from outliving each test."""
     monkeypatch.setenv("OMP_WAIT_POLICY", os.environ.get("OMP_WAIT_POLICY", "PASSIVE"))
 
 
