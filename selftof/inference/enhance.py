@@ -60,7 +60,7 @@ from selftof.inference.pipeline import (
     run_batches,
 )
 from selftof.io.decode import message_stamp_ns
-from selftof.io.detect import NONE, TopicChoice
+from selftof.io.detect import NONE
 from selftof.io.errors import DecodeError
 from selftof.io.passthrough import PassthroughReader
 from selftof.io.reader import LogMessage, LogReader, open_log
@@ -83,9 +83,10 @@ class EnhanceConfig:
     """selftof (a trained DepthNet, `model`) or a baseline: nearest, bilinear, guided."""
     model: str | None = None
     """Checkpoint file or training run directory, for method selftof."""
-    ingest: IngestConfig = field(default_factory=lambda: IngestConfig(topics=TopicChoice(gt=NONE)))
-    """Topics, intrinsics, zone layout, ToF validity and sync tolerance, as ingest takes them.
-    The layout's size is the baselines' working size; a model runs at its own input size."""
+    ingest: IngestConfig = field(default_factory=IngestConfig)
+    """Topics, intrinsics, zone layout, ToF validity and sync tolerance, as ingest takes them
+    (ground truth is left out; triplets play no part). The layout's size is the baselines'
+    working size; a model runs at its own input size."""
     depth_topic: str = "/selftof/depth"
     """Topic of the enhanced depth images."""
     camera_info_topic: str | None = None
