@@ -7,8 +7,15 @@ from typing import Any
 
 import click
 
-from selftof_cli.commands.ingest import _floats, _size
-from selftof_cli.commands.inspect import lazy_progress, parse_ints, valid_status_option
+from selftof_cli.options import (
+    layout_config,
+    layout_options,
+    lazy_progress,
+    parse_intrinsics,
+    parse_size,
+    tof_config,
+    valid_status_option,
+)
 
 HELP = """\
 Write a copy of LOG with dense metric depth added: every message, schema, channel, metadata
@@ -89,18 +96,8 @@ def _topic_options(func: Any) -> Any:
     help="auto: bf16 where the hardware runs it fast (AMX CPUs, GPUs).",
 )
 @click.option("--threads", type=int, help="CPU threads for the network [default: torch's].")
-@click.option("--intrinsics", help="fx,fy,cx,cy of the camera, for logs without a camera info.")
 @_topic_options
-@click.option(
-    "--layout",
-    default="fov",
-    show_default=True,
-    help="Zone layout: fov, full, or a JSON file of per-zone boxes (as for ingest).",
-)
-@click.option("--tof-fov", help="ToF field of view in degrees: H or H,V (fov layout).")
-@click.option("--transpose-zones", is_flag=True, help="Transpose the zone grid.")
-@click.option("--flip-zones-x", is_flag=True, help="Mirror the zone columns (after transpose).")
-@click.option("--flip-zones-y", is_flag=True, help="Mirror the zone rows (after transpose).")
+@layout_options
 @click.option(
     "--size", help="Working size of the baselines: N or WxH [default: 256; a model: its own]."
 )
@@ -152,7 +149,7 @@ def command(
     compression: str,
     force: bool,
 ) -> None:
-    from selftof.data.config import IngestConfig, LayoutConfig, SyncConfig, ToFConfig
+    from selftof.data.config import IngestConfig, SyncConfig
     from selftof.errors import UsageError
     from selftof.inference.enhance import EnhanceConfig, enhance_log
     from selftof.io.detect import NONE, TopicChoice
@@ -161,37 +158,21 @@ def command(
         raise UsageError(f"--model is for --method selftof, not {method}")
     if size is not None and method == "selftof":
         raise UsageError("--size is for the baselines; a model runs at its training size")
-    k = None
-    if intrinsics is not None:
-        fx, fy, cx, cy = _floats(intrinsics, "--intrinsics", (4,))
-        k = (fx, fy, cx, cy)
-    fov = None
-    if tof_fov is not None:
-        values = _floats(tof_fov, "--tof-fov", (1, 2))
-        fov = (values[0], values[-1])
-    kind, boxes = (layout, None) if layout in ("fov", "full") else ("boxes", layout)
-    if boxes is not None and not Path(boxes).is_file():
-        raise UsageError(f"--layout {layout}: not fov, full or a zone-box file")
-    width, height = _size(size or "256")
     cfg = EnhanceConfig(
         method=method,
         model=model,
         ingest=IngestConfig(
             topics=TopicChoice(camera_topic, camera_info_topic, tof_topic, tof_info_topic, NONE),
-            intrinsics=k,
-            layout=LayoutConfig(
-                kind=kind,  # type: ignore[arg-type]
-                boxes_path=boxes,
-                tof_fov_deg=fov,
-                transpose=transpose_zones,
-                flip_x=flip_zones_x,
-                flip_y=flip_zones_y,
-                width=width,
-                height=height,
+            intrinsics=parse_intrinsics(intrinsics),
+            layout=layout_config(
+                layout,
+                tof_fov,
+                transpose_zones,
+                flip_zones_x,
+                flip_zones_y,
+                parse_size(size or "256"),
             ),
-            tof=ToFConfig(
-                valid_status=parse_ints(valid_status, "--valid-status"), max_range_m=max_range
-            ),
+            tof=tof_config(valid_status, max_range),
             sync=SyncConfig(tolerance_s=sync_tolerance_s),
         ),
         depth_topic=depth_topic,

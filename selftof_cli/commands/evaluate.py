@@ -7,9 +7,13 @@ from typing import Any
 
 import click
 
-from selftof_cli.commands.inspect import (
+from selftof_cli.options import (
+    layout_config,
+    layout_options,
     lazy_progress,
-    parse_ints,
+    parse_intrinsics,
+    parse_size,
+    tof_config,
     topic_options,
     valid_status_option,
 )
@@ -64,26 +68,12 @@ def _rates(text: str) -> tuple[float, ...]:
 
 def _ingest_config(options: dict[str, Any]) -> Any:
     """Build the IngestConfig of a log from the ingest options (defaults as `selftof ingest`)."""
-    from selftof.data.config import IngestConfig, LayoutConfig, SyncConfig, ToFConfig
-    from selftof.errors import UsageError
+    from selftof.data.config import IngestConfig, SyncConfig
     from selftof.io.detect import TopicChoice
-    from selftof_cli.commands.ingest import _floats, _size
 
     base = IngestConfig()
-    k = None
-    if options["intrinsics"] is not None:
-        fx, fy, cx, cy = _floats(options["intrinsics"], "--intrinsics", (4,))
-        k = (fx, fy, cx, cy)
-    fov = None
-    if options["tof_fov"] is not None:
-        values = _floats(options["tof_fov"], "--tof-fov", (1, 2))
-        fov = (values[0], values[-1])
-    layout = options["layout"]
-    kind, boxes = (layout, None) if layout in ("fov", "full") else ("boxes", layout)
-    if boxes is not None and not Path(boxes).is_file():
-        raise UsageError(f"--layout {layout}: not fov, full or a zone-box file")
     width, height = (
-        _size(options["size"]) if options["size"] else (base.layout.width, base.layout.height)
+        parse_size(options["size"]) if options["size"] else (base.layout.width, base.layout.height)
     )
     return IngestConfig(
         topics=TopicChoice(
@@ -93,21 +83,16 @@ def _ingest_config(options: dict[str, Any]) -> Any:
             options["tof_info_topic"],
             options["gt_topic"],
         ),
-        intrinsics=k,
-        layout=LayoutConfig(
-            kind=kind,
-            boxes_path=boxes,
-            tof_fov_deg=fov,
-            transpose=options["transpose_zones"],
-            flip_x=options["flip_zones_x"],
-            flip_y=options["flip_zones_y"],
-            width=width,
-            height=height,
+        intrinsics=parse_intrinsics(options["intrinsics"]),
+        layout=layout_config(
+            options["layout"],
+            options["tof_fov"],
+            options["transpose_zones"],
+            options["flip_zones_x"],
+            options["flip_zones_y"],
+            (width, height),
         ),
-        tof=ToFConfig(
-            valid_status=parse_ints(options["valid_status"], "--valid-status"),
-            max_range_m=options["max_range"],
-        ),
+        tof=tof_config(options["valid_status"], options["max_range"]),
         sync=SyncConfig(tolerance_s=options["sync_tolerance_s"]),
         triplets=base.triplets,
     )
@@ -187,13 +172,8 @@ _INGEST_DEFAULTS: dict[str, Any] = {
 @click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda, cuda:1, ...")
 @click.option("-o", "--output", type=click.Path(path_type=Path), help="Results folder.")
 @click.option("--force", is_flag=True, help="Replace an existing results folder.")
-@click.option("--intrinsics", help="Log only: fx,fy,cx,cy of the camera, without camera info.")
 @topic_options
-@click.option("--layout", default="fov", show_default=True, help="Log only: fov, full or boxes.")
-@click.option("--tof-fov", help="Log only: ToF field of view in degrees, H or H,V.")
-@click.option("--transpose-zones", is_flag=True, help="Log only: transpose the zone grid.")
-@click.option("--flip-zones-x", is_flag=True, help="Log only: mirror the zone columns.")
-@click.option("--flip-zones-y", is_flag=True, help="Log only: mirror the zone rows.")
+@layout_options
 @click.option("--size", help="Log only: evaluation size N or WxH [default: the model's, or 256].")
 @valid_status_option
 @click.option(

@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import click
 
-from selftof.types import ProgressCallback
-from selftof_cli.common import progress_bar
+from selftof_cli.options import lazy_progress, parse_ints, topic_options, valid_status_option
 
 HELP = """\
 Describe a log: every topic (schema, count, rate), which topics were detected as camera, camera
@@ -27,57 +23,6 @@ Example:
   selftof inspect rosbag2_folder/ --tof-topic /tof/zones
   selftof inspect robot.bag --valid-status 5,6,9
 """
-
-
-def topic_options(func: Any) -> Any:
-    """Add the --*-topic options `inspect` and `ingest` share."""
-    for option in reversed(
-        [
-            click.option("--camera-topic", help="Camera image topic, when several fit."),
-            click.option("--camera-info-topic", help="Camera intrinsics topic (CameraInfo)."),
-            click.option("--tof-topic", help="ToF topic (zones message or 8x8 / 4x4 image)."),
-            click.option("--tof-info-topic", help="CameraInfo of a ToF image topic (its FoV)."),
-            click.option("--gt-topic", help="Ground-truth depth topic; 'none' to leave it out."),
-        ]
-    ):
-        func = option(func)
-    return func
-
-
-def valid_status_option(func: Any) -> Any:
-    """Add --valid-status (the ST target statuses counted as valid)."""
-    return click.option(
-        "--valid-status",
-        default="5,9",
-        show_default=True,
-        help="ST target statuses that count as a valid zone (comma separated).",
-    )(func)
-
-
-@contextlib.contextmanager
-def lazy_progress(label: str, unit: str) -> Iterator[ProgressCallback]:
-    """Yield a progress callback whose bar starts at the first report, so that a log refused
-    before any work (a missing topic) gets its one-line error and no empty bar."""
-    with contextlib.ExitStack() as stack:
-        bar: ProgressCallback | None = None
-
-        def progress(done: int, total: int | None) -> None:
-            nonlocal bar
-            if bar is None:
-                bar = stack.enter_context(progress_bar(label, unit))
-            bar(done, total)
-
-        yield progress
-
-
-def parse_ints(text: str, option: str) -> tuple[int, ...]:
-    """Parse "5,9" into (5, 9), or raise a UsageError naming the option."""
-    from selftof.errors import UsageError
-
-    try:
-        return tuple(int(v) for v in text.split(",") if v.strip())
-    except ValueError:
-        raise UsageError(f"{option} takes comma-separated integers, got {text!r}") from None
 
 
 @click.command("inspect", help=HELP)

@@ -8,9 +8,13 @@ from typing import Literal
 
 import click
 
-from selftof_cli.commands.inspect import (
+from selftof_cli.options import (
+    layout_config,
+    layout_options,
     lazy_progress,
-    parse_ints,
+    parse_floats,
+    parse_intrinsics,
+    tof_config,
     topic_options,
     valid_status_option,
 )
@@ -35,20 +39,6 @@ Example:
 """
 
 
-def _floats(text: str, option: str, counts: tuple[int, ...]) -> tuple[float, ...]:
-    """Parse comma-separated numbers, one of `counts` of them, or raise a UsageError."""
-    from selftof.errors import UsageError
-
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise UsageError(f"{option} takes comma-separated numbers, got {text!r}") from None
-    if len(values) not in counts:
-        need = " or ".join(map(str, counts))
-        raise UsageError(f"{option} takes {need} numbers, got {text!r}")
-    return values
-
-
 @click.command("view", help=HELP)
 @click.argument("log", type=click.Path(exists=True, path_type=Path))
 @click.option(
@@ -68,17 +58,7 @@ def _floats(text: str, option: str, counts: tuple[int, ...]) -> tuple[float, ...
     show_default=True,
     help="Enhanced depth topic (its CameraInfo is camera_info beside it); 'none' to leave it out.",
 )
-@click.option("--intrinsics", help="fx,fy,cx,cy of the camera, for logs without a camera info.")
-@click.option(
-    "--layout",
-    default="fov",
-    show_default=True,
-    help="Zone layout: fov, full, or a JSON file of per-zone boxes (as for ingest).",
-)
-@click.option("--tof-fov", help="ToF field of view in degrees: H or H,V (fov layout).")
-@click.option("--transpose-zones", is_flag=True, help="Transpose the zone grid.")
-@click.option("--flip-zones-x", is_flag=True, help="Mirror the zone columns (after transpose).")
-@click.option("--flip-zones-y", is_flag=True, help="Mirror the zone rows (after transpose).")
+@layout_options
 @valid_status_option
 @click.option(
     "--max-range", type=float, default=4.0, show_default=True, help="Farther zones are invalid (m)."
@@ -127,7 +107,6 @@ def command(
     grpc_port: int | None,
     web_port: int | None,
 ) -> None:
-    from selftof.data.config import LayoutConfig, ToFConfig
     from selftof.errors import UsageError
     from selftof.io.detect import TopicChoice
     from selftof.viz.config import ViewConfig
@@ -140,36 +119,13 @@ def command(
     mode: Literal["save", "spawn", "serve"] = (
         "save" if save is not None else "serve" if serve else "spawn"
     )
-    k = None
-    if intrinsics is not None:
-        fx, fy, cx, cy = _floats(intrinsics, "--intrinsics", (4,))
-        k = (fx, fy, cx, cy)
-    fov = None
-    if tof_fov is not None:
-        values = _floats(tof_fov, "--tof-fov", (1, 2))
-        fov = (values[0], values[-1])
-    kind: Literal["fov", "full", "boxes"] = "boxes"
-    boxes: str | None = layout
-    if layout in ("fov", "full"):
-        kind, boxes = ("fov" if layout == "fov" else "full"), None
-    if boxes is not None and not Path(boxes).is_file():
-        raise UsageError(f"--layout {layout}: not fov, full or a zone-box file")
-    lo, hi = _floats(depth_range, "--depth-range", (2,))
+    lo, hi = parse_floats(depth_range, "--depth-range", (2,))
     cfg = ViewConfig(
         depth_range_m=(lo, hi),
         max_points=max_points,
-        intrinsics=k,
-        layout=LayoutConfig(
-            kind=kind,
-            boxes_path=boxes,
-            tof_fov_deg=fov,
-            transpose=transpose_zones,
-            flip_x=flip_zones_x,
-            flip_y=flip_zones_y,
-        ),
-        tof=ToFConfig(
-            valid_status=parse_ints(valid_status, "--valid-status"), max_range_m=max_range
-        ),
+        intrinsics=parse_intrinsics(intrinsics),
+        layout=layout_config(layout, tof_fov, transpose_zones, flip_zones_x, flip_zones_y),
+        tof=tof_config(valid_status, max_range),
     )
     output = ViewOutput(
         mode=mode,
