@@ -20,7 +20,7 @@ import click
 from selftof_cli.main import cli
 
 OUT = Path(os.environ.get("SELFTOF_DEMO_OUT", "demo-output"))
-TRAIN_STEPS = os.environ.get("SELFTOF_DEMO_STEPS", "300")
+TRAIN_STEPS = os.environ.get("SELFTOF_DEMO_STEPS", "200")
 
 
 def have(command: str) -> bool:
