@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import tempfile
 from pathlib import Path
@@ -36,12 +37,23 @@ class InMemory(Dataset[dict[str, Any]]):
 
 
 def steps_per_s(run_dir: Path, warmup: int) -> float:
-    """Read the step rate after the warm-up from a run's metrics.jsonl time stamps."""
+    """Read the steady step rate from a run's metrics.jsonl: 1 / the median time between
+    consecutive steps of the same epoch, after the warm-up.
+
+    Intervals that cross an epoch end are left out: they hold the validation pass and the start
+    of a new loader, once per epoch, which a real dataset (tens of thousands of triplets) spreads
+    over thousands of steps but the benchmark's small one over a handful.
+    """
     records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
-    steps = [r for r in records if r["kind"] == "step"]
-    first = next(r for r in steps if r["step"] >= warmup)
-    last = steps[-1]
-    return (last["step"] - first["step"]) / (last["time"] - first["time"])
+    steps = [r for r in records if r["kind"] == "step" and r["step"] >= warmup]
+    gaps = [
+        b["time"] - a["time"]
+        for a, b in itertools.pairwise(steps)
+        if a["epoch"] == b["epoch"] and b["step"] == a["step"] + 1
+    ]
+    if not gaps:
+        raise SystemExit("no two consecutive steps in one epoch: raise --steps")
+    return 1.0 / median(gaps)
 
 
 def main() -> None:
