@@ -73,8 +73,8 @@ class _SelftofGroup(click.Group):
 )
 def cli(verbose: int) -> None:
     # Threads that spin while they wait take the CPU from threads with work: on a loaded 2-core
-    # machine, OpenMP's default spinning made a training step 5x slower and enhancement 3x slower
-    # than sleeping at once (measured; docs/benchmarks.md). Set before any command loads torch;
+    # machine OpenMP's default spinning made enhancement 3.4x slower than sleeping at once
+    # (docs/enhance.md), and training steps slower still. Set before any command loads torch;
     # a user's own setting wins.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     level = logging.WARNING if verbose == 0 else logging.INFO if verbose == 1 else logging.DEBUG
