@@ -30,6 +30,7 @@ from torch.utils.data import ConcatDataset, DataLoader, Dataset, DistributedSamp
 from selftof.config import from_dict, to_dict
 from selftof.errors import CheckpointError, SelftofError, UsageError
 from selftof.evaluation.metrics import depth_metrics, mean_metrics
+from selftof.geometry.camera import scale_intrinsics
 from selftof.io.checkpoint import load_checkpoint, save_checkpoint
 from selftof.models import MaskedBatchNorm2d, load_pretrained
 from selftof.models.loading import LAST_CHECKPOINT, MODEL_FILE
@@ -45,6 +46,7 @@ __all__ = [
     "StepReport",
     "TrainError",
     "TrainSummary",
+    "load_run_datasets",
     "load_train_config",
     "train",
 ]
@@ -52,6 +54,7 @@ __all__ = [
 log = logging.getLogger("selftof.train")
 
 CHECKPOINT_KIND = "train"
+DATASETS_FILE = "datasets.json"
 
 
 class TrainError(SelftofError):
@@ -193,14 +196,7 @@ def _to_device(
         flat = images.reshape(b * n, c, h, w)
         flat = F.interpolate(flat, size=size, mode="bilinear", align_corners=False, antialias=True)
         out["images"] = flat.reshape(b, n, c, *size)
-        K = out["K"].clone()
-        sx, sy = size[1] / w, size[0] / h
-        # Pixel centres at integers: x' = (x + 0.5) * s - 0.5.
-        K[:, 0, 0] *= sx
-        K[:, 1, 1] *= sy
-        K[:, 0, 2] = (K[:, 0, 2] + 0.5) * sx - 0.5
-        K[:, 1, 2] = (K[:, 1, 2] + 0.5) * sy - 0.5
-        out["K"] = K
+        out["K"] = scale_intrinsics(out["K"], size[1] / w, size[0] / h)
         if "gt_depth_m" in out:
             out["gt_depth_m"] = F.interpolate(out["gt_depth_m"], size=size, mode="nearest")
     if channels_last:
@@ -232,6 +228,14 @@ def _seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % (2**32))
     torch.manual_seed(seed)
+
+
+def load_run_datasets(run_dir: Path) -> list[Path]:
+    """Return the dataset folders a run was started on (for `--resume` without datasets)."""
+    path = run_dir / DATASETS_FILE
+    if not path.is_file():
+        raise UsageError(f"{run_dir} does not list its datasets; give them on the command line")
+    return [Path(p) for p in json.loads(path.read_text())["datasets"]]
 
 
 def load_train_config(run_dir: Path) -> TrainConfig:
@@ -432,6 +436,10 @@ def _train(
         run_dir.mkdir(parents=True, exist_ok=True)
         if not resume:
             _write_json_atomic(run_dir / "config.json", to_dict(cfg))
+            _write_json_atomic(
+                run_dir / DATASETS_FILE,
+                {"datasets": [str(p) for p in datasets if isinstance(p, Path)]},
+            )
     metrics = MetricsLog(run_dir) if dist.is_main else None
 
     def save(epoch_now: int) -> Path | None:

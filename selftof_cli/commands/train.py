@@ -110,7 +110,7 @@ def command(
     from selftof.errors import UsageError
     from selftof.models.loading import resolve_model_file
     from selftof.train.config import train_preset
-    from selftof.train.trainer import StepReport, load_train_config, train
+    from selftof.train.trainer import StepReport, load_run_datasets, load_train_config, train
 
     changes: dict[str, Any] = {}
     for key, value in (
@@ -141,7 +141,7 @@ def command(
         cfg = load_train_config(resume)
         cfg = dataclasses.replace(cfg, **{k: v for k, v in changes.items() if k != "seed"})
         if not datasets:
-            datasets = tuple(Path(p) for p in _saved_datasets(resume))
+            datasets = tuple(load_run_datasets(resume))
     else:
         if run_dir is None:
             raise UsageError("give the run directory with -o RUN_DIR (or --resume RUN_DIR)")
@@ -205,10 +205,3 @@ def command(
         f"metrics: {run_dir / 'metrics.jsonl'}"
         + (" (+ tensorboard/)" if summary.tensorboard else "")
     )
-
-
-def _saved_datasets(run_dir: Path) -> list[str]:
-    from selftof.io.checkpoint import load_checkpoint
-
-    state = load_checkpoint(run_dir / "checkpoints" / "last.pt")
-    return [str(p) for p in state.get("datasets", [])]
