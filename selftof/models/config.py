@@ -33,6 +33,9 @@ class ModelConfig:
     """Divide GFF's affinity logits by sqrt(C); the published code does not."""
     gff_mask_invalid_keys: bool = False
     """Let GFF gather only from valid zones; the published code does not mask keys."""
+    gff_downsample: Literal["avgpool", "conv", "dwconv"] = "avgpool"
+    """How GFF brings the RGB feature to the zone grid: average pooling (the paper's choice),
+    a strided conv or a strided depthwise conv (SelfToF* Table VI; selftof.models.fusion)."""
     scale_recovery: Literal["mms", "ms", "none"] = "mms"
     """Metric scale from the zones: median of per-zone medians (SelfToF), plain median scaling
     (the paper's MS ablation) or none (scale-ambiguous depth, as Monodepth2)."""

@@ -69,7 +69,9 @@ class DepthDecoder(nn.Module):
 def make_fusion(cfg: ModelConfig, channels: int) -> nn.Module:
     """Return the fusion module the config names, for features of `channels` channels."""
     if cfg.fusion == "gff":
-        return GuidedFeatureFusion(channels, cfg.gff_scale_logits, cfg.gff_mask_invalid_keys)
+        return GuidedFeatureFusion(
+            channels, cfg.gff_scale_logits, cfg.gff_mask_invalid_keys, cfg.gff_downsample
+        )
     return AddFusion()
 
 

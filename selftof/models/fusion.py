@@ -5,8 +5,9 @@ nearest-upsamples the ToF features to the RGB size. Guided feature fusion (SelfT
 Fig. 6) first lets every zone gather ToF features from the zones whose RGB content (and position)
 resembles its own:
 
-1. average-pool the RGB feature to the zone grid (the paper's ablation, Table VI: average pooling
-   beats a strided conv or a depthwise conv) and flatten to R*C tokens;
+1. downsample the RGB feature to the zone grid and flatten to R*C tokens. The paper's ablation
+   (Table VI) compares a regular convolution, a depthwise convolution and average pooling, and
+   keeps average pooling (best, and free of parameters); all three are here (`downsample`);
 2. add a fixed sinusoidal position encoding (Vaswani et al.) of the token index to the RGB tokens;
 3. Q = W_q rgb, K = W_k rgb, V = W_v tof (linear, no bias);
 4. affinity = softmax(Q K^T) over keys, one head;
@@ -14,20 +15,43 @@ resembles its own:
 
 The published code scales the logits by neither 1/sqrt(C) nor masks the invalid zones' keys; both
 are options here, off by default.
+
+The paper does not give the convolutions' kernels. Ours keep the weights independent of the input
+size (a checkpoint's config holds no image size): the feature is first area-resized to twice the
+grid, then a 3x3 convolution of stride 2 (padding 1) takes it to the grid, every output channel
+from all input channels (`conv`) or from its own channel only (`dwconv`, groups = C). At the
+paper's 256x256 input the feature of the fourth scale is exactly twice the grid, so there the
+convolution does all of the learned downsampling.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["AddFusion", "GuidedFeatureFusion", "resize_grid", "sinusoidal_encoding"]
+__all__ = [
+    "DOWNSAMPLES",
+    "AddFusion",
+    "Downsample",
+    "GuidedFeatureFusion",
+    "resize_grid",
+    "sinusoidal_encoding",
+]
 
 POSITION_BASE = 10000.0
 """Wavelength base of the sinusoidal position encoding (Vaswani et al. 2017)."""
+
+Downsample = Literal["avgpool", "conv", "dwconv"]
+DOWNSAMPLES: tuple[Downsample, ...] = ("avgpool", "conv", "dwconv")
+"""GFF's ways to bring the RGB feature to the zone grid (SelfToF* Table VI)."""
+CONV_STRIDE = 2
+"""The learned downsamplings halve a feature area-resized to twice the grid."""
+CONV_KERNEL = 3
+"""Kernel of the learned downsamplings (padding 1: each output sees its 2x2 cell and a border)."""
 
 
 def resize_grid(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
@@ -68,21 +92,45 @@ class GuidedFeatureFusion(nn.Module):
     """SelfToF*'s guided feature fusion at one scale of `channels` channels."""
 
     def __init__(
-        self, channels: int, scale_logits: bool = False, mask_invalid_keys: bool = False
+        self,
+        channels: int,
+        scale_logits: bool = False,
+        mask_invalid_keys: bool = False,
+        downsample: Downsample = "avgpool",
     ) -> None:
         super().__init__()
+        if downsample not in DOWNSAMPLES:
+            raise ValueError(f"unknown GFF downsampling {downsample!r}; choose {DOWNSAMPLES}")
         self.channels = channels
         self.scale_logits = scale_logits
         self.mask_invalid_keys = mask_invalid_keys
+        self.downsample = downsample
+        self.down: nn.Conv2d | None = None
+        if downsample != "avgpool":
+            self.down = nn.Conv2d(
+                channels,
+                channels,
+                CONV_KERNEL,
+                stride=CONV_STRIDE,
+                padding=CONV_KERNEL // 2,
+                groups=channels if downsample == "dwconv" else 1,
+            )
         self.query = nn.Linear(channels, channels, bias=False)
         self.key = nn.Linear(channels, channels, bias=False)
         self.value = nn.Linear(channels, channels, bias=False)
+
+    def to_grid(self, rgb: torch.Tensor, grid: tuple[int, int]) -> torch.Tensor:
+        """Return the RGB feature (B, C, H, W) downsampled to the zone grid, (B, C, R, C)."""
+        if self.down is None:
+            return F.adaptive_avg_pool2d(rgb, grid)
+        double = (grid[0] * CONV_STRIDE, grid[1] * CONV_STRIDE)
+        return self.down(F.adaptive_avg_pool2d(rgb, double))
 
     def affinity(
         self, rgb: torch.Tensor, grid: tuple[int, int], tof_valid: torch.Tensor | None = None
     ) -> torch.Tensor:
         """Return the zone-to-zone affinity (B, N, N), N = R*C, rows sum to 1 (or 0: no key)."""
-        pooled = F.adaptive_avg_pool2d(rgb, grid)  # (B, C, R, C)
+        pooled = self.to_grid(rgb, grid)  # (B, C, R, C)
         tokens = pooled.flatten(2).transpose(1, 2)  # (B, N, C)
         tokens = tokens + sinusoidal_encoding(
             tokens.shape[1], self.channels, dtype=tokens.dtype, device=tokens.device

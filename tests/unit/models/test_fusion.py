@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import math
 
+import pytest
 import torch
+import torch.nn.functional as F
 
 from selftof.models import AddFusion, GuidedFeatureFusion
+from selftof.models.config import model_preset
+from selftof.models.depth_net import build_depth_net
 from selftof.models.fusion import resize_grid, sinusoidal_encoding
 
 
@@ -78,3 +82,60 @@ def test_scaled_logits_divide_by_sqrt_channels() -> None:
     with torch.no_grad():
         scaled.key.weight.mul_(4.0)  # sqrt(16): the scaled logits equal the plain ones
     torch.testing.assert_close(scaled.affinity(rgb, (2, 2)), plain.affinity(rgb, (2, 2)))
+
+
+def test_average_pooling_downsampling_has_no_parameters() -> None:
+    plain = GuidedFeatureFusion(8)
+    assert plain.down is None
+    assert sum(p.numel() for p in plain.parameters()) == 3 * 8 * 8
+    rgb = torch.rand(1, 8, 16, 16)
+    torch.testing.assert_close(plain.to_grid(rgb, (4, 4)), F.adaptive_avg_pool2d(rgb, (4, 4)))
+
+
+@pytest.mark.parametrize("downsample", ["conv", "dwconv"])
+@pytest.mark.parametrize("size", [4, 8, 32])
+def test_learned_downsampling_reaches_the_grid_from_any_feature_size(
+    downsample: str, size: int
+) -> None:
+    gff = GuidedFeatureFusion(6, downsample=downsample)  # type: ignore[arg-type]
+    rgb = torch.rand(2, 6, size, size)
+    assert gff.to_grid(rgb, (4, 4)).shape == (2, 6, 4, 4)
+    tof = torch.rand(2, 6, 4, 4)
+    assert gff(rgb, tof).shape == rgb.shape
+
+
+def test_depthwise_downsampling_keeps_channels_apart() -> None:
+    gff = GuidedFeatureFusion(4, downsample="dwconv")
+    assert gff.down is not None and gff.down.groups == 4
+    assert gff.down.weight.shape == (4, 1, 3, 3)
+    rgb = torch.rand(1, 4, 8, 8)
+    changed = rgb.clone()
+    changed[:, 2] += 1.0
+    diff = (gff.to_grid(changed, (4, 4)) - gff.to_grid(rgb, (4, 4))).abs().amax(dim=(0, 2, 3))
+    assert diff[2] > 0 and diff[[0, 1, 3]].max() == 0
+
+
+def test_regular_conv_downsampling_mixes_channels() -> None:
+    gff = GuidedFeatureFusion(4, downsample="conv")
+    assert gff.down is not None and gff.down.weight.shape == (4, 4, 3, 3)
+    rgb = torch.rand(1, 4, 8, 8)
+    changed = rgb.clone()
+    changed[:, 2] += 1.0
+    diff = (gff.to_grid(changed, (4, 4)) - gff.to_grid(rgb, (4, 4))).abs().amax(dim=(0, 2, 3))
+    assert (diff > 0).all()
+
+
+def test_unknown_downsampling_is_refused() -> None:
+    with pytest.raises(ValueError, match="downsampling"):
+        GuidedFeatureFusion(4, downsample="maxpool")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("downsample", ["avgpool", "conv", "dwconv"])
+def test_depth_net_builds_gff_with_the_configured_downsampling(downsample: str) -> None:
+    cfg = model_preset("selftof-star", gff_downsample=downsample)
+    net = build_depth_net(cfg)
+    assert all(isinstance(f, GuidedFeatureFusion) for f in net.fusions)
+    assert {f.downsample for f in net.fusions} == {downsample}  # type: ignore[union-attr]
+    image = torch.rand(1, 3, 64, 64)
+    zones = torch.rand(1, 1, 8, 8) + 0.5
+    assert net(image, zones, zones > 0).shape == (1, 1, 64, 64)
