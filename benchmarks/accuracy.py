@@ -23,19 +23,23 @@ name, so runs of other budgets sit beside it.
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
-import shutil
 import time
 from pathlib import Path
 from typing import Any
 
-from _common import machine
+from _common import (
+    evaluate_runs,
+    find_metric,
+    guided_radius_for,
+    ingest_dataset,
+    machine,
+    simulate_log,
+    train_cached,
+    write_json,
+)
 
 PRESETS = ("selftof", "selftof-star", "monodepth2")
 DROP_RATES = (0.0, 0.2, 0.4)
-PAPER_INPUT_PX = 256
-"""The paper's input size, at which its guided filter (radius 10 px) was run."""
 AIM_VS_GUIDED = 0.85
 AIM_VS_NEAREST = 0.70
 AIM_STAR_RISE = 0.6
@@ -44,50 +48,14 @@ abs_rel; SelfToF* 0.049 -> 0.053 vs SelfToF 0.049 -> 0.060 from SR 0 to 0.4)."""
 METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "a1", "a2", "a3")
 
 
-def simulate(work: Path, seed: int, frames: int) -> Path:
-    """Simulate one session (default 640x480 camera, 8x8 ToF, ground truth) once."""
-    from selftof.sim.config import SimConfig
-    from selftof.sim.session import simulate_session
-
-    log = work / "logs" / f"session-{seed}-{frames}.mcap"
-    if not log.exists():
-        log.parent.mkdir(parents=True, exist_ok=True)
-        print(f"simulating seed {seed}, {frames} frames ...", flush=True)
-        simulate_session(SimConfig(seed=seed, frames=frames), log)
-    return log
-
-
-def ingest(logs: list[Path], out: Path, size: int) -> Path:
-    """Ingest logs into one dataset at `size` x `size` once (ingest writes it atomically)."""
-    from selftof.data.config import IngestConfig
-    from selftof.data.ingest import ingest_logs
-
-    if not out.exists():
-        out.parent.mkdir(parents=True, exist_ok=True)
-        print(f"ingesting {len(logs)} log(s) into {out} ...", flush=True)
-        base = IngestConfig()
-        layout = dataclasses.replace(base.layout, width=size, height=size)
-        ingest_logs(logs, out, dataclasses.replace(base, layout=layout))
-    return out
-
-
 def train_run(
     work: Path, datasets: list[Path], args: argparse.Namespace, preset: str, drop_rate: float
 ) -> tuple[Path, dict[str, Any]]:
     """Train one model preset for the budget (or reuse a finished run); return its run folder
     and what the training cost."""
-    from selftof.models.loading import MODEL_FILE
     from selftof.train.config import train_preset
-    from selftof.train.trainer import train
 
     name = f"{preset}-{args.preset}-{args.steps}steps-sr{drop_rate:g}-seed{args.seed}"
-    run_dir = work / "runs" / name
-    info_file = run_dir / "bench.json"
-    if (run_dir / MODEL_FILE).is_file() and info_file.is_file():
-        print(f"reusing {run_dir}", flush=True)
-        return run_dir, dict(json.loads(info_file.read_text()))
-    if run_dir.exists():  # an interrupted run of this budget: start it again
-        shutil.rmtree(run_dir)
     cfg = train_preset(
         args.preset,
         preset,
@@ -97,84 +65,23 @@ def train_run(
         device=args.device,
         seed=args.seed,
     )
-    print(f"training {name} ...", flush=True)
-    start = time.monotonic()
-    summary = train(datasets, run_dir, cfg)
-    seconds = time.monotonic() - start
-    if summary.model_file is None or summary.interrupted:
-        raise SystemExit(f"training {name} did not finish")
-    info = {
+    run_dir = work / "runs" / name
+    info = train_cached(run_dir, datasets, cfg)
+    return run_dir, {
         "preset": preset,
         "train_preset": args.preset,
-        "steps": summary.steps,
+        "steps": info["steps"],
         "drop_rate": drop_rate,
         "batch_size": cfg.batch_size,
         "input_size": [cfg.height, cfg.width],
         "precision": cfg.precision,
-        "seconds": seconds,
-        "s_per_step": seconds / max(summary.steps, 1),
+        "seconds": info["seconds"],
+        "s_per_step": info["s_per_step"],
     }
-    info_file.write_text(json.dumps(info, indent=2) + "\n")
-    print(f"  {summary.steps} steps in {seconds:.0f} s", flush=True)
-    return run_dir, info
 
 
-class NamedMethod:
-    """A model method under its own result key, so several models score side by side."""
-
-    def __init__(self, name: str, inner: Any) -> None:
-        self.name = name
-        self.label = inner.label
-        self.scale_aware = inner.scale_aware
-        self.inner = inner
-
-    def predict(self, batch: Any) -> Any:
-        """Predict with the wrapped method."""
-        return self.inner.predict(batch)
-
-
-def evaluate(
-    dataset: Path, runs: dict[str, Path], out: Path, args: argparse.Namespace, size: int
-) -> tuple[list[dict[str, Any]], str, int]:
-    """Score the baselines and every run on the held-out dataset; return the result rows, the
-    text table and the frame count."""
-    from selftof.data.frames import GroundTruthFrames
-    from selftof.evaluation.baselines import BASELINES, BaselineConfig
-    from selftof.inference.device import resolve_device
-    from selftof.inference.evaluate import EvaluateConfig
-    from selftof.inference.evaluate_model import ModelMethod
-    from selftof.inference.evaluate_run import run_evaluation
-    from selftof.models.loading import load_depth_model
-
-    grid = GroundTruthFrames(dataset, "all").grid
-    device = resolve_device(args.device)
-    methods = [
-        NamedMethod(name, ModelMethod(load_depth_model(run, device), grid))
-        for name, run in runs.items()
-    ]
-    # The paper's 10 px radius is for 256 px inputs; keep the same share of a zone at `size`
-    # (docs/evaluate.md: at small inputs the fixed radius blurs across zones).
-    radius = args.guided_radius or max(
-        1, round(BaselineConfig().guided_radius_px * size / PAPER_INPUT_PX)
-    )
-    cfg = EvaluateConfig(
-        methods=BASELINES,
-        drop_rates=DROP_RATES,
-        seed=args.seed,
-        max_frames=args.max_eval_frames,
-        baselines=dataclasses.replace(BaselineConfig(), guided_radius_px=radius),
-    )
-    print(f"evaluating on {dataset} (guided radius {radius} px) ...", flush=True)
-    summary = run_evaluation(dataset, cfg, out_dir=out, force=True, methods=methods)
-    rows = [row.to_dict() for row in summary.evaluation.rows]
-    return rows, summary.table, summary.evaluation.frames
-
-
-def _find(rows: list[dict[str, Any]], method: str, rate: float, region: str = "all") -> float:
-    for row in rows:
-        if row["method"] == method and row["drop_rate"] == rate and row["region"] == region:
-            return float(row["abs_rel"])
-    raise KeyError((method, rate, region))
+def _find(rows: list[dict[str, Any]], method: str, rate: float) -> float:
+    return find_metric(rows, method, rate)
 
 
 def aims(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
@@ -261,6 +168,7 @@ def main() -> None:
 
     import torch
 
+    from selftof.evaluation.baselines import BASELINES
     from selftof.train.config import train_preset
 
     if args.threads:
@@ -276,12 +184,16 @@ def main() -> None:
     started = time.monotonic()
 
     train_sets = [
-        ingest([simulate(work, s, args.frames)], work / "datasets" / f"train-{s}-{size}", size)
+        ingest_dataset(
+            [simulate_log(work, s, args.frames)], work / "datasets" / f"train-{s}-{size}", size
+        )
         for s in train_seeds
     ]
-    test_logs = [simulate(work, s, args.test_frames) for s in test_seeds]
+    test_logs = [simulate_log(work, s, args.test_frames) for s in test_seeds]
     name = "-".join(str(s) for s in test_seeds)
-    test_set = ingest(test_logs, work / "datasets" / f"test-{name}-{args.test_frames}-{size}", size)
+    test_set = ingest_dataset(
+        test_logs, work / "datasets" / f"test-{name}-{args.test_frames}-{size}", size
+    )
     data_s = time.monotonic() - started
 
     runs: dict[str, Path] = {}
@@ -293,7 +205,17 @@ def main() -> None:
     eval_dir = work / "eval" / f"{args.preset}-{args.steps}steps-seed{args.seed}"
     eval_dir.parent.mkdir(parents=True, exist_ok=True)
     eval_start = time.monotonic()
-    rows, table, frames = evaluate(test_set, runs, eval_dir, args, size)
+    rows, table, frames = evaluate_runs(
+        test_set,
+        runs,
+        eval_dir,
+        baselines=BASELINES,
+        drop_rates=DROP_RATES,
+        seed=args.seed,
+        max_frames=args.max_eval_frames,
+        guided_radius_px=args.guided_radius or guided_radius_for(size),
+        device=args.device,
+    )
     eval_s = time.monotonic() - eval_start
     result = aims(rows)
 
@@ -334,9 +256,7 @@ def main() -> None:
         "evaluation_folder": str(eval_dir),
     }
     out = work / "accuracy.json"
-    tmp = out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    tmp.replace(out)
+    write_json(out, report)
     print(f"wrote {out}")
 
 
