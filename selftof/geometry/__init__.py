@@ -1,4 +1,4 @@
-"""Camera model, rigid transforms, inverse warping, the zone tiling and metric scale recovery.
+"""Camera model, rigid transforms, warping, the zone tiling, scale recovery, zone upsampling.
 
 Everything here is torch, batch-size agnostic and takes its device and dtype from its inputs.
 `selftof.geometry.tof_histogram` (the DELTAR zone histogram) is imported on its own.
@@ -7,7 +7,22 @@ Everything here is torch, batch-size agnostic and takes its device and dtype fro
 from selftof.geometry.camera import backproject, pixel_grid, project, scale_intrinsics
 from selftof.geometry.errors import ShapeError
 from selftof.geometry.pose import axis_angle_to_rotation, compose, invert_se3, se3_from_axis_angle
-from selftof.geometry.scale import ScaleResult, apply_scale, disp_to_depth, mms_scale, ms_scale
+from selftof.geometry.scale import (
+    ScaleResult,
+    apply_scale,
+    depth_to_disp,
+    disp_to_depth,
+    mms_scale,
+    ms_scale,
+)
+from selftof.geometry.upsample import (
+    EMPTY_FRAME_DEPTH,
+    bilinear_zones,
+    box_filter,
+    fill_invalid_zones,
+    guided_filter,
+    guided_zones,
+)
 from selftof.geometry.warp import WarpResult, inverse_warp
 from selftof.geometry.zones import (
     upsample_zones,
@@ -18,14 +33,21 @@ from selftof.geometry.zones import (
 )
 
 __all__ = [
+    "EMPTY_FRAME_DEPTH",
     "ScaleResult",
     "ShapeError",
     "WarpResult",
     "apply_scale",
     "axis_angle_to_rotation",
     "backproject",
+    "bilinear_zones",
+    "box_filter",
     "compose",
+    "depth_to_disp",
     "disp_to_depth",
+    "fill_invalid_zones",
+    "guided_filter",
+    "guided_zones",
     "inverse_warp",
     "invert_se3",
     "mms_scale",

@@ -18,7 +18,14 @@ import torch
 from selftof.geometry.errors import ShapeError
 from selftof.geometry.zones import zone_blocks, zone_median
 
-__all__ = ["ScaleResult", "apply_scale", "disp_to_depth", "mms_scale", "ms_scale"]
+__all__ = [
+    "ScaleResult",
+    "apply_scale",
+    "depth_to_disp",
+    "disp_to_depth",
+    "mms_scale",
+    "ms_scale",
+]
 
 MIN_MEDIAN_DEPTH = 1e-6
 """A zone whose predicted median depth is below this cannot give a ratio (would divide by ~0)."""
@@ -130,3 +137,15 @@ def disp_to_depth(disp: torch.Tensor, min_depth: float, max_depth: float) -> tor
     min_disp = 1.0 / max_depth
     max_disp = 1.0 / min_depth
     return 1.0 / (min_disp + (max_disp - min_disp) * disp)
+
+
+def depth_to_disp(depth: torch.Tensor, min_depth: float, max_depth: float) -> torch.Tensor:
+    """Invert `disp_to_depth`: the disparity in [0, 1] whose depth is `depth`, clamped.
+
+    Depths outside [min_depth, max_depth] clamp to the nearest bound (their gradient is zero).
+    """
+    if not 0 < min_depth < max_depth:
+        raise ShapeError(f"need 0 < min_depth < max_depth, got {min_depth} and {max_depth}")
+    min_disp = 1.0 / max_depth
+    max_disp = 1.0 / min_depth
+    return ((1.0 / depth - min_disp) / (max_disp - min_disp)).clamp(0.0, 1.0)
