@@ -45,6 +45,21 @@ class ModelConfig:
     """Depth at disparity 1 (Monodepth2's disp-to-depth bounds; MMS rescales, so relative)."""
     max_depth: float = 100.0
     """Depth at disparity 0."""
+    head: Literal["absolute", "residual"] = "absolute"
+    """What the DepthNet's decoder predicts: disparity through a sigmoid (the paper), or a
+    per-pixel log-depth correction of an upsampling of the valid zones, whose last conv starts
+    at zero so the untrained net outputs exactly that upsampling (issue #12; needs the zones)."""
+    residual_base: Literal["bilinear", "guided"] = "bilinear"
+    """The residual head's upsampling (selftof.geometry.upsample): bilinear over the valid
+    zones, or the colour guided filter of inverse depth of the published comparison."""
+    residual_max_log: float = 2.0
+    """Bound b of the log-depth correction c = b tanh(raw / b) (c ~ raw near 0): depth stays
+    within x e^-b..e^b of the base; 2 leaves room for a 1 m object in a 4 m zone (ln 4 = 1.4)."""
+    residual_guided_radius_px: int = 10
+    """Guided-filter radius at a 256 px input height, scaled with the height (the published
+    comparison's 10 px at the paper's 256x256; 5 px at the cpu preset's 128)."""
+    residual_guided_eps: float = 1.0
+    """Guided-filter eps in squared 0-255 guide units (the published comparison's 1.0)."""
 
     def __post_init__(self) -> None:
         """Reject combinations that do not make a network."""
@@ -61,6 +76,12 @@ class ModelConfig:
             raise UsageError(f"model: grid must be positive, got {self.grid}")
         if not 0 < self.min_depth < self.max_depth:
             raise UsageError("model: need 0 < min_depth < max_depth")
+        if self.head == "residual" and self.tof_encoder == "none":
+            raise UsageError("model: head='residual' upsamples the zones: it needs a ToF encoder")
+        if self.residual_max_log <= 0 or self.residual_guided_radius_px < 1:
+            raise UsageError("model: need residual_max_log > 0 and residual_guided_radius_px >= 1")
+        if self.residual_guided_eps <= 0:
+            raise UsageError("model: residual_guided_eps must be positive")
 
     @property
     def uses_tof(self) -> bool:

@@ -1,4 +1,12 @@
-"""DepthNet: RGB encoder + ToF encoder + fusion + Monodepth2-style decoder -> sigmoid disparity."""
+"""DepthNet: RGB encoder + ToF encoder + fusion + Monodepth2-style decoder -> disparity.
+
+Two heads (`ModelConfig.head`). `absolute` (the paper): a sigmoid disparity. `residual` (issue
+#12): the decoder's raw output is a per-pixel log-depth correction c = b tanh(raw / b) of an
+upsampling of the valid zones (bilinear or guided filter, `selftof.geometry.upsample`), depth =
+base * exp(c). Its last conv starts at zero, so the untrained net outputs exactly the upsampling.
+Both heads return the disparity that `disp_to_depth` maps to their depth, so MMS, the losses and
+inference apply unchanged.
+"""
 
 from __future__ import annotations
 
@@ -6,14 +14,24 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from selftof.geometry import disp_to_depth
+from selftof.geometry import bilinear_zones, depth_to_disp, disp_to_depth, guided_zones
 from selftof.models._checks import check_image, check_tof
 from selftof.models.config import ModelConfig
 from selftof.models.fusion import AddFusion, GuidedFeatureFusion
 from selftof.models.resnet import ResNetEncoder
 from selftof.models.tof_encoder import ToFEncoder
 
-__all__ = ["ConvBlock", "DepthDecoder", "DepthNet", "build_depth_net", "make_fusion"]
+__all__ = [
+    "GUIDED_REFERENCE_HEIGHT",
+    "ConvBlock",
+    "DepthDecoder",
+    "DepthNet",
+    "build_depth_net",
+    "make_fusion",
+]
+
+GUIDED_REFERENCE_HEIGHT = 256
+"""Input height at which `ModelConfig.residual_guided_radius_px` holds (the paper's 256x256)."""
 
 
 class ConvBlock(nn.Module):
@@ -53,8 +71,8 @@ class DepthDecoder(nn.Module):
             self.second.append(ConvBlock(channels[i] + skip, channels[i]))
         self.head = ConvBlock(channels[0], 1, elu=False)
 
-    def forward(self, features: list[torch.Tensor]) -> torch.Tensor:
-        """Decode encoder features (finest first) into float32 disparity (B, 1, H, W) in (0, 1)."""
+    def logits(self, features: list[torch.Tensor]) -> torch.Tensor:
+        """Decode encoder features (finest first) into the raw float32 head output (B, 1, H, W)."""
         x = features[-1]
         for i in reversed(range(len(self.first))):
             x = F.interpolate(self.first[i](x), scale_factor=2.0, mode="nearest")
@@ -63,7 +81,11 @@ class DepthDecoder(nn.Module):
             x = self.second[i](x)
         # The head in float32 even under autocast: depth, MMS and the losses read it in float32.
         with torch.autocast(device_type=x.device.type, enabled=False):
-            return torch.sigmoid(self.head(x.float()))
+            return self.head(x.float())
+
+    def forward(self, features: list[torch.Tensor]) -> torch.Tensor:
+        """Decode encoder features (finest first) into float32 disparity (B, 1, H, W) in (0, 1)."""
+        return torch.sigmoid(self.logits(features))
 
 
 def make_fusion(cfg: ModelConfig, channels: int) -> nn.Module:
@@ -93,6 +115,13 @@ class DepthNet(nn.Module):
             )
             self.fusions.extend(make_fusion(cfg, c) for c in self.encoder.channels)
         self.decoder = DepthDecoder(self.encoder.channels, cfg.decoder_channels)
+        if cfg.head == "residual":
+            # A zero correction at the start: the untrained net outputs its base upsampling
+            # (the last layer's weights still get gradients, the rest from the first step on).
+            last = self.decoder.head.conv
+            nn.init.zeros_(last.weight)
+            if last.bias is not None:
+                nn.init.zeros_(last.bias)
 
     def forward(
         self,
@@ -100,7 +129,7 @@ class DepthNet(nn.Module):
         tof_depth_m: torch.Tensor | None = None,
         tof_valid: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """Return disparity (B, 1, H, W) in (0, 1).
+        """Return float32 disparity (B, 1, H, W) in [0, 1] (`disp_to_depth` gives its depth).
 
         `image` (B, 3, H, W) in [0, 1], H and W multiples of 32; `tof_depth_m` (B, 1, R, C)
         metres, 0 where invalid, and `tof_valid` (B, 1, R, C) bool (default: depth > 0); the ToF
@@ -108,14 +137,41 @@ class DepthNet(nn.Module):
         """
         check_image(image, 3, self.cfg.grid if self.tof_encoder is not None else None)
         features = self.encoder(image)
-        if self.tof_encoder is not None:
-            depth, valid = check_tof(tof_depth_m, tof_valid, image.shape[0], self.cfg.grid)
-            tof_features = self.tof_encoder(depth.to(image.dtype), valid)
-            features = [
-                fuse(rgb, tof, valid)
-                for fuse, rgb, tof in zip(self.fusions, features, tof_features, strict=True)
-            ]
-        return self.decoder(features)
+        if self.tof_encoder is None:
+            return self.decoder(features)
+        depth, valid = check_tof(tof_depth_m, tof_valid, image.shape[0], self.cfg.grid)
+        tof_features = self.tof_encoder(depth.to(image.dtype), valid)
+        features = [
+            fuse(rgb, tof, valid)
+            for fuse, rgb, tof in zip(self.fusions, features, tof_features, strict=True)
+        ]
+        if self.cfg.head == "absolute":
+            return self.decoder(features)
+        raw = self.decoder.logits(features)
+        with torch.autocast(device_type=raw.device.type, enabled=False):
+            bound = self.cfg.residual_max_log
+            correction = bound * torch.tanh(raw / bound)
+            depth_rel = self.base_depth(image, depth, valid) * torch.exp(correction)
+            return depth_to_disp(depth_rel, self.cfg.min_depth, self.cfg.max_depth)
+
+    def guided_radius(self, height: int) -> int:
+        """Return the residual base's guided-filter radius in pixels at this input height."""
+        scaled = self.cfg.residual_guided_radius_px * height / GUIDED_REFERENCE_HEIGHT
+        return max(1, round(scaled))
+
+    def base_depth(
+        self, image: torch.Tensor, tof_depth_m: torch.Tensor, tof_valid: torch.Tensor
+    ) -> torch.Tensor:
+        """Return the residual head's base: the zones upsampled to float32 depth (B, 1, H, W).
+
+        Metres; a frame without a valid zone gets `selftof.geometry.EMPTY_FRAME_DEPTH` (and
+        then MMS's fallback scale).
+        """
+        size = (image.shape[-2], image.shape[-1])
+        if self.cfg.residual_base == "guided":
+            radius = self.guided_radius(size[0])
+            return guided_zones(tof_depth_m, tof_valid, image, radius, self.cfg.residual_guided_eps)
+        return bilinear_zones(tof_depth_m, tof_valid, size)
 
     def disp_to_depth(self, disp: torch.Tensor) -> torch.Tensor:
         """Map this net's disparity to (relative) depth with the config's bounds."""
