@@ -32,10 +32,14 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
     `tof_sigma_m` (3, R, C) float32 (0 where invalid); `tof_valid` (3, R, C) bool; `K` (3, 3)
     float32 of the target at the model input size; `gt_depth_m` (1, H, W) float32 of the
     target, 0 where invalid (only when the dataset has ground truth); `index` int64, the
-    triplet's row in the dataset's `triplets.npy`.
+    triplet's row in the dataset's `triplets.npy`. With `poses` (for pose evaluation; the
+    dataset must have them): `world_T_cam` (3, 4, 4) float64 of the three frames, NaN for a
+    frame without a pose; training leaves it out, since augmentation does not mirror it.
     """
 
-    def __init__(self, root: str | os.PathLike[str], split: Split | str = "train") -> None:
+    def __init__(
+        self, root: str | os.PathLike[str], split: Split | str = "train", poses: bool = False
+    ) -> None:
         self.root = Path(root)
         self.manifest = read_manifest(self.root)
         if split not in ("train", "val", "all"):
@@ -53,6 +57,13 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
             raise DatasetError(f"{self.root}: triplets point outside the {frames} frames")
         self.has_gt = bool(self.manifest.get("has_gt"))
         self.has_sigma = bool(self.manifest.get("has_sigma"))
+        self.has_pose = bool(self.manifest.get("has_pose"))
+        if poses and not self.has_pose:
+            raise DatasetError(
+                f"{self.root} has no ground-truth poses: ingest a log with a pose topic "
+                "(--pose-topic)"
+            )
+        self.poses = poses
         self._arrays: dict[str, npt.NDArray[Any]] | None = None
 
     def _load(self, name: str) -> npt.NDArray[Any]:
@@ -70,6 +81,7 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
     def _open(self) -> dict[str, npt.NDArray[Any]]:
         if self._arrays is None:
             names = _FRAME_ARRAYS + (("gt_depth_m",) if self.has_gt else ())
+            names += ("world_T_cam",) if self.poses else ()
             self._arrays = {name: self._load(name) for name in names}
         return self._arrays
 
@@ -78,6 +90,11 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
         state = self.__dict__.copy()
         state["_arrays"] = None
         return state
+
+    @property
+    def frame_rows(self) -> npt.NDArray[np.int64]:
+        """Return (M, 3) the dataset frame rows [t-k, t, t+k] of this split's triplets."""
+        return self._triplets.copy()
 
     def __len__(self) -> int:
         return len(self._triplets)
@@ -106,4 +123,7 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
                 else np.zeros((height, width), np.float32)
             )
             item["gt_depth_m"] = torch.from_numpy(gt)[None]
+        if self.poses:
+            poses = np.array(arrays["world_T_cam"][rows], np.float64)
+            item["world_T_cam"] = torch.from_numpy(poses)
         return item

@@ -3,9 +3,10 @@
 Per log, in one pass over its camera, ToF and ground-truth topics: camera frames are decoded,
 cropped to the zone region and resized to the model input (the layout), and appended to the
 image array on disk; ToF frames are decoded into zones, reordered to the image's order and kept
-(small); ground truth is resized like the image. After the pass, frames are paired with the
-nearest ToF frame, triplets chosen, still ones dropped and a validation part split off. The
-dataset format is `selftof.data.store`'s.
+(small); ground truth is resized like the image; ground-truth camera poses (a PoseStamped
+topic, when the log has one) are kept as 4x4 `world_T_cam`. After the pass, frames are paired
+with the nearest ToF frame (and the pose of their own stamp), triplets chosen, still ones dropped
+and a validation part split off. The dataset format is `selftof.data.store`'s.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from selftof.io.decode import (
     decode_camera,
     decode_depth,
     decode_intrinsics,
+    decode_pose,
     decode_tof,
     has_distortion,
     tof_fov_from_intrinsics,
@@ -66,6 +68,8 @@ class LogSummary:
     tof_frames: int = 0
     corrupt_tof: int = 0
     gt_frames: int = 0
+    pose_frames: int = 0
+    """Camera frames paired with a ground-truth pose."""
     synced: int = 0
     triplets: int = 0
     no_sources: int = 0
@@ -108,6 +112,9 @@ class IngestSummary:
         parts = [f"{n} {what}" for n, what in dropped if n]
         if parts:
             lines.append("dropped: " + "; ".join(parts))
+        poses = total("pose_frames")
+        if poses:
+            lines.append(f"ground-truth poses: {poses} camera frames have one")
         lines.extend(f"salvaged: {s.salvage}" for s in self.logs if s.salvage)
         return "\n".join(lines)
 
@@ -140,6 +147,9 @@ class _Frames:
     gt_stamp_ns: list[int] = field(default_factory=list)
     gt_log_ns: list[int] = field(default_factory=list)
     gt_rows: list[int] = field(default_factory=list)
+    pose_stamp_ns: list[int] = field(default_factory=list)
+    pose_log_ns: list[int] = field(default_factory=list)
+    world_T_cam: list[npt.NDArray[np.float64]] = field(default_factory=list)
     has_sigma: bool = True
 
 
@@ -232,7 +242,8 @@ def _plan(path: Path, reader: LogReader, cfg: IngestConfig) -> _Plan:
         fov = tof_fov_from_intrinsics(decode_intrinsics(tof_info_look.first))
     layout = make_layout(cfg.layout, k, first_tof.grid, fov)
     counts = {t.name: t.count for t in reader.topics()}
-    known = [counts.get(t) for t in (camera, tof, detection.topic("gt")) if t]
+    optional = (detection.topic("gt"), detection.topic("pose"))
+    known = [counts.get(t) for t in (camera, tof, *optional) if t]
     total = None if any(c is None for c in known) else sum(c or 0 for c in known)
     return _Plan(path, reader, detection, layout, k, layout.intrinsics(k), fov, total)
 
@@ -265,11 +276,12 @@ def _read_log(
     camera = plan.detection.topic("camera")
     tof = plan.detection.topic("tof")
     gt = plan.detection.topic("gt") if gt_array is not None else None
+    pose = plan.detection.topic("pose")
     layout = plan.layout
     size = (plan.k_source.width, plan.k_source.height)
     gt_layouts: dict[tuple[int, int], ZoneLayout] = {}
     frames = _Frames()
-    for message in plan.reader.messages([t for t in (camera, tof, gt) if t]):
+    for message in plan.reader.messages([t for t in (camera, tof, gt, pose) if t]):
         tick()
         if message.topic == camera:
             try:
@@ -316,6 +328,15 @@ def _read_log(
             frames.gt_stamp_ns.append(depth.stamp_ns)
             frames.gt_log_ns.append(message.log_time_ns)
             summary.gt_frames += 1
+        elif pose is not None and message.topic == pose:
+            try:
+                frame_pose = decode_pose(message)
+            except DecodeError as err:
+                log.debug("skipping a pose: %s", err)
+                continue
+            frames.world_T_cam.append(frame_pose.world_T_cam)
+            frames.pose_stamp_ns.append(frame_pose.stamp_ns)
+            frames.pose_log_ns.append(message.log_time_ns)
     return frames
 
 
@@ -342,11 +363,13 @@ def _sync_log(
     cam = np.asarray(frames.stamp_ns, np.int64)
     tof = np.asarray(frames.tof_stamp_ns, np.int64)
     gt_stamps = np.asarray(frames.gt_stamp_ns, np.int64)
+    pose_stamps = np.asarray(frames.pose_stamp_ns, np.int64)
     if (cam == 0).any() or (tof == 0).any():
         log.warning("%s: messages without header stamps; pairing by log time", plan.path)
         cam = np.asarray(frames.log_ns, np.int64)
         tof = np.asarray(frames.tof_log_ns, np.int64)
         gt_stamps = np.asarray(frames.gt_log_ns, np.int64)
+        pose_stamps = np.asarray(frames.pose_log_ns, np.int64)
     order = np.argsort(tof, kind="stable")
     tof_sorted = tof[order]
     if cfg.sync.tolerance_s is not None:
@@ -372,6 +395,16 @@ def _sync_log(
         rows = np.asarray(frames.gt_rows, np.int64)[gt_order]
         gt_index = np.where(gt_pair >= 0, rows[np.maximum(gt_pair, 0)], -1)
 
+    world_T_cam = np.full((n, 4, 4), np.nan, np.float64)
+    if pose_stamps.size:
+        pose_order = np.argsort(pose_stamps, kind="stable")
+        # A ground-truth pose belongs to the camera frame of its stamp, as ground-truth depth.
+        pose_pair = pair_nearest(cam, pose_stamps[pose_order], median_period_ns(cam) // 2)
+        poses = np.stack(frames.world_T_cam)[pose_order]
+        has_pose = pose_pair >= 0
+        world_T_cam[has_pose] = poses[pose_pair[has_pose]]
+        summary.pose_frames = int(has_pose.sum())
+
     synced = np.flatnonzero(paired)
     synced = synced[np.argsort(cam[synced], kind="stable")]
     t = cfg.triplets
@@ -393,6 +426,7 @@ def _sync_log(
         "tof_valid": valid,
         "tof_offset_ns": offset.astype(np.int64),
         "gt_index": gt_index.astype(np.int64),
+        "world_T_cam": world_T_cam,
         "triplets": (triplets + base_row).astype(np.int64),
         "split": split,
     }
@@ -491,7 +525,10 @@ def ingest_logs(
                     },
                 }
             )
+        pose_frames = sum(s.pose_frames for s in summaries)
         for name in per_log[0]:
+            if name == "world_T_cam" and not pose_frames:
+                continue  # optional: only datasets with ground-truth poses hold the array
             writer.save(name, np.concatenate([a[name] for a in per_log]))
         split = np.concatenate([a["split"] for a in per_log])
         train, val = int(np.count_nonzero(split == 0)), int(np.count_nonzero(split == 1))
@@ -506,6 +543,8 @@ def ingest_logs(
             "has_gt": gt_frames > 0,
             "gt_frames": gt_frames,
             "has_sigma": has_sigma,
+            "has_pose": pose_frames > 0,
+            "pose_frames": pose_frames,
             "sources": sources,
             "config": to_dict(cfg),
         }

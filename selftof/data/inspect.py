@@ -31,6 +31,7 @@ _ROLE_NAMES = {
     "tof": "ToF",
     "tof_info": "ToF info",
     "gt": "ground truth",
+    "pose": "pose",
 }
 
 
@@ -99,7 +100,8 @@ class LogReport:
                 lines.append(f"  {name:<13} ambiguous: {self.detection.ambiguous[role]}")
                 continue
             if topic is None:
-                lines.append(f"  {name:<13} none")
+                note = self.detection.notes.get(role)
+                lines.append(f"  {name:<13} {'none: ' + note if note else 'none'}")
                 continue
             lines.append(f"  {name:<13} {topic}  {self._role_detail(role, topic)}".rstrip())
         if self.offsets is not None:

@@ -15,6 +15,7 @@ triplets, G ground-truth frames, H x W model input, R x C zones:
 | `tof_offset_ns.npy` | (N,) int64 | paired ToF stamp minus frame stamp (0 if unpaired) |
 | `gt_index.npy` | (N,) int64 | row of `gt_depth_m.npy` for the frame, -1 if none |
 | `gt_depth_m.npy` | (G, H, W) float32 | ground-truth depth, 0 where invalid (only with GT) |
+| `world_T_cam.npy` | (N, 4, 4) float64 | ground-truth camera pose, NaN if none (only with poses) |
 | `triplets.npy` | (M, 3) int64 | frame rows [earlier source, target, later source] |
 | `split.npy` | (M,) uint8 | 0 train, 1 validation |
 | `manifest.json` | | format, version, sources with hashes, topics, layout, counts |

@@ -8,7 +8,10 @@ as `selftof ingest`), so a log and its ingested dataset evaluate alike. The resu
 - `figures/error_maps_<row>_sr<rate>.png`: a few frames, with RGB, ground truth, the zones, and
   each method's depth and error;
 - `figures/error_vs_depth.png`: abs_rel per ground-truth depth bin, a line per method, a panel
-  per drop rate.
+  per drop rate;
+- `pose.csv`, when the model has a PoseNet and the dataset ground-truth poses: the PoseNet's
+  relative-pose errors per drop rate (`selftof.inference.evaluate_pose`), also under `pose` in
+  `metrics.json`, which otherwise says there why no pose errors were computed.
 
 The folder is written under a temporary name beside its destination and renamed into place when
 complete; an existing one is replaced only with `force`, and only if it is an evaluation folder
@@ -36,6 +39,7 @@ from selftof.data.store import MANIFEST
 from selftof.errors import DatasetError, InputError, UsageError
 from selftof.evaluation.figures import Curve, MethodPanel, error_map_figure, error_vs_depth_figure
 from selftof.evaluation.figures import write_png as _write_png
+from selftof.evaluation.pose import PoseRow, format_pose_table, pose_rows_to_csv
 from selftof.evaluation.report import REGION_TEXT, format_table, rate_text, rows_to_csv
 from selftof.inference.evaluate import (
     METHODS,
@@ -57,6 +61,12 @@ EVAL_FORMAT = "selftof-evaluation"
 EVAL_VERSION = 1
 METRICS_JSON = "metrics.json"
 METRICS_CSV = "metrics.csv"
+POSE_CSV = "pose.csv"
+POSE_PROTOCOL = (
+    "PoseNet src_T_tgt of both sources of each triplet with three ground-truth poses against "
+    "inv(world_T_src) @ world_T_tgt: rot_deg = angle of R_pred^T R_gt, tr_deg = angle between "
+    "the translations (degrees; mean and median over pairs)"
+)
 FIGURES = "figures"
 
 
@@ -70,6 +80,10 @@ class EvaluateSummary:
     evaluation: Evaluation
     files: tuple[Path, ...]
     """Paths of the files written, inside `out_dir`."""
+    pose_rows: tuple[PoseRow, ...] = ()
+    """The PoseNet's relative-pose errors per drop rate (none without a PoseNet or poses)."""
+    pose_note: str | None = None
+    """Why there are no pose rows, when a model was given but none could be computed."""
 
 
 def default_output(source: str | os.PathLike[str]) -> Path:
@@ -119,7 +133,10 @@ def _write_text(path: Path, text: str) -> Path:
 
 
 def _results_json(
-    evaluation: Evaluation, cfg: EvaluateConfig, info: dict[str, Any]
+    evaluation: Evaluation,
+    cfg: EvaluateConfig,
+    info: dict[str, Any],
+    pose: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Return everything `metrics.json` holds (no time, no host: reproducible)."""
     curves = []
@@ -147,6 +164,7 @@ def _results_json(
             "region": "all",
             "curves": curves,
         },
+        "pose": pose,
     }
 
 
@@ -266,15 +284,26 @@ def run_evaluation(
         evaluation = evaluate_frames(frames, chosen, cfg, progress)
         if evaluation.frames == 0:
             raise InputError(f"{src}: no frame with ground truth has a valid ToF zone")
+        pose_rows: list[PoseRow] = []
+        pose_note: str | None = None
+        if model is not None and loaded is not None:
+            pose_rows, pose_note = _pose_rows(root, model, device, loaded, frames, cfg)
+        pose_info = None
+        if model is not None:
+            pose_info = {
+                "protocol": POSE_PROTOCOL,
+                "note": pose_note,
+                "results": [row.to_dict() for row in pose_rows],
+            }
         if not is_dataset:
             shutil.rmtree(root)
+        results = _results_json(evaluation, cfg, info, pose_info)
         files = [
-            _write_text(
-                tmp / METRICS_JSON,
-                json.dumps(_results_json(evaluation, cfg, info), indent=2, allow_nan=False) + "\n",
-            ),
+            _write_text(tmp / METRICS_JSON, json.dumps(results, indent=2, allow_nan=False) + "\n"),
             _write_text(tmp / METRICS_CSV, rows_to_csv(evaluation.rows)),
         ]
+        if pose_rows:
+            files.append(_write_text(tmp / POSE_CSV, pose_rows_to_csv(pose_rows)))
         files += _figures(evaluation, cfg, tmp / FIGURES, src.name)
         _commit(tmp, out)
     except BaseException:
@@ -287,12 +316,60 @@ def run_evaluation(
     )
     if evaluation.frames_without_zones:
         title += f"; {evaluation.frames_without_zones} frames without a valid zone skipped"
+    table = format_table(evaluation.rows, title)
+    if pose_rows:
+        pose_title = (
+            f"relative pose ({pose_rows[0].pairs} frame pairs of {pose_rows[0].triplets} "
+            "triplets with ground-truth poses): rot = angle of R_pred^T R_gt, tr = angle between "
+            "translations, degrees"
+        )
+        table += "\n\n" + format_pose_table(pose_rows, pose_title)
+    elif pose_note:
+        table += f"\n\npose: {pose_note}"
     return EvaluateSummary(
         out_dir=out,
-        table=format_table(evaluation.rows, title),
+        table=table,
         evaluation=evaluation,
         files=tuple(out / f.relative_to(tmp) for f in files),
+        pose_rows=tuple(pose_rows),
+        pose_note=pose_note,
     )
+
+
+def _pose_rows(
+    root: Path,
+    model: str | os.PathLike[str],
+    device: str,
+    loaded: LoadedModel,
+    frames: GroundTruthFrames,
+    cfg: EvaluateConfig,
+) -> tuple[list[PoseRow], str | None]:
+    """Return the PoseNet's pose rows, or none and why (no PoseNet, no poses, no triplet)."""
+    from selftof.inference.device import resolve_device
+    from selftof.inference.evaluate_pose import evaluate_poses, load_pose_net
+
+    if not frames.manifest.get("has_pose"):
+        return [], "the dataset has no ground-truth poses (ingest a log with a pose topic)"
+    pose = load_pose_net(model, resolve_device(device))
+    if pose is None:
+        return [], (
+            f"{loaded.path.name} holds no PoseNet (a DepthNet-only export): no pose errors; "
+            "give a training run's model.pt or run directory"
+        )
+    rows = evaluate_poses(
+        root,
+        pose,
+        method=MODEL_METHOD,
+        label=loaded.config.name,
+        drop_rates=cfg.drop_rates,
+        seed=cfg.seed,
+        split=cfg.split,
+        max_triplets=cfg.max_frames,
+        batch_size=cfg.batch_size,
+    )
+    if not rows or rows[0].pairs == 0:
+        return [], f"no triplet of split {cfg.split!r} has ground-truth poses for all three frames"
+    return rows, None
 
 
 def _load_model(model: str | os.PathLike[str], device: str, info: dict[str, Any]) -> LoadedModel:

@@ -26,14 +26,17 @@ __all__ = [
     "CAMERA_INFO_SCHEMAS",
     "COMPRESSED_SCHEMAS",
     "DEPTH_ENCODINGS",
+    "POSE_SCHEMAS",
     "RAW_IMAGE_SCHEMAS",
     "ZONES_SCHEMAS",
     "DepthFrame",
     "ImageShape",
+    "PoseFrame",
     "canonical_schema",
     "decode_camera",
     "decode_depth",
     "decode_intrinsics",
+    "decode_pose",
     "decode_tof",
     "has_distortion",
     "image_shape",
@@ -45,6 +48,8 @@ RAW_IMAGE_SCHEMAS = frozenset({"sensor_msgs/Image", "foxglove.RawImage"})
 COMPRESSED_SCHEMAS = frozenset({"sensor_msgs/CompressedImage", "foxglove.CompressedImage"})
 CAMERA_INFO_SCHEMAS = frozenset({"sensor_msgs/CameraInfo", "foxglove.CameraCalibration"})
 ZONES_SCHEMAS = frozenset({"selftof_msgs/ToFZones"})
+POSE_SCHEMAS = frozenset({"geometry_msgs/PoseStamped"})
+"""Ground-truth camera poses: the camera optical frame's pose in the header's (world) frame."""
 
 # encoding -> (numpy dtype, channels). ROS names (sensor_msgs/image_encodings.h) and Foxglove's,
 # which are the same strings; "yuv422" is UYVY byte order, "yuv422_yuy2" / "yuyv" is YUYV.
@@ -95,6 +100,18 @@ class DepthFrame:
     stamp_ns: int
     depth_m: npt.NDArray[np.float32]
     """(H, W) float32 metres; 0 where invalid."""
+    log_time_ns: int = 0
+
+
+@dataclass(frozen=True)
+class PoseFrame:
+    """One ground-truth camera pose."""
+
+    stamp_ns: int
+    world_T_cam: npt.NDArray[np.float64]
+    """(4, 4) float64: maps points from the camera frame into the world (header) frame."""
+    frame_id: str = ""
+    """The world frame's name (the header's frame_id)."""
     log_time_ns: int = 0
 
 
@@ -415,3 +432,41 @@ def decode_depth(message: LogMessage) -> DepthFrame:
     with np.errstate(invalid="ignore"):
         depth = np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float32)
     return DepthFrame(message_stamp_ns(msg), depth, message.log_time_ns)
+
+
+def _rotation_from_quaternion(x: float, y: float, z: float, w: float) -> npt.NDArray[np.float64]:
+    """Return the (3, 3) rotation of a unit quaternion (x, y, z, w) (Hamilton convention, ROS)."""
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ],
+        np.float64,
+    )
+
+
+# A quaternion this far from unit length is not a rotation that lost precision but a bad message.
+_QUATERNION_NORM_TOLERANCE = 1e-3
+
+
+@_converting
+def decode_pose(message: LogMessage) -> PoseFrame:
+    """Decode a geometry_msgs/PoseStamped into a 4x4 world_T_cam (ROS: the pose of the camera
+    frame in the header's frame)."""
+    if _kind(message) not in POSE_SCHEMAS:
+        raise DecodeError(f"{message.topic}: {message.schema} is not a PoseStamped message")
+    msg = message.decode()
+    where = _where(message)
+    p, q = msg.pose.position, msg.pose.orientation
+    position = np.array([float(p.x), float(p.y), float(p.z)], np.float64)
+    quat = np.array([float(q.x), float(q.y), float(q.z), float(q.w)], np.float64)
+    norm = float(np.linalg.norm(quat))
+    if not (np.isfinite(position).all() and np.isfinite(quat).all()):
+        raise DecodeError(f"{where}: pose holds a non-finite value")
+    if abs(norm - 1.0) > _QUATERNION_NORM_TOLERANCE:
+        raise DecodeError(f"{where}: orientation quaternion has norm {norm:.4f}, not 1")
+    world_T_cam = np.eye(4, dtype=np.float64)
+    world_T_cam[:3, :3] = _rotation_from_quaternion(*(quat / norm))
+    world_T_cam[:3, 3] = position
+    return PoseFrame(message_stamp_ns(msg), world_T_cam, _frame_id(msg), message.log_time_ns)

@@ -3,9 +3,11 @@
 Topics are classified by schema and, for image messages, by what their first message holds: an
 8x8 or 4x4 depth image (32FC1 / 16UC1) is a ToF sensor, a larger depth image is ground truth, a
 colour / mono / Bayer / YUV image or a JPEG / PNG is a camera; a CameraInfo is the ToF's when its
-size is a zone grid, else the camera's. When two topics fit a role the choice is left to the user
-(`TopicChoice`), except for camera infos, where the one matching the camera's resolution and
-sharing its namespace wins.
+size is a zone grid, else the camera's; a PoseStamped is a ground-truth camera pose. When two
+topics fit a role the choice is left to the user (`TopicChoice`), except for camera infos, where
+the one matching the camera's resolution and sharing its namespace wins, and for poses, which are
+optional: of several pose topics the one sharing the camera's namespace or named as ground truth
+is taken, else none (with a note saying so), since robot logs often carry poses of other things.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from selftof.io.decode import (
     CAMERA_INFO_SCHEMAS,
     COMPRESSED_SCHEMAS,
     DEPTH_ENCODINGS,
+    POSE_SCHEMAS,
     RAW_IMAGE_SCHEMAS,
     ZONES_SCHEMAS,
     canonical_schema,
@@ -30,8 +33,8 @@ from selftof.io.reader import LogMessage, LogReader, TopicInfo
 
 __all__ = ["ROLES", "Detection", "Role", "TopicChoice", "TopicLook", "detect_topics"]
 
-Role = Literal["camera", "camera_info", "tof", "tof_info", "gt"]
-ROLES: tuple[Role, ...] = ("camera", "camera_info", "tof", "tof_info", "gt")
+Role = Literal["camera", "camera_info", "tof", "tof_info", "gt", "pose"]
+ROLES: tuple[Role, ...] = ("camera", "camera_info", "tof", "tof_info", "gt", "pose")
 # The largest zone grid of the multi-zone sensors (VL53L5CX / L7CX / L8CX: 8x8); a depth image
 # this small is a ToF sensor, a larger one a depth camera or ground truth.
 MAX_ZONE_GRID = 8
@@ -41,6 +44,7 @@ _OPTION = {
     "tof": "--tof-topic",
     "tof_info": "--tof-info-topic",
     "gt": "--gt-topic",
+    "pose": "--pose-topic",
 }
 _ROLE_SCHEMAS = {
     "camera": RAW_IMAGE_SCHEMAS | COMPRESSED_SCHEMAS,
@@ -48,6 +52,7 @@ _ROLE_SCHEMAS = {
     "tof": ZONES_SCHEMAS | RAW_IMAGE_SCHEMAS,
     "tof_info": CAMERA_INFO_SCHEMAS,
     "gt": RAW_IMAGE_SCHEMAS,
+    "pose": POSE_SCHEMAS,
 }
 NONE = "none"
 """The topic name that turns an optional role off (`--gt-topic none`)."""
@@ -67,6 +72,9 @@ class TopicChoice:
     """CameraInfo of a ToF image topic, giving its field of view."""
     gt: str | None = None
     """Ground-truth depth images (32FC1 m / 16UC1 mm), kept for evaluation."""
+    pose: str | None = None
+    """Ground-truth camera poses (geometry_msgs/PoseStamped of the camera optical frame in a
+    world frame), kept for pose evaluation."""
 
 
 @dataclass(frozen=True)
@@ -91,6 +99,8 @@ class Detection:
     candidates: dict[str, tuple[str, ...]]
     ambiguous: dict[str, str] = field(default_factory=dict)
     """Role -> one-line message for roles with several fitting topics."""
+    notes: dict[str, str] = field(default_factory=dict)
+    """Role -> one-line message for optional roles left out although topics fit (no error)."""
 
     def topic(self, role: Role) -> str | None:
         """Return the topic chosen for `role`, or None."""
@@ -120,7 +130,9 @@ class Detection:
                 )
 
 
-_KNOWN = RAW_IMAGE_SCHEMAS | COMPRESSED_SCHEMAS | CAMERA_INFO_SCHEMAS | ZONES_SCHEMAS
+_KNOWN = RAW_IMAGE_SCHEMAS | COMPRESSED_SCHEMAS | CAMERA_INFO_SCHEMAS | ZONES_SCHEMAS | POSE_SCHEMAS
+# Names that mark a pose topic as ground truth when a log has several.
+_GROUND_TRUTH_WORDS = ("ground_truth", "groundtruth", "gt")
 
 
 def _look(info: TopicInfo, first: LogMessage | None) -> TopicLook:
@@ -135,6 +147,9 @@ def _look(info: TopicInfo, first: LogMessage | None) -> TopicLook:
             msg = first.decode()
             rows, cols = int(msg.rows), int(msg.cols)
             return TopicLook(info, "tof", f"{rows}x{cols} zones", cols, rows, first)
+        if kind in POSE_SCHEMAS:
+            frame = getattr(getattr(first.decode(), "header", None), "frame_id", "")
+            return TopicLook(info, "pose", f"pose in {frame or 'an unnamed frame'}", first=first)
         if kind in CAMERA_INFO_SCHEMAS:
             k = decode_intrinsics(first)
             role: Role = "tof_info" if max(k.width, k.height) <= MAX_ZONE_GRID else "camera_info"
@@ -240,7 +255,29 @@ def detect_topics(reader: LogReader, choice: TopicChoice | None = None) -> Detec
             pick("tof_info", _closest(candidates["tof_info"], tof.topic.name))
         else:
             chosen["tof_info"] = None
-    return Detection(looks, chosen, {r: tuple(v) for r, v in candidates.items()}, ambiguous)
+    notes: dict[str, str] = {}
+    if not named("pose"):
+        poses = _ground_truth_first(candidates["pose"])
+        poses = _closest(poses, chosen.get("camera")) if len(poses) > 1 else poses
+        chosen["pose"] = poses[0] if len(poses) == 1 else None
+        if len(poses) > 1:
+            notes["pose"] = (
+                f"{len(poses)} pose topics ({', '.join(poses)}) and none is clearly the "
+                f"camera's: poses left out; name one with {_OPTION['pose']}"
+            )
+    return Detection(looks, chosen, {r: tuple(v) for r, v in candidates.items()}, ambiguous, notes)
+
+
+def _ground_truth_first(names: list[str]) -> list[str]:
+    """Return the names with a ground-truth segment (`/ground_truth/pose`, `/gt/pose`,
+    `/gt_pose`), if any; else all of them."""
+
+    def marked(segment: str) -> bool:
+        words = segment.lower().split("_")
+        return "ground_truth" in segment.lower() or any(w in _GROUND_TRUTH_WORDS for w in words)
+
+    hits = [n for n in names if any(marked(s) for s in _segments(n))]
+    return hits or names
 
 
 def _find(looks: tuple[TopicLook, ...], name: str | None) -> TopicLook | None:

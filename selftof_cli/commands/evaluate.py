@@ -33,8 +33,13 @@ A model without scale recovery (the monodepth2 preset) is median-scaled per imag
 (SA = No). --drop-rate re-evaluates with zones dropped by a seeded mask per frame, the same for
 every method, and reports the kept (in-zone) and dropped (out-of-zone) pixels apart.
 
-Writes OUT_DIR (default SOURCE.eval): metrics.json, metrics.csv and figures/ (error maps of a
-few frames, abs_rel against depth). See docs/evaluate.md.
+Pose: when the dataset (or log) has ground-truth camera poses (a PoseStamped topic, e.g. the
+simulator's /ground_truth/pose) and --model is a training run's checkpoint (it holds the
+PoseNet; an exported DepthNet does not), the PoseNet's relative poses are scored too: rotation
+error and translation direction error in degrees, mean and median over frame pairs.
+
+Writes OUT_DIR (default SOURCE.eval): metrics.json, metrics.csv, pose.csv (with pose errors)
+and figures/ (error maps of a few frames, abs_rel against depth). See docs/evaluate.md.
 
 Example:
 
@@ -82,6 +87,7 @@ def _ingest_config(options: dict[str, Any]) -> Any:
             options["tof_topic"],
             options["tof_info_topic"],
             options["gt_topic"],
+            options["pose_topic"],
         ),
         intrinsics=parse_intrinsics(options["intrinsics"]),
         layout=layout_config(
@@ -105,6 +111,7 @@ _INGEST_DEFAULTS: dict[str, Any] = {
     "tof_topic": None,
     "tof_info_topic": None,
     "gt_topic": None,
+    "pose_topic": None,
     "layout": "fov",
     "tof_fov": None,
     "transpose_zones": False,
@@ -173,6 +180,9 @@ _INGEST_DEFAULTS: dict[str, Any] = {
 @click.option("-o", "--output", type=click.Path(path_type=Path), help="Results folder.")
 @click.option("--force", is_flag=True, help="Replace an existing results folder.")
 @topic_options
+@click.option(
+    "--pose-topic", help="Log only: ground-truth camera pose topic (PoseStamped); 'none' to skip."
+)
 @layout_options
 @click.option("--size", help="Log only: evaluation size N or WxH [default: the model's, or 256].")
 @valid_status_option
@@ -243,4 +253,5 @@ def command(
         )
     click.echo(summary.table)
     figures = sum(1 for f in summary.files if f.suffix == ".png")
-    click.echo(f"wrote {summary.out_dir}: metrics.json, metrics.csv, {figures} figures")
+    tables = "metrics.json, metrics.csv" + (", pose.csv" if summary.pose_rows else "")
+    click.echo(f"wrote {summary.out_dir}: {tables}, {figures} figures")

@@ -20,8 +20,9 @@ from selftof_cli.options import (
 HELP = """\
 Read logs and write one dataset folder for `selftof train`: camera frames cropped to the ToF
 zones' region and resized to the model input, the zones (mean, sigma, validity) of the nearest
-ToF frame, intrinsics, ground truth when the log has it, (source, target, source) triplets with
-a validation split, and a manifest. See docs/logs.md for what is understood and the format.
+ToF frame, intrinsics, ground truth when the log has it (depth, and camera poses for
+`selftof evaluate`'s pose errors), (source, target, source) triplets with a validation split,
+and a manifest. See docs/logs.md for what is understood and the format.
 
 LOG... are MCAP files, ROS 2 bag folders (mcap or sqlite3) or ROS 1 .bag files; topics are found
 by schema (name them with --*-topic when several fit). --layout says where the zones fall:
@@ -44,6 +45,9 @@ Example:
     "-o", "--output", type=click.Path(path_type=Path), required=True, help="Dataset folder."
 )
 @topic_options
+@click.option(
+    "--pose-topic", help="Ground-truth camera pose topic (PoseStamped); 'none' to leave it out."
+)
 @layout_options
 @click.option("--size", default="256", show_default=True, help="Model input: N or WxH pixels.")
 @click.option("--stride", type=int, default=5, show_default=True, help="A target every N frames.")
@@ -87,6 +91,7 @@ def command(
     tof_topic: str | None,
     tof_info_topic: str | None,
     gt_topic: str | None,
+    pose_topic: str | None,
     layout: str,
     tof_fov: str | None,
     transpose_zones: bool,
@@ -114,7 +119,9 @@ def command(
     if stride < 1 or offset_s <= 0 or not 0.0 <= val_fraction < 1.0:
         raise UsageError("--stride must be >= 1, --offset-s > 0 and --val-fraction in [0, 1)")
     cfg = IngestConfig(
-        topics=TopicChoice(camera_topic, camera_info_topic, tof_topic, tof_info_topic, gt_topic),
+        topics=TopicChoice(
+            camera_topic, camera_info_topic, tof_topic, tof_info_topic, gt_topic, pose_topic
+        ),
         intrinsics=k,
         layout=layout_cfg,
         tof=tof_config(valid_status, max_range),

@@ -28,13 +28,18 @@ def test_evaluate_a_dataset_with_a_model(
     assert result.exit_code == 0, result.output
     lines = result.output.splitlines()
     assert any("lower is better" in line for line in lines)
-    rows = [line.split() for line in lines if line.split()[:1] in (["selftof"], ["guided"])]
+    pose_head = next(i for i, line in enumerate(lines) if line.startswith("relative pose"))
+    depth_lines = lines[:pose_head]
+    rows = [line.split() for line in depth_lines if line.split()[:1] in (["selftof"], ["guided"])]
     assert [r[:4] for r in rows[:2]] == [
         ["selftof", "Yes", "0.0", "all"],
         ["guided", "Yes", "0.0", "all"],
     ]
     assert len(rows) == 2 * 5  # both methods at SR 0 (all, in) and SR 0.4 (all, in, out of zone)
-    assert "wrote" in lines[-1] and "5 figures" in lines[-1]
+    assert "wrote" in lines[-1] and "5 figures" in lines[-1] and "pose.csv" in lines[-1]
+    # The run's PoseNet against the simulator's ground-truth poses, at both drop rates.
+    assert lines[pose_head + 1].split()[:3] == ["method", "SR", "pairs"]
+    assert [line.split()[1] for line in lines[pose_head + 3 : pose_head + 5]] == ["0.0", "0.4"]
     data = json.loads((out / "metrics.json").read_text())
     assert data["settings"]["methods"] == ["selftof", "nearest", "bilinear", "guided"]
     assert (out / "metrics.csv").is_file() and (out / "figures" / "error_vs_depth.png").is_file()

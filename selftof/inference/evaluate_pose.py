@@ -1,0 +1,190 @@
+"""Pose evaluation: a trained PoseNet's relative poses against a dataset's ground-truth poses.
+
+For every triplet [t-k, t, t+k] of the dataset whose three frames have a ground-truth pose, the
+PoseNet predicts `src_T_tgt` for both sources as training does (`PoseNet.src_T_tgt`: the earlier
+source's pair is fed in temporal order and inverted), with no flip, and each is scored against
+inv(world_T_src) @ world_T_tgt (`selftof.evaluation.pose`: rotation angle, translation direction
+angle). At a zone drop rate the three frames lose the zones of the target's mask, the mask the
+depth evaluation uses for that frame (training too drops one mask for all frames of a sample).
+
+Only a checkpoint written by training holds the PoseNet (`model.pt`, `checkpoints/last.pt`); an
+exported DepthNet has none, which `load_pose_net` answers with None.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import torch
+import torch.nn.functional as F
+
+from selftof.config import from_dict
+from selftof.data.dataset import TripletDataset
+from selftof.errors import CheckpointError, SelftofError
+from selftof.evaluation.pose import PoseErrors, PoseRow, pose_errors, relative_pose
+from selftof.evaluation.sparsity import drop_keep_mask
+from selftof.io.checkpoint import load_checkpoint
+from selftof.models.config import ModelConfig
+from selftof.models.loading import resolve_model_file
+from selftof.models.pose_net import PoseNet, build_pose_net
+from selftof.types import ProgressCallback
+
+__all__ = ["POSE_PREFIX", "LoadedPoseNet", "evaluate_poses", "load_pose_net", "pose_triplets"]
+
+POSE_PREFIX = "pose_net."
+"""Key prefix of the PoseNet's weights in a training checkpoint (selftof.train.system)."""
+SOURCE_OFFSETS: tuple[int, int] = (-1, 1)
+"""The sources of a triplet [t-k, t, t+k] relative to its target (as training pairs them)."""
+
+
+@dataclass(frozen=True)
+class LoadedPoseNet:
+    """A PoseNet ready for inference, with where it came from."""
+
+    net: PoseNet
+    config: ModelConfig
+    input_size: tuple[int, int]
+    """(height, width) the model was trained at."""
+    path: Path
+
+
+def load_pose_net(
+    path: str | os.PathLike[str], device: torch.device | str = "cpu"
+) -> LoadedPoseNet | None:
+    """Load the PoseNet of a training checkpoint or run directory in eval mode; None when the
+    checkpoint holds no PoseNet weights (an exported DepthNet)."""
+    file = resolve_model_file(Path(path))
+    data = load_checkpoint(file)
+    config, state = data.get("config"), data.get("model")
+    if not isinstance(config, dict) or not isinstance(state, dict) or "model" not in config:
+        raise CheckpointError(f"{file} holds no model config and weights")
+    pose_state = {k[len(POSE_PREFIX) :]: v for k, v in state.items() if k.startswith(POSE_PREFIX)}
+    if not pose_state:
+        return None
+    try:
+        model_cfg = from_dict(ModelConfig, config["model"], "checkpoint model config")
+    except SelftofError as err:
+        raise CheckpointError(f"{file}: {err}") from err
+    net = build_pose_net(model_cfg)
+    try:
+        net.load_state_dict(pose_state)
+    except RuntimeError as err:
+        raise CheckpointError(
+            f"{file}: PoseNet weights do not fit the saved config ({str(err).splitlines()[0]})"
+        ) from err
+    size = (int(config.get("height", 256)), int(config.get("width", 256)))
+    return LoadedPoseNet(net.eval().to(device), model_cfg, size, file)
+
+
+def pose_triplets(dataset: TripletDataset, max_triplets: int | None = None) -> list[int]:
+    """Return the indices of the dataset's triplets whose three frames all have a pose, evenly
+    spaced down to `max_triplets` when given."""
+    rows = dataset.frame_rows
+    poses = np.load(dataset.root / "world_T_cam.npy", mmap_mode="r")
+    finite = np.isfinite(np.asarray(poses[rows.reshape(-1)])).reshape(len(rows), -1).all(axis=1)
+    picks = np.flatnonzero(finite)
+    if max_triplets is not None and max_triplets < len(picks):
+        spaced = np.unique(np.round(np.linspace(0, len(picks) - 1, max_triplets)).astype(int))
+        picks = picks[spaced]
+    return [int(i) for i in picks]
+
+
+def _batch(dataset: TripletDataset, indices: Sequence[int]) -> dict[str, torch.Tensor]:
+    items = [dataset[i] for i in indices]
+    return {key: torch.stack([item[key] for item in items]) for key in items[0]}
+
+
+def _drop(
+    batch: dict[str, torch.Tensor], target_rows: npt.NDArray[np.int64], rate: float, seed: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Return the zones (B, 3, R, C) and validity after dropping each target's mask from all
+    three frames."""
+    depth, valid = batch["tof_depth_m"], batch["tof_valid"]
+    if rate <= 0:
+        return depth, valid
+    target_valid = valid[:, 1].numpy()
+    keep = np.stack(
+        [drop_keep_mask(target_valid[i], rate, seed, int(row)) for i, row in enumerate(target_rows)]
+    )
+    kept = valid & torch.from_numpy(keep)[:, None]
+    return torch.where(kept, depth, torch.zeros_like(depth)), kept
+
+
+def evaluate_poses(
+    root: str | os.PathLike[str],
+    pose: LoadedPoseNet,
+    *,
+    method: str,
+    label: str,
+    drop_rates: Sequence[float] = (0.0,),
+    seed: int = 0,
+    split: str = "all",
+    max_triplets: int | None = None,
+    batch_size: int = 8,
+    progress: ProgressCallback | None = None,
+) -> list[PoseRow]:
+    """Score the PoseNet on the dataset's triplets with poses, one row per drop rate.
+
+    The dataset must have ground-truth poses (TripletDataset raises DatasetError otherwise).
+    Images are resized to the model's input size as training resizes them (bilinear with
+    antialiasing). Returns rows with no pairs (metrics None) when no triplet has three poses.
+    """
+    dataset = TripletDataset(root, split, poses=True)
+    picks = pose_triplets(dataset, max_triplets)
+    frame_rows = dataset.frame_rows
+    device = next(pose.net.parameters()).device
+    height, width = pose.input_size
+    pred: dict[float, list[npt.NDArray[np.float64]]] = {r: [] for r in drop_rates}
+    truth: list[npt.NDArray[np.float64]] = []
+    done = 0
+    for start in range(0, len(picks), batch_size):
+        chunk = picks[start : start + batch_size]
+        batch = _batch(dataset, chunk)
+        world_T_cam = batch["world_T_cam"].numpy()
+        for off in SOURCE_OFFSETS:
+            truth.append(relative_pose(world_T_cam[:, 1], world_T_cam[:, 1 + off]))
+        images = batch["images"]
+        b, n, c, h, w = images.shape
+        if (h, w) != (height, width):
+            flat = F.interpolate(
+                images.reshape(b * n, c, h, w),
+                size=(height, width),
+                mode="bilinear",
+                align_corners=False,
+                antialias=True,
+            )
+            images = flat.reshape(b, n, c, height, width)
+        images = images.to(device)
+        for rate in drop_rates:
+            depth, valid = _drop(batch, frame_rows[chunk, 1], rate, seed)
+            zones, masks = depth.to(device)[:, :, None], valid.to(device)[:, :, None]
+            with torch.inference_mode():
+                for off in SOURCE_OFFSETS:
+                    src_T_tgt = pose.net.src_T_tgt(
+                        images[:, 1],
+                        images[:, 1 + off],
+                        off,
+                        zones[:, 1],
+                        zones[:, 1 + off],
+                        masks[:, 1],
+                        masks[:, 1 + off],
+                    )
+                    pred[rate].append(src_T_tgt.double().cpu().numpy())
+        done += len(chunk)
+        if progress is not None:
+            progress(done, len(picks))
+    rows = []
+    gt = np.concatenate(truth) if truth else np.zeros((0, 4, 4))
+    for rate in drop_rates:
+        errors = (
+            pose_errors(np.concatenate(pred[rate]), gt)
+            if pred[rate]
+            else PoseErrors(np.zeros(0), np.zeros(0))
+        )
+        rows.append(PoseRow(method, label, rate, len(picks), len(gt), errors.summary()))
+    return rows
