@@ -82,7 +82,8 @@ class EnhanceConfig:
     method: str = "selftof"
     """selftof (a trained DepthNet, `model`) or a baseline: nearest, bilinear, guided."""
     model: str | None = None
-    """Checkpoint file or training run directory, for method selftof."""
+    """Checkpoint file, training run directory or `default`, for method selftof; None: the
+    model bundled with selftof (`selftof.models.bundled`)."""
     ingest: IngestConfig = field(default_factory=IngestConfig)
     """Topics, intrinsics, zone layout, ToF validity and sync tolerance, as ingest takes them
     (ground truth is left out; triplets play no part). The layout's size is the baselines'
@@ -203,6 +204,8 @@ class EnhanceSummary:
     device: str
     precision: str
     salvage: str | None = None
+    model: str | None = None
+    """One line naming the model (`LoadedModel.describe`), for method selftof."""
 
     @property
     def frames_per_s(self) -> float:
@@ -211,9 +214,7 @@ class EnhanceSummary:
 
     def to_text(self) -> str:
         """Return a few readable lines: what was enhanced, skipped, copied, and how fast."""
-        model = (
-            f" ({self.model_path}, sha256 {self.model_sha256[:12]})" if self.model_sha256 else ""
-        )
+        model = f", {self.model}" if self.model else ""
         width, height = self.depth_size
         lines = [
             f"wrote {self.output} ({self.output_bytes / MB:.1f} MiB): {self.enhanced} of "
@@ -330,26 +331,37 @@ class _Estimation:
     model_path: str | None = None
     model_sha256: str | None = None
     model_record: dict[str, str] = field(default_factory=dict)
+    model: str | None = None
+    """One line naming the model."""
 
 
-def _estimation(cfg: EnhanceConfig, layout_for: Callable[[int, int], ZoneLayout]) -> _Estimation:
-    """Load the model (or set up the baseline) and return it with the layout it works at."""
+def _estimation(
+    cfg: EnhanceConfig,
+    layout_for: Callable[[int, int], ZoneLayout],
+    announce: Callable[[str], None] | None,
+) -> _Estimation:
+    """Load the model (or set up the baseline) and return it with the layout it works at;
+    tell `announce` which model it is."""
     if cfg.method != "selftof":
         layout = layout_for(cfg.ingest.layout.width, cfg.ingest.layout.height)
         out_layout = _output_layout(layout, parse_output_size(cfg.output_size))
         # Baselines need no model input: they work straight at the output size.
         baseline = BaselineEstimator(cfg.method, cfg.baseline)
         return _Estimation(baseline, out_layout, out_layout, "cpu", "fp32")
-    if cfg.model is None:
-        raise UsageError(
-            "method selftof needs a trained model and none is bundled yet: pass "
-            "--model RUN_DIR_OR_CKPT, or use --method nearest, bilinear or guided"
-        )
     from selftof.inference.device import autocast_dtype, resolve_device
+    from selftof.models.bundled import DEFAULT_MODEL, read_manifest
     from selftof.models.loading import load_depth_model
 
+    if cfg.model is None and not read_manifest().bundled:
+        raise UsageError(
+            "method selftof needs a trained model and none is bundled with this selftof: pass "
+            "--model RUN_DIR_OR_CKPT, or use --method nearest, bilinear or guided"
+        )
     device = resolve_device(cfg.device)
-    model = load_depth_model(cfg.model, device)
+    model = load_depth_model(cfg.model or DEFAULT_MODEL, device)
+    described = model.describe()
+    if announce is not None:
+        announce(described)
     if model.config.scale_recovery == "none" or not model.config.uses_tof:
         raise UsageError(
             f"{model.path}: a {model.config.name} model has no metric scale from the zones; "
@@ -367,8 +379,12 @@ def _estimation(cfg: EnhanceConfig, layout_for: Callable[[int, int], ZoneLayout]
     channels_last = dtype is not None or device.type == "cuda"
     estimator = ModelEstimator(model, device, dtype, channels_last)
     record = {
+        "model": described,
+        "model_bundled": model.bundled or "",
         "model_path": str(model.path),
         "model_sha256": model.sha256,
+        "model_weights": model.weights_precision,
+        "model_provenance": json.dumps(model.provenance),
         "model_step": str(model.step),
         "model_preset": model.config.name,
         "model_config": json.dumps(to_dict(model.config)),
@@ -377,7 +393,15 @@ def _estimation(cfg: EnhanceConfig, layout_for: Callable[[int, int], ZoneLayout]
     precision = "fp32" if dtype is None else str(dtype).removeprefix("torch.")
     out_layout = _output_layout(layout, parse_output_size(cfg.output_size))
     return _Estimation(
-        estimator, layout, out_layout, str(device), precision, str(model.path), model.sha256, record
+        estimator,
+        layout,
+        out_layout,
+        str(device),
+        precision,
+        str(model.path),
+        model.sha256,
+        record,
+        described,
     )
 
 
@@ -433,7 +457,12 @@ class _Plan:
         return self.estimation.out_layout.intrinsics(self.camera_k)
 
 
-def _plan_log(log_path: Path, reader: LogReader, cfg: EnhanceConfig) -> _Plan:
+def _plan_log(
+    log_path: Path,
+    reader: LogReader,
+    cfg: EnhanceConfig,
+    announce: Callable[[str], None] | None = None,
+) -> _Plan:
     """Choose topics and layouts as ingest does, load the estimator, settle the pairing."""
     # Ground truth plays no part; leaving it out keeps detection from asking which depth
     # image is ground truth in a log that is enhanced already.
@@ -447,7 +476,7 @@ def _plan_log(log_path: Path, reader: LogReader, cfg: EnhanceConfig) -> _Plan:
         layout: ZoneLayout = plans[-1].layout
         return layout
 
-    estimation = _estimation(cfg, layout_for)
+    estimation = _estimation(cfg, layout_for, announce)
     plan = plans[-1]
     camera, tof = plan.detection.topic("camera"), plan.detection.topic("tof")
     assert camera is not None and tof is not None
@@ -531,11 +560,13 @@ def enhance_log(
     cfg: EnhanceConfig | None = None,
     progress: ProgressCallback | None = None,
     force: bool = False,
+    announce: Callable[[str], None] | None = None,
 ) -> EnhanceSummary:
     """Write `out_path`: the log at `log_path` with dense metric depth added (see the module).
 
     Never writes over the input; refuses an existing output unless `force`; writes atomically.
-    `progress(done, total)` counts camera frames.
+    `progress(done, total)` counts camera frames; `announce(line)` is told which model runs
+    (`LoadedModel.describe`) once it is loaded, before any frame is read.
     """
     start = time.monotonic()
     cfg = cfg or EnhanceConfig()
@@ -552,7 +583,7 @@ def enhance_log(
                 f"{log_path} already has {', '.join(sorted(existing))}; choose other topics "
                 "with --depth-topic (an enhanced log can be enhanced again under new names)"
             )
-        plan = _plan_log(log_path, reader, cfg)
+        plan = _plan_log(log_path, reader, cfg, announce)
         with (
             PassthroughReader(log_path) as source,
             LogWriter(out, "mcap", overwrite=force, compression=cfg.compression) as writer,
@@ -585,6 +616,7 @@ def enhance_log(
         device=estimation.device,
         precision=estimation.precision,
         salvage=salvage,
+        model=estimation.model,
     )
 
 

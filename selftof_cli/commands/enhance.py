@@ -25,11 +25,13 @@ depth) with the camera frame's header, the CameraInfo that matches it exactly, o
 point cloud, and a `selftof.enhance` metadata record (model, checkpoint sha256, settings,
 version). Foxglove, Rerun (`rerun OUT.mcap`) and ROS 2 tools read it as it is.
 
---method selftof (the default) runs a trained model (--model: a run directory from `selftof
-train` or a checkpoint file); nearest, bilinear and guided are the classic zone upsampling
-baselines and need no model. Camera frames are paired with ToF frames as `selftof ingest`
-pairs them; the topic and layout options are ingest's. Depth comes at the model's resolution,
-or --output-size native (the zones' region at the camera's resolution) or WxH.
+--method selftof (the default) runs a trained model: the one bundled with selftof unless --model
+names a run directory from `selftof train`, a checkpoint file or an export (`selftof export`);
+the model used is printed before the run starts. nearest, bilinear and guided are the classic
+zone upsampling baselines and need no model. Camera frames are paired with ToF frames as
+`selftof ingest` pairs them; the topic and layout options are ingest's. Depth comes at the
+model's resolution, or --output-size native (the zones' region at the camera's resolution) or
+WxH.
 
 The input is never modified; OUT is written to a temporary file and renamed when complete,
 and an existing OUT is replaced only with --force. Details: docs/enhance.md.
@@ -37,6 +39,7 @@ and an existing OUT is replaced only with --force. Details: docs/enhance.md.
 Example:
 
 \b
+  selftof enhance demo.mcap -o out.mcap                  # the bundled default model
   selftof enhance demo.mcap -o out.mcap --model runs/a
   selftof enhance demo.mcap -o out.mcap --method bilinear --output-size native
   selftof enhance robot.bag -o robot.enhanced.mcap --model runs/a/model.pt --points
@@ -68,7 +71,12 @@ def _topic_options(func: Any) -> Any:
     show_default=True,
     help="A trained model, or a zone upsampling baseline.",
 )
-@click.option("--model", help="Training run directory or checkpoint file (method selftof).")
+@click.option(
+    "--model",
+    metavar="RUN_OR_CKPT",
+    help="Training run directory, checkpoint or export file, or `default` (method selftof) "
+    "[default: the bundled model].",
+)
 @click.option(
     "--depth-topic", default="/selftof/depth", show_default=True, help="Topic of the depth."
 )
@@ -186,6 +194,10 @@ def command(
         threads=threads,
         compression=compression,  # type: ignore[arg-type]
     )
+
+    def announce(model_line: str) -> None:
+        click.echo(f"model: {model_line}", err=True)
+
     with lazy_progress("enhancing", unit="frames") as progress:
-        summary = enhance_log(log, output, cfg, progress, force=force)
+        summary = enhance_log(log, output, cfg, progress, force=force, announce=announce)
     click.echo(summary.to_text())

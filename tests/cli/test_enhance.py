@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 from unit.inference.enhancelogs import read_mcap, simulate, tiny_checkpoint
+from unit.models.defaultkit import MODEL_NAME, bundle_tiny_default, unbundled_dir, use_default_dir
 
 from selftof_cli.main import cli
 
@@ -55,6 +56,32 @@ def test_a_run_directory_is_a_model(session: Path, tmp_path: Path) -> None:
     assert record["model_sha256"] == digest and record["model_input_size"] == "64x64"
 
 
+def test_without_model_the_bundled_default_is_used_and_named(
+    session: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    file = bundle_tiny_default(tmp_path / "default")
+    use_default_dir(monkeypatch, file.parent)
+    digest = hashlib.sha256(file.read_bytes()).hexdigest()
+    out = tmp_path / "out.mcap"
+    result = CliRunner().invoke(cli, ["enhance", str(session), "-o", str(out), "--device", "cpu"])
+    assert result.exit_code == 0, result.output
+    first = result.output.splitlines()[0]
+    assert first.startswith(f"model: bundled default model {MODEL_NAME} (selftof-star, 64x64")
+    assert f"sha256 {digest[:12]})" in first
+    assert f"enhanced with selftof, bundled default model {MODEL_NAME}" in result.output
+    record = dict(read_mcap(out).metadata)["selftof.enhance"]
+    assert record["model_bundled"] == MODEL_NAME and record["model_sha256"] == digest
+    again = CliRunner().invoke(
+        cli, ["enhance", str(session), "-o", str(tmp_path / "b.mcap"), "--model", "default"]
+    )
+    assert again.exit_code == 0 and first in again.output
+    file.write_bytes(file.read_bytes()[:-1])
+    broken = CliRunner().invoke(cli, ["enhance", str(session), "-o", str(tmp_path / "c.mcap")])
+    (line,) = broken.output.strip().splitlines()
+    assert broken.exit_code == 1 and "missing or damaged" in line and "--model" in line
+    assert not (tmp_path / "c.mcap").exists()
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
@@ -66,8 +93,13 @@ def test_a_run_directory_is_a_model(session: Path, tmp_path: Path) -> None:
     ],
 )
 def test_bad_options_fail_in_one_line(
-    session: Path, tmp_path: Path, extra: list[str], message: str | None
+    session: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    extra: list[str],
+    message: str | None,
 ) -> None:
+    use_default_dir(monkeypatch, unbundled_dir(tmp_path / "none"))
     out = tmp_path / "out.mcap"
     result = CliRunner().invoke(cli, ["enhance", str(session), "-o", str(out), *extra])
     if message is None:  # the baselines run where they run: the device is not looked at

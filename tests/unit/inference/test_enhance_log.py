@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
 import logging
 import math
 from collections.abc import Iterator
@@ -24,6 +25,7 @@ from unit.inference.enhancelogs import (
     tiny_checkpoint,
 )
 from unit.io import logmaker as lm
+from unit.models.defaultkit import MODEL_NAME, bundle_tiny_default, unbundled_dir, use_default_dir
 
 from selftof.data.config import IngestConfig, LayoutConfig
 from selftof.errors import InputError, UsageError
@@ -310,10 +312,37 @@ def test_selftof_model_runs_in_batches_and_bf16_agrees(planar: Path, tmp_path: P
     assert record["model_sha256"] == _sha256(run / "model.pt") and record["precision"] == "bfloat16"
 
 
-def test_selftof_without_a_model_says_what_to_do(planar: Path, tmp_path: Path) -> None:
-    with pytest.raises(UsageError, match=r"--model RUN_DIR_OR_CKPT.*--method"):
+def test_selftof_without_a_model_says_what_to_do(
+    planar: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    use_default_dir(monkeypatch, unbundled_dir(tmp_path / "none"))
+    with pytest.raises(UsageError, match=r"none is bundled.*--model RUN_DIR_OR_CKPT.*--method"):
         enhance_log(planar, tmp_path / "out.mcap", EnhanceConfig())
     assert not (tmp_path / "out.mcap").exists()
+
+
+@pytest.mark.usefixtures("one_torch_thread")
+def test_without_a_model_the_bundled_default_runs_and_is_named(
+    planar: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    file = bundle_tiny_default(tmp_path / "default")
+    use_default_dir(monkeypatch, file.parent)
+    events: list[str] = []
+
+    def progress(done: int, total: int | None) -> None:
+        events.append("progress")
+
+    out = tmp_path / "out.mcap"
+    cfg = EnhanceConfig(device="cpu", precision="fp32")
+    summary = enhance_log(planar, out, cfg, progress, announce=events.append)
+    line = events[0]
+    assert line.startswith(f"bundled default model {MODEL_NAME} (selftof-star, 64x64 px input")
+    assert events[1:] and set(events[1:]) == {"progress"}  # named once, before any frame
+    assert summary.model == line and summary.enhanced > 20 and line in summary.to_text()
+    record = dict(read_mcap(out).metadata)["selftof.enhance"]
+    assert record["model"] == line and record["model_bundled"] == MODEL_NAME
+    assert record["model_sha256"] == _sha256(file) and record["model_weights"] == "fp16"
+    assert json.loads(record["model_provenance"])["precision"] == "fp16"
 
 
 @pytest.mark.usefixtures("one_torch_thread")

@@ -1,0 +1,201 @@
+"""Export a trained DepthNet as a slim inference file (`selftof export`), and bundle it.
+
+The file is a selftof checkpoint (`selftof.io.checkpoint`: one `torch.save` of plain data, read
+with `weights_only=True`, format version checked) holding only what inference needs: the
+DepthNet's weights, the training config (model config and input size included), the step, and
+its provenance (source file, its sha256, kind and selftof version). `load_depth_model` reads it
+like any checkpoint; `selftof train --init` starts from it (the PoseNet is then initialised from
+the DepthNet, `selftof.models.loading.init_pose_from_depth`).
+
+In half precision the learned parameters are stored as fp16 and cast back to fp32 on load;
+BatchNorm running statistics stay fp32 (they are few, and a variance below fp16's normal range
+would lose its digits). A SelfToF* DepthNet (18.7 M parameters) then takes about 37.5 MB; its
+PoseNet would add 33 MB more, which is why the file holds the DepthNet alone.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import torch
+
+from selftof.errors import CheckpointError, UsageError
+from selftof.io.checkpoint import file_sha256, save_checkpoint
+from selftof.models.bundled import SHA_SHOWN, DefaultManifest, write_manifest
+from selftof.models.depth_net import build_depth_net
+from selftof.models.loading import (
+    DEPTH_PREFIX,
+    ModelName,
+    load_depth_model,
+    load_state,
+    read_depth_checkpoint,
+)
+
+__all__ = [
+    "EXPORT_KIND",
+    "ExportSummary",
+    "Precision",
+    "bundle_manifest",
+    "export_depth_model",
+]
+
+EXPORT_KIND = "depth-model"
+"""The `kind` of an exported file (training runs write `model` and `train`)."""
+MODEL_CARD = "docs/model-card.md"
+"""Where the bundled model's card lives in the selftof repository."""
+MB = 1e6
+
+Precision = Literal["fp16", "fp32"]
+
+
+@dataclass(frozen=True)
+class ExportSummary:
+    """What `export_depth_model` wrote."""
+
+    output: Path
+    sha256: str
+    bytes: int
+    precision: str
+    parameters: int
+    """Learned parameters of the DepthNet."""
+    source: Path
+    source_sha256: str
+    variant: str
+    input_size: tuple[int, int]
+    """(height, width) the model was trained at."""
+    step: int
+    manifest: Path | None = None
+
+    def to_text(self) -> str:
+        """Return a few readable lines: what was written, from what."""
+        height, width = self.input_size
+        lines = [
+            f"wrote {self.output} ({self.bytes / MB:.1f} MB, sha256 {self.sha256[:SHA_SHOWN]}): "
+            f"{self.variant} DepthNet, {self.parameters / 1e6:.1f} M parameters in "
+            f"{self.precision}, {width}x{height} px input, step {self.step}",
+            f"from {self.source} (sha256 {self.source_sha256[:SHA_SHOWN]})",
+        ]
+        if self.manifest is not None:
+            lines.append(f"manifest: {self.manifest}")
+        return "\n".join(lines)
+
+
+def _check_output(out: Path, source: Path, force: bool) -> None:
+    """Refuse to write over the source, into a folder's place, or over a file without force."""
+    if out.exists() and out.resolve() == source.resolve():
+        raise UsageError(f"output {out} is the source checkpoint; choose another file")
+    if out.is_dir():
+        raise UsageError(f"{out} is a folder; name a .pt file")
+    if out.exists() and not force:
+        raise UsageError(f"{out} already exists; pass --force to replace it")
+    if not out.parent.is_dir():
+        raise UsageError(f"folder {out.parent} does not exist")
+
+
+def export_depth_model(
+    source: ModelName,
+    out: str | os.PathLike[str],
+    precision: Precision = "fp16",
+    force: bool = False,
+    bundle: bool = False,
+    description: str = "",
+) -> ExportSummary:
+    """Write the DepthNet of `source` (a run, a checkpoint or `default`) to `out` for inference.
+
+    `precision` fp16 stores the learned parameters in half precision; a parameter that does not
+    fit fp16's range is refused (export in fp32 then). Written atomically; an existing `out` is
+    replaced only with `force`. `bundle` also writes the default-model manifest beside `out`
+    (`bundle_manifest`, with `description`).
+    """
+    if precision not in ("fp16", "fp32"):
+        raise UsageError(f"unknown precision {precision!r}; choose fp16 or fp32")
+    ckpt = read_depth_checkpoint(source)
+    out = Path(out)
+    _check_output(out, ckpt.path, force)
+    net = build_depth_net(ckpt.config)
+    load_state(net, ckpt.depth_state, ckpt.path, "DepthNet")
+    learned = {name for name, _ in net.named_parameters()}
+    state: dict[str, torch.Tensor] = {}
+    for key, value in net.state_dict().items():
+        value = value.detach().contiguous()
+        if precision == "fp16" and key in learned:
+            value = value.to(torch.float16)
+            if not bool(torch.isfinite(value).all()):
+                raise CheckpointError(
+                    f"{ckpt.path}: {key} does not fit half precision; export with fp32"
+                )
+        state[DEPTH_PREFIX + key] = value.clone()
+    data = ckpt.data
+    provenance = {
+        "source": str(ckpt.path),
+        "source_sha256": ckpt.sha256,
+        "source_kind": str(data.get("kind", "")),
+        "source_selftof_version": str(data.get("selftof_version", "")),
+        "step": int(data.get("step", 0)),
+        "precision": precision,
+    }
+    earlier = data.get("provenance")
+    if isinstance(earlier, dict):
+        provenance["source_provenance"] = earlier
+    save_checkpoint(
+        out,
+        {
+            "kind": EXPORT_KIND,
+            "config": data["config"],
+            "model": state,
+            "step": int(data.get("step", 0)),
+            "epoch": int(data.get("epoch", 0)),
+            "provenance": provenance,
+        },
+    )
+    manifest = bundle_manifest(out, description) if bundle else None
+    return ExportSummary(
+        output=out,
+        sha256=file_sha256(out),
+        bytes=out.stat().st_size,
+        precision=precision,
+        parameters=sum(p.numel() for p in net.parameters()),
+        source=ckpt.path,
+        source_sha256=ckpt.sha256,
+        variant=ckpt.config.name,
+        input_size=ckpt.input_size,
+        step=int(data.get("step", 0)),
+        manifest=manifest,
+    )
+
+
+def bundle_manifest(
+    model_file: str | os.PathLike[str], description: str = "", model_card: str = MODEL_CARD
+) -> Path:
+    """Write the default-model manifest beside `model_file`, which it describes (loaded here to
+    check it and read its variant, grid and input size); return the manifest's path.
+
+    The model file must lie in the folder it is bundled from (`selftof/models/default/`).
+    """
+    model = load_depth_model(model_file)
+    file = Path(model_file)
+    height, width = model.input_size
+    rows, cols = model.config.grid
+    text = description or (
+        f"{model.config.name} DepthNet, {rows}x{cols} zones, {width}x{height} px input, "
+        f"{model.weights_precision} weights, step {model.step}"
+    )
+    if "\n" in text:
+        raise UsageError("the description is one line")
+    manifest = DefaultManifest(
+        bundled=True,
+        name=file.stem,
+        file=file.name,
+        sha256=model.sha256,
+        bytes=file.stat().st_size,
+        variant=model.config.name,
+        grid=(rows, cols),
+        input_size=(height, width),
+        precision=model.weights_precision,
+        description=text,
+        model_card=model_card,
+    )
+    return write_manifest(file.parent, manifest)

@@ -1,0 +1,63 @@
+"""`selftof export`: a trained DepthNet as a slim inference file (and the bundled default)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+HELP = """\
+Write the DepthNet of SOURCE (a run directory from `selftof train`, a checkpoint file, an earlier
+export, or `default`) as a slim inference file: the DepthNet's weights, the training config
+(model config and input size included), the step and its provenance (source file, its sha256,
+kind and selftof version). `selftof enhance --model OUT`, `selftof evaluate --model OUT` and
+`selftof train --init OUT` read it like any checkpoint; having no PoseNet, a fine-tuning run
+initialises its PoseNet from the DepthNet.
+
+--half (the default) stores the learned weights in fp16, cast back to fp32 on load: a SelfToF*
+DepthNet takes about 37 MB. --fp32 keeps them as they are. OUT is written atomically and
+replaced only with --force.
+
+--manifest also writes manifest.json beside OUT (name, file, sha256, size, variant, zones,
+input size, --description): how a model is bundled as selftof's default, in
+selftof/models/default/. Details: docs/default-model.md.
+
+Example:
+
+\b
+  selftof export runs/star -o star.pt
+  selftof export runs/star/checkpoints/last.pt -o star-fp32.pt --fp32
+  selftof export runs/star -o selftof/models/default/selftof-star.pt --manifest \\
+      --description "SelfToF*, 8x8 zones, 256x256, simulated rooms"
+"""
+
+
+@click.command("export", help=HELP)
+@click.argument("source", metavar="SOURCE")
+@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help=".pt file.")
+@click.option(
+    "--half/--fp32",
+    default=True,
+    show_default=True,
+    help="Store the learned weights in fp16 (half the size) or fp32.",
+)
+@click.option("--manifest", is_flag=True, help="Also write the default-model manifest beside OUT.")
+@click.option("--description", default="", help="One line for the manifest [default: generated].")
+@click.option("--force", is_flag=True, help="Replace an existing OUT.")
+def command(
+    source: str, output: Path, half: bool, manifest: bool, description: str, force: bool
+) -> None:
+    from selftof.errors import UsageError
+    from selftof.models.export import export_depth_model
+
+    if description and not manifest:
+        raise UsageError("--description is for --manifest")
+    summary = export_depth_model(
+        source,
+        output,
+        precision="fp16" if half else "fp32",
+        force=force,
+        bundle=manifest,
+        description=description,
+    )
+    click.echo(summary.to_text())
