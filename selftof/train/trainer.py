@@ -28,12 +28,12 @@ from torch import nn
 from torch.utils.data import ConcatDataset, DataLoader, Dataset, DistributedSampler
 
 from selftof.config import from_dict, to_dict
-from selftof.errors import CheckpointError, SelftofError, UsageError
+from selftof.errors import SelftofError, UsageError
 from selftof.evaluation.metrics import depth_metrics, mean_metrics
 from selftof.geometry.camera import scale_intrinsics
 from selftof.io.checkpoint import load_checkpoint, save_checkpoint
 from selftof.models import MaskedBatchNorm2d, load_pretrained
-from selftof.models.loading import LAST_CHECKPOINT, MODEL_FILE
+from selftof.models.loading import LAST_CHECKPOINT, MODEL_FILE, load_init_weights
 from selftof.models.predict import metric_depth
 from selftof.train.augment import drop_zones, hflip_sample
 from selftof.train.config import TrainConfig
@@ -372,13 +372,8 @@ def _train(
         system.load_state_dict(state["model"])
         step, epoch = int(state["step"]), int(state["epoch"])
     elif init is not None:
-        init_state = load_checkpoint(init)
-        try:
-            system.load_state_dict(init_state["model"])
-        except (RuntimeError, KeyError) as err:
-            raise CheckpointError(
-                f"{init} does not fit this model config ({str(err).splitlines()[0]})"
-            ) from err
+        # A training checkpoint, or a DepthNet-only export such as the bundled `default`.
+        log.info("%s", load_init_weights(system, init).describe())
     system.to(device)
     if cfg.channels_last:
         system.to(memory_format=torch.channels_last)  # type: ignore[call-overload]

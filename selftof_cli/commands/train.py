@@ -30,6 +30,7 @@ Example:
   selftof train ds/ -o runs/star --variant selftof-star --drop-rate 0.4
   selftof train --resume runs/a                          # continue where it stopped
   selftof train new_robot_ds/ -o runs/ft --init runs/a/model.pt --epochs 5
+  selftof train my_ds/ -o runs/mine --init default --preset cpu --max-steps 300
   torchrun --nproc_per_node 4 -m selftof_cli train ds/ -o runs/big --preset paper
 """
 
@@ -72,8 +73,9 @@ Example:
 @click.option(
     "--init",
     "init",
-    type=click.Path(exists=True, dir_okay=True, path_type=Path),
-    help="Start from the weights of this checkpoint or run directory (fine-tuning).",
+    metavar="RUN_OR_CKPT",
+    help="Fine-tune from this checkpoint, run directory or `default` (the bundled model); the "
+    "network is the checkpoint's, whatever --variant says.",
 )
 @click.option(
     "--resume",
@@ -101,14 +103,14 @@ def command(
     device: str | None,
     precision: str | None,
     pretrained: str | None,
-    init: Path | None,
+    init: str | None,
     resume: Path | None,
     overrides: tuple[str, ...],
     force: bool,
 ) -> None:
     from selftof.config import apply_overrides
     from selftof.errors import UsageError
-    from selftof.models.loading import resolve_model_file
+    from selftof.models.loading import init_model_config, resolve_model_file
     from selftof.train.config import train_preset
     from selftof.train.trainer import StepReport, load_run_datasets, load_train_config, train
 
@@ -156,6 +158,8 @@ def command(
         if lr is not None:
             cfg = dataclasses.replace(cfg, optim=dataclasses.replace(cfg.optim, lr=lr))
         cfg = dataclasses.replace(cfg, **changes)
+        if init is not None:
+            cfg = dataclasses.replace(cfg, model=init_model_config(init))
     cfg = apply_overrides(cfg, list(overrides))
     init_file = resolve_model_file(init) if init is not None else None
 
