@@ -1,4 +1,4 @@
-"""Self-supervised losses: photometric (SSIM + L1), edge-aware smoothness, zone-wise consistency."""
+"""Losses: photometric (SSIM + L1), edge-aware smoothness, zone consistency; supervised L1."""
 
 from selftof.losses.config import LossConfig
 from selftof.losses.depth_consistency import (
@@ -14,6 +14,7 @@ from selftof.losses.photometric import (
     ssim,
 )
 from selftof.losses.smoothness import SmoothnessLoss, smoothness_loss
+from selftof.losses.supervised import SupervisedDepthLoss, supervised_depth_loss
 from selftof.losses.total import LossTerms, self_supervised_loss
 
 __all__ = [
@@ -22,6 +23,7 @@ __all__ = [
     "LossTerms",
     "PhotometricLoss",
     "SmoothnessLoss",
+    "SupervisedDepthLoss",
     "depth_consistency_loss",
     "dssim",
     "masked_zone_stats",
@@ -30,4 +32,5 @@ __all__ = [
     "self_supervised_loss",
     "smoothness_loss",
     "ssim",
+    "supervised_depth_loss",
 ]

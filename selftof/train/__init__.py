@@ -1,1 +1,1 @@
-"""Self-supervised training of SelfToF / SelfToF*: the loop, checkpoints, scale-out."""
+"""Training SelfToF / SelfToF*, self-supervised or supervised: the loop, checkpoints, scale-out."""

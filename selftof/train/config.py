@@ -82,6 +82,11 @@ class TrainConfig:
     """Device to train on: auto (a GPU if any, else the CPU), cpu, cuda, cuda:1, ..."""
     val_max_frames: int = 200
     """Validation frames evaluated per epoch at most (0: all)."""
+    objective: Literal["self_supervised", "supervised"] = "self_supervised"
+    """What the DepthNet learns from: the paper's self-supervised losses (no ground truth), or
+    L1 on ground-truth depth after scale recovery (the paper's "+S" upper bound; every training
+    dataset needs ground truth, e.g. a simulated session). A supervised run leaves the PoseNet
+    as initialised (no gradient reaches it) and saves it so, for a self-supervised `--init`."""
 
     def __post_init__(self) -> None:
         """Reject settings that cannot train."""

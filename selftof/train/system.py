@@ -1,24 +1,31 @@
 """The DepthNet and PoseNet together, as one module whose forward is the training objective.
 
 One module (rather than two) so that DistributedDataParallel wraps a single forward that runs
-every parameter, and so a checkpoint holds both nets under stable names.
+every trainable parameter, and so a checkpoint holds both nets under stable names. The
+supervised objective does not use the PoseNet: it is frozen (DDP then ignores it) but kept, so
+checkpoints of both objectives hold the same weights and either can start the other.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 import torch
 from torch import nn
 
+from selftof.geometry import ShapeError
 from selftof.losses.config import LossConfig
+from selftof.losses.supervised import supervised_depth_loss
 from selftof.losses.total import self_supervised_loss
 from selftof.models.config import ModelConfig
 from selftof.models.depth_net import build_depth_net
 from selftof.models.pose_net import build_pose_net
 from selftof.models.predict import metric_depth
 
-__all__ = ["SOURCE_OFFSETS", "SelfToFSystem"]
+__all__ = ["OBJECTIVES", "SOURCE_OFFSETS", "Objective", "SelfToFSystem"]
+
+Objective = Literal["self_supervised", "supervised"]
+OBJECTIVES: tuple[Objective, ...] = ("self_supervised", "supervised")
 
 SOURCE_OFFSETS: tuple[int, int] = (-1, 1)
 """Offsets of the two source frames in a sample's frame order [t-k, t, t+k], relative to t."""
@@ -27,24 +34,41 @@ SOURCE_OFFSETS: tuple[int, int] = (-1, 1)
 class SelfToFSystem(nn.Module):
     """DepthNet + PoseNet; `forward(batch)` returns the loss terms of a batch of triplets."""
 
-    def __init__(self, model_cfg: ModelConfig, loss_cfg: LossConfig) -> None:
+    def __init__(
+        self,
+        model_cfg: ModelConfig,
+        loss_cfg: LossConfig,
+        objective: Objective = "self_supervised",
+    ) -> None:
         super().__init__()
+        if objective not in OBJECTIVES:
+            raise ValueError(f"unknown objective {objective!r}; choose from {OBJECTIVES}")
         self.model_cfg = model_cfg
         self.loss_cfg = loss_cfg
+        self.objective = objective
         self.depth_net = build_depth_net(model_cfg)
         self.pose_net = build_pose_net(model_cfg)
+        if objective == "supervised":
+            self.pose_net.requires_grad_(False)
 
     def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
-        """Return {"total", "photometric", "smoothness", "depth_consistency", "no_scale"}.
+        """Return the loss terms: {"total", "photometric", "smoothness", "depth_consistency",
+        "no_scale"} self-supervised, {"total", "l1", "no_scale"} supervised.
 
         `batch` holds `images` (B, 3, 3, H, W) in frame order [t-k, t, t+k], zones
-        `tof_depth_m`, `tof_sigma_m` (B, 3, R, C), `tof_valid` (B, 3, R, C) and `K` (B, 3, 3).
+        `tof_depth_m`, `tof_sigma_m` (B, 3, R, C), `tof_valid` (B, 3, R, C), `K` (B, 3, 3) and,
+        for the supervised objective, `gt_depth_m` (B, 1, H, W) of the target, 0 where invalid.
         """
         images = batch["images"]
         tof = batch["tof_depth_m"].unsqueeze(2)  # (B, 3, 1, R, C)
         valid = batch["tof_valid"].unsqueeze(2)
         target = images[:, 1]
         depth_m, disp, no_scale = metric_depth(self.depth_net, target, tof[:, 1], valid[:, 1])
+        if self.objective == "supervised":
+            if "gt_depth_m" not in batch:
+                raise ShapeError("the supervised objective needs gt_depth_m in every batch")
+            l1 = supervised_depth_loss(depth_m, batch["gt_depth_m"])
+            return {"total": l1, "l1": l1.detach(), "no_scale": no_scale.float().mean()}
         sources = [images[:, 1 + off] for off in SOURCE_OFFSETS]
         poses = [
             self.pose_net.src_T_tgt(

@@ -1,4 +1,4 @@
-"""The training loop: self-supervised SelfToF / SelfToF* on ingested datasets.
+"""The training loop: SelfToF / SelfToF* on ingested datasets, self-supervised or supervised.
 
 Resumable exactly (weights, optimiser, step, RNG, and a data order that is a pure function of the
 seed and the epoch), observable (progress callback, JSONL metrics, TensorBoard when installed,
@@ -128,6 +128,21 @@ def _open_datasets(sources: Sequence[DatasetSource], split: str) -> Dataset[dict
     if not parts:
         return None
     return parts[0] if len(parts) == 1 else ConcatDataset(parts)
+
+
+def _require_ground_truth(train_set: Dataset[dict[str, Any]]) -> None:
+    """Raise unless every part of the training set has ground-truth depth (supervised runs)."""
+    parts = train_set.datasets if isinstance(train_set, ConcatDataset) else [train_set]
+    for part in parts:
+        has_gt = getattr(part, "has_gt", None)
+        if has_gt is None:  # a ready Dataset: look at an item
+            has_gt = "gt_depth_m" in part[0]
+        if not has_gt:
+            name = getattr(part, "root", type(part).__name__)
+            raise TrainError(
+                f"{name} has no ground-truth depth, which objective=supervised trains on; "
+                "train it self-supervised, or ingest a session with ground truth (simulated)"
+            )
 
 
 def _autocast_dtype(cfg: TrainConfig, device: torch.device) -> torch.dtype | None:
@@ -351,6 +366,8 @@ def _train(
     train_set = _open_datasets(datasets, "train")
     if train_set is None:
         raise TrainError("the datasets hold no training triplets")
+    if cfg.objective == "supervised":
+        _require_ground_truth(train_set)
     val_set = _open_datasets(datasets, "val")
     if len(train_set) < cfg.batch_size:  # type: ignore[arg-type]
         raise TrainError(
@@ -359,7 +376,7 @@ def _train(
         )
 
     _seed_everything(cfg.seed)
-    system = SelfToFSystem(cfg.model, cfg.loss)
+    system = SelfToFSystem(cfg.model, cfg.loss, cfg.objective)
     if cfg.pretrained and not resume and init is None:
         load_pretrained(system.depth_net, cfg.pretrained)
         load_pretrained(system.pose_net, cfg.pretrained)
@@ -386,7 +403,8 @@ def _train(
             system, device_ids=[device.index] if device.type == "cuda" else None
         )
     optimizer = torch.optim.Adam(
-        system.parameters(),
+        # Frozen parameters (the PoseNet of a supervised run) stay out of the optimiser.
+        [p for p in system.parameters() if p.requires_grad],
         lr=cfg.optim.lr,
         betas=cfg.optim.betas,
         weight_decay=cfg.optim.weight_decay,
