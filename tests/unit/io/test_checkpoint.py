@@ -47,3 +47,14 @@ def test_other_version_and_garbage_are_refused(tmp_path: Path) -> None:
         load_checkpoint(other)
     with pytest.raises(CheckpointError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_mmap_reads_the_same_checkpoint(tmp_path: Path) -> None:
+    path = save_checkpoint(
+        tmp_path / "a.pt", {"config": {"x": 1}, "state": {"w": torch.arange(4.0)}}
+    )
+    data = load_checkpoint(path, mmap=True)
+    assert data["config"] == {"x": 1} and torch.equal(data["state"]["w"], torch.arange(4.0))
+    (tmp_path / "junk.pt").write_bytes(b"\x00" * 64)
+    with pytest.raises(CheckpointError, match="not a readable"):
+        load_checkpoint(tmp_path / "junk.pt", mmap=True)
