@@ -12,13 +12,18 @@ import click
 from selftof_cli.common import progress_bar
 
 HELP = """\
-Train a depth model self-supervised on ingested datasets (no ground truth needed).
+Train a depth model on ingested datasets: self-supervised (no ground truth needed) by default.
 
 DATASET... are folders written by `selftof ingest`. The run directory gets config.json (the full
 resolved config), checkpoints/last.pt (saved every --save-every steps, at each epoch end and on
 Ctrl-C), model.pt (the final weights, for `selftof enhance --model`), metrics.jsonl and, when
 tensorboard is installed, TensorBoard events. Any config field can be set with --set KEY=VALUE
 (e.g. --set optim.lr=3e-4 --set loss.auto_mask=true --set model.gff_scale_logits=true).
+
+Two levers beyond the paper: --set model.head=residual predicts a correction of the upsampled
+zones (the untrained model already equals bilinear upsampling; model.residual_base=guided for the
+guided filter), and --set objective=supervised trains on ground-truth depth (simulated sessions)
+instead, as a pretraining to fine-tune self-supervised on real logs with --init.
 
 Runs on a GPU when there is one (--device), on the CPU otherwise; under
 `torchrun --nproc_per_node N` the same command trains with DistributedDataParallel.
@@ -29,6 +34,8 @@ Example:
   selftof train ds/ -o runs/a --preset cpu               # minutes on a laptop CPU
   selftof train ds/ -o runs/star --variant selftof-star --drop-rate 0.4
   selftof train --resume runs/a                          # continue where it stopped
+  selftof train sim_ds/ -o runs/pre --set objective=supervised --set model.head=residual
+  selftof train real_ds/ -o runs/ft --init runs/pre       # then fine-tune self-supervised
   selftof train new_robot_ds/ -o runs/ft --init runs/a/model.pt --epochs 5
   selftof train my_ds/ -o runs/mine --init default --preset cpu --max-steps 300
   torchrun --nproc_per_node 4 -m selftof_cli train ds/ -o runs/big --preset paper
@@ -172,11 +179,16 @@ def command(
 
         def on_step(report: StepReport) -> None:
             losses = report.losses
+            # The terms the objective has: photometric and zone consistency, or supervised L1.
+            terms = " ".join(
+                f"{short} {losses[key]:.4f}"
+                for key, short in (("photometric", "ph"), ("depth_consistency", "dc"), ("l1", "l1"))
+                if key in losses
+            )
             bar(
                 report.step,
                 report.total_steps,
-                f"epoch {report.epoch} loss {losses['total']:.4f} "
-                f"ph {losses['photometric']:.4f} dc {losses['depth_consistency']:.4f}",
+                f"epoch {report.epoch} loss {losses['total']:.4f} {terms}",
             )
 
         summary = train(
