@@ -3,9 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 
 import pytest
+
+# OpenMP threads that spin while they wait make torch several times slower on a loaded 2-core
+# machine (two-step trainings measured 31 s spinning, 11 s sleeping); sleep instead, as the CLI
+# does (selftof_cli.main, docs/enhance.md). Set before any test module loads torch.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
