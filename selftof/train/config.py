@@ -14,7 +14,8 @@ from typing import Any, Literal
 
 from selftof.errors import UsageError
 from selftof.losses.config import LossConfig
-from selftof.models.config import ModelConfig, model_preset
+from selftof.models.config import MODEL_PRESETS, ModelConfig, model_preset
+from selftof.train.ablations import ABLATIONS, apply_ablation
 
 __all__ = ["TRAIN_PRESETS", "OptimConfig", "TrainConfig", "train_preset"]
 
@@ -129,10 +130,16 @@ TRAIN_PRESETS: dict[str, Any] = {
 
 def train_preset(name: str, variant: str = "selftof", **changes: Any) -> TrainConfig:
     """Return the named training preset with the named model preset (`selftof`, `selftof-star`,
-    `monodepth2`) and optional field changes."""
+    `monodepth2`) or ablation preset (`td-dc`, `sde-gff`, ...: selftof.train.ablations) and
+    optional field changes."""
     if name not in TRAIN_PRESETS:
         raise UsageError(
             f"unknown training preset {name!r}; choose from {', '.join(TRAIN_PRESETS)}"
         )
     cfg: TrainConfig = TRAIN_PRESETS[name]()
+    if variant in ABLATIONS:
+        return dataclasses.replace(apply_ablation(cfg, variant), **changes)
+    if variant not in MODEL_PRESETS:
+        known = ", ".join([*MODEL_PRESETS, *ABLATIONS])
+        raise UsageError(f"unknown variant {variant!r}; choose from {known}")
     return dataclasses.replace(cfg, model=model_preset(variant), **changes)

@@ -1,0 +1,131 @@
+"""Ablation presets: each is the documented change, applies to every training preset, and
+trains for two steps on the CPU."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from selftof.errors import UsageError
+from selftof.losses.config import LossConfig
+from selftof.models.config import MODEL_PRESETS
+from selftof.train.ablations import ABLATIONS, ablation, apply_ablation
+from selftof.train.config import TRAIN_PRESETS, TrainConfig, train_preset
+from selftof.train.trainer import load_train_config, train
+
+
+def _model_fields(cfg: object) -> dict[str, object]:
+    fields = dataclasses.asdict(cfg)  # type: ignore[call-overload]
+    fields.pop("name")
+    return dict(fields)
+
+
+@pytest.mark.parametrize("preset", sorted(TRAIN_PRESETS))
+@pytest.mark.parametrize("name", list(ABLATIONS))
+def test_every_ablation_applies_to_every_training_preset(preset: str, name: str) -> None:
+    cfg = train_preset(preset, name)
+    assert cfg.model.name == name
+    assert cfg.preset == preset
+    # The training preset's own settings stay (size, batch, schedule).
+    base = TRAIN_PRESETS[preset]()
+    assert (cfg.height, cfg.batch_size, cfg.epochs) == (base.height, base.batch_size, base.epochs)
+
+
+def test_table_one_adds_one_component_per_row() -> None:
+    rows = {n: train_preset("cpu", n) for n in ("td", "td-dc", "td-dc-ms", "td-dc-mms")}
+    selftof = train_preset("cpu", "td-dc-mms-tp")
+    for cfg in rows.values():
+        assert cfg.model.tof_encoder == "dense" and cfg.model.fusion == "add"
+        assert not cfg.model.pose_uses_tof
+    assert rows["td"].loss.depth_consistency_weight == 0.0
+    paper_w_dc = LossConfig().depth_consistency_weight
+    assert all(rows[n].loss.depth_consistency_weight == paper_w_dc for n in list(rows)[1:])
+    recovery = [rows[n].model.scale_recovery for n in rows]
+    assert recovery == ["none", "none", "ms", "mms"]
+    assert _model_fields(selftof.model) == _model_fields(MODEL_PRESETS["selftof"])
+    assert selftof.loss == LossConfig()
+    baseline = train_preset("cpu", "baseline").model
+    assert _model_fields(baseline) == _model_fields(MODEL_PRESETS["monodepth2"])
+
+
+def test_supervised_row_is_the_td_network_on_ground_truth() -> None:
+    cfg = train_preset("cpu", "td-s")
+    assert cfg.objective == "supervised"
+    td = train_preset("cpu", "td").model
+    assert dataclasses.replace(cfg.model, scale_recovery="none", name="td") == td
+    assert cfg.model.scale_recovery == "mms"  # metric: the paper's SA = Yes
+
+
+def test_selftof_star_rows_change_one_part_each() -> None:
+    selftof = MODEL_PRESETS["selftof"]
+    star = MODEL_PRESETS["selftof-star"]
+    sde = train_preset("cpu", "sde").model
+    gff = train_preset("cpu", "gff").model
+    assert (sde.tof_encoder, sde.fusion) == ("submanifold", "add")
+    assert (gff.tof_encoder, gff.fusion) == ("dense", "gff")
+    assert _model_fields(train_preset("cpu", "sde-gff").model) == _model_fields(star)
+    assert selftof.pose_uses_tof and sde.pose_uses_tof and gff.pose_uses_tof
+    downsampling = [train_preset("cpu", n).model.gff_downsample for n in ABLATIONS if "ds" in n]
+    assert downsampling == ["conv", "dwconv"]
+    assert star.gff_downsample == "avgpool"
+
+
+def test_switch_presets_flip_the_published_codes_choices() -> None:
+    auto = train_preset("cpu", "selftof-automask").loss
+    assert auto.auto_mask and auto.min_reprojection
+    assert train_preset("cpu", "selftof-plain-dc").loss.dc_masking == "plain"
+    assert LossConfig().dc_masking == "peak"
+    assert train_preset("cpu", "selftof-star-sqrtc").model.gff_scale_logits
+    assert train_preset("cpu", "selftof-star-keymask").model.gff_mask_invalid_keys
+
+
+def test_every_preset_is_documented() -> None:
+    import selftof.train.ablations as module
+
+    assert module.__doc__ is not None
+    for name, preset in ABLATIONS.items():
+        assert f"`{name}`" in module.__doc__, name
+        assert preset.summary and preset.row
+
+
+def test_loss_changes_go_on_top_of_the_config() -> None:
+    cfg = dataclasses.replace(TrainConfig(), loss=LossConfig(smoothness_weight=0.5))
+    out = apply_ablation(cfg, "selftof-automask")
+    assert out.loss.smoothness_weight == 0.5 and out.loss.auto_mask
+
+
+def test_unknown_preset_is_a_usage_error() -> None:
+    with pytest.raises(UsageError, match="unknown ablation preset 'td-x'"):
+        ablation("td-x")
+    with pytest.raises(UsageError, match="td-x"):
+        train_preset("cpu", "td-x")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(ABLATIONS))
+def test_two_steps_of_training_per_preset(tiny_dataset: Path, tmp_path: Path, name: str) -> None:
+    cfg = dataclasses.replace(
+        train_preset("cpu", name),
+        height=64,
+        width=64,
+        batch_size=2,
+        max_steps=2,
+        num_workers=0,
+        precision="fp32",
+        save_every_steps=0,
+        log_every_steps=1,
+        val_max_frames=2,
+        drop_rate=0.2 if ABLATIONS[name].base == "selftof-star" else 0.0,
+    )
+    run = tmp_path / "run"
+    summary = train([tiny_dataset], run, cfg)
+    assert summary.steps == 2 and summary.model_file is not None
+    saved = load_train_config(run)
+    assert saved.model.name == name and saved == cfg
+    records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    totals = [r["total"] for r in records if r["kind"] == "step"]
+    assert len(totals) == 2 and all(np.isfinite(totals))
