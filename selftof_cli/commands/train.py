@@ -9,7 +9,12 @@ from typing import Any
 
 import click
 
+from selftof.train.ablations import ABLATIONS
 from selftof_cli.common import progress_bar
+
+# The networks of the model presets, then the paper's table rows (selftof.train.ablations: no
+# torch to import, so `selftof --help` stays fast).
+VARIANTS = ("selftof", "selftof-star", "monodepth2", *ABLATIONS)
 
 HELP = """\
 Train a depth model on ingested datasets: self-supervised (no ground truth needed) by default.
@@ -33,6 +38,8 @@ Example:
 \b
   selftof train ds/ -o runs/a --preset cpu               # minutes on a laptop CPU
   selftof train ds/ -o runs/star --variant selftof-star --drop-rate 0.4
+  selftof train ds/ -o runs/t1 --variant td-dc --preset cpu   # a row of the paper's Table I
+  selftof train --list-variants
   selftof train --resume runs/a                          # continue where it stopped
   selftof train sim_ds/ -o runs/pre --set objective=supervised --set model.head=residual
   selftof train real_ds/ -o runs/ft --init runs/pre       # then fine-tune self-supervised
@@ -40,6 +47,24 @@ Example:
   selftof train my_ds/ -o runs/mine --init default --preset cpu --max-steps 300
   torchrun --nproc_per_node 4 -m selftof_cli train ds/ -o runs/big --preset paper
 """
+
+
+def _list_variants(ctx: click.Context, value: bool) -> None:
+    """Print every variant and what it changes, then exit (for --list-variants)."""
+    if not value:
+        return
+    presets = {
+        "selftof": "SelfToF: dense ToF encoder, addition, ToF into the PoseNet, MMS",
+        "selftof-star": "SelfToF*: submanifold ToF encoder and guided feature fusion",
+        "monodepth2": "the Monodepth2 baseline: no ToF, no scale (median-scaled at evaluation)",
+    }
+    rows = [(name, "", text) for name, text in presets.items()]
+    rows += [(a.name, a.row, a.summary) for a in ABLATIONS.values()]
+    width = max(len(name) for name, _, _ in rows)
+    row_width = max(len(row) for _, row, _ in rows)
+    for name, row, text in rows:
+        click.echo(f"{name:<{width}}  {row:<{row_width}}  {text}")
+    ctx.exit(0)
 
 
 @click.command("train", help=HELP)
@@ -56,10 +81,19 @@ Example:
 )
 @click.option(
     "--variant",
-    type=click.Choice(["selftof", "selftof-star", "monodepth2"]),
+    type=click.Choice(VARIANTS),
     default="selftof",
     show_default=True,
-    help="Network: SelfToF (dense + add), SelfToF* (submanifold + GFF) or the Monodepth2 baseline.",
+    help="Network: SelfToF (dense + add), SelfToF* (submanifold + GFF), the Monodepth2 baseline, "
+    "or an ablation preset (a row of the paper's tables; see --list-variants).",
+)
+@click.option(
+    "--list-variants",
+    is_flag=True,
+    is_eager=True,
+    expose_value=False,
+    callback=lambda ctx, _param, value: _list_variants(ctx, value),
+    help="List the variants with what each changes, and exit.",
 )
 @click.option("--epochs", type=int, help="Passes over the training triplets.")
 @click.option("--max-steps", type=int, help="Stop after this many optimiser steps.")
