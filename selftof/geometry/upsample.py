@@ -79,8 +79,8 @@ def fill_invalid_zones(tof_depth_m: torch.Tensor, tof_valid: torch.Tensor) -> to
         torch.arange(cols, device=depth.device),
         indexing="ij",
     )
-    cells = torch.stack([r.flatten(), c.flatten()], dim=-1).float()  # (N, 2)
-    dist = torch.cdist(cells, cells).square()  # (N, N): exact small integers
+    cells = torch.stack([r.flatten(), c.flatten()], dim=-1)  # (N, 2)
+    dist = (cells[:, None] - cells[None]).square().sum(dim=-1).float()  # (N, N), exact integers
     flat_usable = usable.reshape(batch, 1, -1)  # (B, 1, N) over source zones
     inf = torch.full_like(dist, float("inf"))
     masked = torch.where(flat_usable, dist.unsqueeze(0), inf)  # (B, N target, N source)
@@ -122,12 +122,15 @@ def box_filter(x: torch.Tensor, radius: int) -> torch.Tensor:
     """Return the mean of every (2r+1) x (2r+1) window of x (B, C, H, W), same size.
 
     The border is mirrored with the edge pixel repeated (OpenCV's BORDER_REFLECT, which
-    `cv2.ximgproc.guidedFilter` uses); the window is separable, one axis at a time.
+    `cv2.ximgproc.guidedFilter` uses); the window is separable, one axis at a time, each a
+    depthwise convolution (about twice as fast as average pooling on CPU).
     """
     if x.dim() != 4:
         raise ShapeError(f"expected (B, C, H, W), got {tuple(x.shape)}")
     if radius < 1:
         raise ShapeError(f"box filter radius must be at least 1, got {radius}")
+    size = 2 * radius + 1
+    channels = x.shape[1]
     out = x
     for dim in (-2, -1):
         n = out.shape[dim]
@@ -138,8 +141,9 @@ def box_filter(x: torch.Tensor, radius: int) -> torch.Tensor:
         pos = pos % period
         pos = torch.where(pos >= n, period - 1 - pos, pos)
         padded = out.index_select(dim, pos)
-        kernel = (2 * radius + 1, 1) if dim == -2 else (1, 2 * radius + 1)
-        out = F.avg_pool2d(padded, kernel, stride=1)
+        shape = (channels, 1, size, 1) if dim == -2 else (channels, 1, 1, size)
+        kernel = torch.full(shape, 1.0 / size, dtype=x.dtype, device=x.device)
+        out = F.conv2d(padded, kernel, groups=channels)
     return out
 
 
