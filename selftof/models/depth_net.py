@@ -116,9 +116,15 @@ class DepthNet(nn.Module):
             self.fusions.extend(make_fusion(cfg, c) for c in self.encoder.channels)
         self.decoder = DepthDecoder(self.encoder.channels, cfg.decoder_channels)
         if cfg.head == "residual":
-            # A zero correction at the start: the untrained net outputs its base upsampling
-            # (the last layer's weights still get gradients, the rest from the first step on).
-            last = self.decoder.head.conv
+            self.start_at_base()
+
+    def start_at_base(self) -> None:
+        """Zero the head's last conv: a residual net then outputs exactly its base upsampling.
+
+        The last layer's weights still get gradients, the rest of the net from the first step on.
+        """
+        last = self.decoder.head.conv
+        with torch.no_grad():
             nn.init.zeros_(last.weight)
             if last.bias is not None:
                 nn.init.zeros_(last.bias)

@@ -33,7 +33,12 @@ from selftof.evaluation.metrics import depth_metrics, mean_metrics
 from selftof.geometry.camera import scale_intrinsics
 from selftof.io.checkpoint import load_checkpoint, save_checkpoint
 from selftof.models import MaskedBatchNorm2d, load_pretrained
-from selftof.models.loading import LAST_CHECKPOINT, MODEL_FILE, load_init_weights
+from selftof.models.loading import (
+    LAST_CHECKPOINT,
+    MODEL_FILE,
+    init_model_config,
+    load_init_weights,
+)
 from selftof.models.predict import metric_depth
 from selftof.train.augment import drop_zones, hflip_sample
 from selftof.train.config import TrainConfig
@@ -143,6 +148,24 @@ def _require_ground_truth(train_set: Dataset[dict[str, Any]]) -> None:
                 f"{name} has no ground-truth depth, which objective=supervised trains on; "
                 "train it self-supervised, or ingest a session with ground truth (simulated)"
             )
+
+
+def _match_init_head(system: SelfToFSystem, init_head: str, head: str) -> None:
+    """Keep a residual run's start at its base when its init checkpoint has the other head.
+
+    The weights load whole either way (the heads share their parameters); the last conv of an
+    absolute head predicts sigmoid logits, not a log-depth correction, so a residual run zeroes
+    it again. A residual checkpoint into an absolute run keeps its weights, with a warning.
+    """
+    if init_head == head:
+        return
+    if head == "residual":
+        system.depth_net.start_at_base()
+        log.warning(
+            "the init checkpoint has the %s head: the residual head starts at zero", init_head
+        )
+    else:
+        log.warning("the init checkpoint has the %s head, this run the %s head", init_head, head)
 
 
 def _autocast_dtype(cfg: TrainConfig, device: torch.device) -> torch.dtype | None:
@@ -391,6 +414,7 @@ def _train(
     elif init is not None:
         # A training checkpoint, or a DepthNet-only export such as the bundled `default`.
         log.info("%s", load_init_weights(system, init).describe())
+        _match_init_head(system, init_model_config(init).head, cfg.model.head)
     system.to(device)
     if cfg.channels_last:
         system.to(memory_format=torch.channels_last)  # type: ignore[call-overload]

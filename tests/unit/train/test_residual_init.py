@@ -1,0 +1,52 @@
+"""Fine-tuning a residual-head run from an absolute-head checkpoint starts at the base."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from pathlib import Path
+
+import pytest
+import torch
+
+from selftof.data.dataset import TripletDataset
+from selftof.geometry import bilinear_zones
+from selftof.models.loading import load_depth_model
+from selftof.train.config import TrainConfig, train_preset
+from selftof.train.trainer import train
+
+
+def _cfg(head: str, lr: float) -> TrainConfig:
+    cfg = train_preset("cpu")
+    return dataclasses.replace(
+        cfg,
+        model=dataclasses.replace(cfg.model, head=head),  # type: ignore[arg-type]
+        optim=dataclasses.replace(cfg.optim, lr=lr, lr_final=lr),
+        height=64,
+        width=64,
+        batch_size=2,
+        max_steps=1,
+        num_workers=0,
+        precision="fp32",
+        save_every_steps=0,
+        val_max_frames=1,
+    )
+
+
+def test_an_absolute_checkpoint_into_a_residual_run_starts_at_the_base(
+    tiny_dataset: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    absolute = train([tiny_dataset], tmp_path / "abs", _cfg("absolute", 1e-4))
+    # A learning rate this small leaves the weights as they started (to float precision).
+    with caplog.at_level(logging.WARNING, logger="selftof.train"):
+        residual = train(
+            [tiny_dataset], tmp_path / "res", _cfg("residual", 1e-30), init=absolute.model_file
+        )
+    assert "residual head starts at zero" in caplog.text
+    loaded = load_depth_model(residual.run_dir)
+    item = TripletDataset(tiny_dataset)[0]
+    image = item["images"][1:2]
+    zones, valid = item["tof_depth_m"][1:2, None], item["tof_valid"][1:2, None]
+    with torch.no_grad():
+        depth = loaded.net.disp_to_depth(loaded.net(image, zones, valid))
+    torch.testing.assert_close(depth, bilinear_zones(zones, valid, (64, 64)), rtol=1e-5, atol=0)
