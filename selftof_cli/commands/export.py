@@ -15,7 +15,7 @@ kind and selftof version). `selftof enhance --model OUT`, `selftof evaluate --mo
 initialises its PoseNet from the DepthNet.
 
 --half (the default) stores the learned weights in fp16, cast back to fp32 on load: a SelfToF*
-DepthNet takes about 37 MB. --fp32 keeps them as they are. OUT is written atomically and
+DepthNet takes 37.5 MB. --fp32 keeps them as they are. OUT is written atomically and
 replaced only with --force.
 
 --manifest also writes manifest.json beside OUT (name, file, sha256, size, variant, zones,
