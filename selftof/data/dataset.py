@@ -96,6 +96,13 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
         """Return (M, 3) the dataset frame rows [t-k, t, t+k] of this split's triplets."""
         return self._triplets.copy()
 
+    def frame_poses(self, rows: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Return (len(rows), 4, 4) the ground-truth world_T_cam of these dataset frame rows,
+        NaN where a frame has none (the dataset must have poses)."""
+        if not self.poses:
+            raise DatasetError(f"{self.root}: open the dataset with poses=True to read poses")
+        return np.array(self._open()["world_T_cam"][np.asarray(rows, np.int64)], np.float64)
+
     def __len__(self) -> int:
         return len(self._triplets)
 

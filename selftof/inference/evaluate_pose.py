@@ -85,8 +85,8 @@ def pose_triplets(dataset: TripletDataset, max_triplets: int | None = None) -> l
     """Return the indices of the dataset's triplets whose three frames all have a pose, evenly
     spaced down to `max_triplets` when given."""
     rows = dataset.frame_rows
-    poses = np.load(dataset.root / "world_T_cam.npy", mmap_mode="r")
-    finite = np.isfinite(np.asarray(poses[rows.reshape(-1)])).reshape(len(rows), -1).all(axis=1)
+    poses = dataset.frame_poses(rows.reshape(-1))
+    finite = np.isfinite(poses).reshape(len(rows), -1).all(axis=1)
     picks = np.flatnonzero(finite)
     if max_triplets is not None and max_triplets < len(picks):
         spaced = np.unique(np.round(np.linspace(0, len(picks) - 1, max_triplets)).astype(int))

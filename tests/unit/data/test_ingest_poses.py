@@ -86,6 +86,9 @@ def test_ingest_stores_each_frames_pose(tmp_path: Path) -> None:
     rows = items.frame_rows[0]
     np.testing.assert_array_equal(item["world_T_cam"].numpy(), poses[rows])
     assert "world_T_cam" not in TripletDataset(ds, "all")[0]  # training items are unchanged
+    np.testing.assert_array_equal(items.frame_poses(rows), poses[rows])
+    with pytest.raises(DatasetError, match="poses=True"):
+        TripletDataset(ds, "all").frame_poses(rows)
 
 
 def test_a_log_without_poses_makes_a_dataset_without_them(tmp_path: Path) -> None:
@@ -124,5 +127,5 @@ def test_a_pose_that_is_not_a_rotation_is_refused(tmp_path: Path) -> None:
         writer.write(POSE_TOPIC, pose_stamped_msg(1, "world", (0, 0, 0), (0, 0, 0, 2.0)), 1)
     with open_log(path) as reader:
         (message,) = list(reader.messages([POSE_TOPIC]))
-    with pytest.raises(DecodeError, match="norm 2.0000"):
+    with pytest.raises(DecodeError, match=r"norm 2\.0000"):
         decode_pose(message)
