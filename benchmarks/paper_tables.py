@@ -20,6 +20,9 @@ sample, as the paper trains its sparsity rows; Tables IV-VI are tested at the tr
 - Table IV: SelfToF and SelfToF* (sde-gff) trained and tested at SR 0, 0.2, 0.4;
 - Table V, SR 0.2: SelfToF, sde, gff, sde-gff;
 - Table VI, SR 0.2: gff-ds-conv, gff-ds-dwconv, sde-gff (average pooling).
+- with `--switches`, a table the paper does not have: the published code's choices made
+  switchable (selftof-automask, selftof-plain-dc; selftof-star-sqrtc, selftof-star-keymask at
+  SR 0.2) against their defaults.
 
 SelfToF is also trained with a second seed: the two runs' difference is the seed-to-seed spread
 an ordering has to beat to count as resolved at the budget.
@@ -243,6 +246,18 @@ TABLES: tuple[Table, ...] = (
         ),
     ),
 )
+SWITCHES = Table(
+    "S",
+    "The published code's choices we made switchable (no table in the paper; `--switches`)",
+    (
+        _e("SelfToF (no auto-mask, dominant-peak L_dc)", SELFTOF),
+        _e("+auto-mask+min-reprojection", "selftof-automask"),
+        _e("plain zone statistics in L_dc", "selftof-plain-dc"),
+        _e("SelfToF* (no 1/sqrt(C), no key masking)", STAR, 0.2),
+        _e("GFF logits / sqrt(C)", "selftof-star-sqrtc", 0.2),
+        _e("GFF invalid keys masked", "selftof-star-keymask", 0.2),
+    ),
+)
 SPREAD_RUN = Run(SELFTOF, 0.0, seed_offset=1)
 """SelfToF again with the next seed: the seed-to-seed spread of the recipe."""
 
@@ -459,15 +474,16 @@ def markdown_table(table: Table, cells: dict[str, Cell]) -> str:
         "| row | SA | SR | numbers | " + " | ".join(heads) + " |",
         "| --- | --- | --- | --- |" + " ---: |" * len(heads),
     ]
-    paper = PAPER[table.number]
+    paper = PAPER.get(table.number)
     for entry in table.entries:
         ours = cells.get(_entry_id(entry))
         sa = "-" if ours is None else ("Yes" if ours["scale_aware"] else "No")
         values = " | ".join(_fmt(None if ours is None else ours.get(m)) for m in table.metrics)
         lines.append(f"| {entry.label} | {sa} | {entry.test_sr:g} | ours | {values} |")
-        ref = paper[entry.paper_key]
-        paper_values = " | ".join(_fmt(ref.get(m)) for m in table.metrics)
-        lines.append(f"| | | | paper (NYU) | {paper_values} |")
+        if paper is not None:
+            ref = paper[entry.paper_key]
+            paper_values = " | ".join(_fmt(ref.get(m)) for m in table.metrics)
+            lines.append(f"| | | | paper (NYU) | {paper_values} |")
     return "\n".join(lines)
 
 
@@ -604,6 +620,12 @@ def table_checks(table: Table, cells: dict[str, Cell]) -> list[Check]:
             compare(cells, e[3], e[2], text="+SDE+GFF beats +GFF (GFF works with the SDE)"),
             compare(cells, e[2], e[0], text="+GFF beats SelfToF"),
         ]
+    if table.number == "S":
+        # No paper ordering: whether each switch beats the published code's default here.
+        return [
+            compare(cells, e[i], e[0 if i < 3 else 3], text=f"{e[i].label} beats the default")
+            for i in (1, 2, 4, 5)
+        ]
     if table.number == "6":
         return [
             compare(
@@ -621,15 +643,20 @@ def table_checks(table: Table, cells: dict[str, Cell]) -> list[Check]:
     return []
 
 
-def ordering_text(checks: list[Check], spread: float | None) -> str:
-    """Return the sentences saying whether the paper's ordering holds, from the checks."""
+def ordering_text(checks: list[Check], spread: float | None, paper: bool = True) -> str:
+    """Return the sentences saying whether the paper's ordering holds (or, for a table the
+    paper does not have, which comparisons come out as stated), from the checks."""
     known = [c for c in checks if c.holds is not None]
     if not known:
         return "Not all rows were run: no ordering to compare."
     held = [c for c in known if c.holds]
     failed = [c for c in known if not c.holds]
     unresolved = [c for c in known if not c.resolved(spread)]
-    text = f"The paper's ordering holds here for {len(held)} of {len(known)} comparisons"
+    text = (
+        f"The paper's ordering holds here for {len(held)} of {len(known)} comparisons"
+        if paper
+        else f"The paper has no such table; here {len(held)} of {len(known)} comparisons come out"
+    )
     if spread is not None and unresolved:
         text += (
             f", but {len(unresolved)} of the {len(known)} margins are within the seed-to-seed "
@@ -641,7 +668,12 @@ def ordering_text(checks: list[Check], spread: float | None) -> str:
     if failed:
         parts = []
         for c in failed:
-            why = "within the spread" if not c.resolved(spread) else f"likely because {c.reason}"
+            if not paper:
+                why = "within the spread" if not c.resolved(spread) else "beyond the spread"
+            elif not c.resolved(spread):
+                why = "within the spread"
+            else:
+                why = f"likely because {c.reason}"
             parts.append(f"{c.text}: {c.ours}, {why}")
         text += " Does not hold: " + "; ".join(parts) + "."
     return text
@@ -662,7 +694,7 @@ def render(
             "",
             markdown_table(table, cells),
             "",
-            ordering_text(checks, spread),
+            ordering_text(checks, spread, paper=table.number in PAPER),
             "",
         ]
     return "\n".join(out)
@@ -710,6 +742,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--device", default="auto", help="auto, cpu, cuda, ...")
     parser.add_argument("--tables", default="1,2,3,4,5,6", help="which tables to run")
     parser.add_argument("--no-spread", action="store_true", help="skip the second SelfToF seed")
+    parser.add_argument(
+        "--switches", action="store_true", help="also the published code's switches (4 runs)"
+    )
     parser.add_argument("--threads", type=int, help="torch threads [default: torch's]")
     args = parser.parse_args(argv)
     args.preset = args.preset or ("paper" if args.paper else "cpu")
@@ -766,7 +801,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     work: Path = args.work
     work.mkdir(parents=True, exist_ok=True)
     wanted = set(args.tables.split(","))
-    tables = [t for t in TABLES if t.number in wanted]
+    tables = [t for t in TABLES if t.number in wanted] + ([SWITCHES] if args.switches else [])
     if not tables:
         raise SystemExit(f"--tables: choose from {', '.join(t.number for t in TABLES)}")
     size = train_preset(args.preset).height
