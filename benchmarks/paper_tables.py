@@ -31,7 +31,7 @@ Every stage is cached under `--work`: logs, datasets, runs (an interrupted train
 its last checkpoint), and one result file per row and test set, so a rerun after an
 interruption picks up where it stopped, and `--out` can be rewritten from the cache alone.
 
-    .venv/bin/python benchmarks/paper_tables.py --work /tmp/paper --steps 60     # CPU, reduced
+    .venv/bin/python benchmarks/paper_tables.py --work /tmp/paper                # CPU, reduced
     .venv/bin/python benchmarks/paper_tables.py --work /tmp/paper-gpu --paper     # GPU, full
 """
 
@@ -76,6 +76,11 @@ GEN_OVERRIDES = (
 # The recipe behind `--paper`: the paper preset (256x256, batch 32) with a budget for one GPU.
 PAPER_STEPS = 3000
 PAPER_FRAMES = 900
+# The reduced CPU recipe: the cpu preset (128x128, batch 8) for 300 steps, about 30 epochs of
+# the ~130 triplets of three 300-frame sessions; 17 rows at 0.4-1 s a step on an idle 2-core
+# machine (reference/this-machine.md) take one to two hours.
+CPU_STEPS = 300
+CPU_FRAMES = 300
 
 
 # --- The paper's numbers (NYU Depth v2; SelfToF paper, Tables I-VI) ----------------------------
@@ -724,15 +729,19 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """Parse the command line (the `--paper` recipe fills what is not given)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, required=True, help="cache folder for every stage")
-    parser.add_argument("--out", type=Path, default=REPO / "docs" / "paper-tables.md")
+    parser.add_argument(
+        "--out", type=Path, default=REPO / "docs" / "paper-tables.md", help="markdown to write"
+    )
     parser.add_argument("--preset", choices=["cpu", "paper"], help="training preset [cpu]")
     parser.add_argument(
         "--paper",
         action="store_true",
         help=f"the full recipe: paper preset, {PAPER_STEPS} steps, {PAPER_FRAMES} frames (a GPU)",
     )
-    parser.add_argument("--steps", type=int, help="optimiser steps per row [cpu: 60]")
-    parser.add_argument("--frames", type=int, help="frames per training session [cpu: 200]")
+    parser.add_argument("--steps", type=int, help=f"optimiser steps per row [cpu: {CPU_STEPS}]")
+    parser.add_argument(
+        "--frames", type=int, help=f"frames per training session [cpu: {CPU_FRAMES}]"
+    )
     parser.add_argument("--test-frames", type=int, default=120, help="frames per held-out one")
     parser.add_argument("--train-seeds", default="31,32,33", help="training sessions")
     parser.add_argument("--test-seeds", default="91,92", help="held-out sessions")
@@ -748,8 +757,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--threads", type=int, help="torch threads [default: torch's]")
     args = parser.parse_args(argv)
     args.preset = args.preset or ("paper" if args.paper else "cpu")
-    args.steps = args.steps or (PAPER_STEPS if args.paper else 60)
-    args.frames = args.frames or (PAPER_FRAMES if args.paper else 200)
+    args.steps = args.steps or (PAPER_STEPS if args.paper else CPU_STEPS)
+    args.frames = args.frames or (PAPER_FRAMES if args.paper else CPU_FRAMES)
     return args
 
 
