@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from selftof.evaluation.report import rate_text
+
 __all__ = [
     "POSE_METRIC_NAMES",
     "PoseErrors",
@@ -153,10 +155,6 @@ class PoseRow:
         return out
 
 
-def _rate(rate: float) -> str:
-    return f"{rate:.1f}" if round(rate, 1) == rate else f"{rate:g}"
-
-
 def format_pose_table(rows: list[PoseRow], title: str = "") -> str:
     """Return the rows as a text table: method, SR, pairs, then the errors in degrees."""
     label_w = max([len("method"), *(len(r.label) for r in rows)])
@@ -171,7 +169,7 @@ def format_pose_table(rows: list[PoseRow], title: str = "") -> str:
             f" {'-' if values[n] is None else f'{values[n]:.{_DECIMALS}f}':>{metric_w}}"
             for n in POSE_METRIC_NAMES
         )
-        lines.append(f"{r.label:<{label_w}}  {_rate(r.drop_rate):>4}  {r.pairs:>6}" + cells)
+        lines.append(f"{r.label:<{label_w}}  {rate_text(r.drop_rate):>4}  {r.pairs:>6}" + cells)
     return "\n".join(lines)
 
 

@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 import torch.nn.functional as F
+from torch.utils.data import default_collate
 
 from selftof.config import from_dict
 from selftof.data.dataset import TripletDataset
@@ -95,8 +96,8 @@ def pose_triplets(dataset: TripletDataset, max_triplets: int | None = None) -> l
 
 
 def _batch(dataset: TripletDataset, indices: Sequence[int]) -> dict[str, torch.Tensor]:
-    items = [dataset[i] for i in indices]
-    return {key: torch.stack([item[key] for item in items]) for key in items[0]}
+    batch: dict[str, torch.Tensor] = default_collate([dataset[i] for i in indices])
+    return batch
 
 
 def _drop(
