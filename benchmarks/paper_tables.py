@@ -369,6 +369,9 @@ def train_run(work: Path, datasets: list[Path], recipe: Recipe, run: Run) -> dic
         "config": to_dict(cfg),
     }
     write_json(info_file, info)
+    # The finished run keeps model.pt (both nets): the training state with Adam's moments is
+    # only for resuming, and would make the work folder 0.6 GB a run.
+    (run_dir / LAST_CHECKPOINT).unlink(missing_ok=True)
     print(f"    {summary.steps} steps in {seconds:.0f} s", flush=True)
     return info
 
