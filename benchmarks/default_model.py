@@ -11,8 +11,9 @@ Two measurements of a model (`--model`, by default the bundled `default`):
    ground truth) for `--steps` steps of the `cpu` preset; the room's photometric loss (the
    training loss's photometric term, mean of the first and of the last `--window` logged steps)
    and abs_rel (all of the room's frames, the ground truth never seen in training) before and
-   after. `--pose-init scratch` adds a run whose PoseNet starts from random weights instead of
-   from the DepthNet's encoders (`selftof.models.loading.init_pose_from_depth`), to compare.
+   after. The PoseNet starts fresh, as `--init` starts it (`--pose-init scratch`);
+   `--pose-init scratch,from-depth` adds a run whose PoseNet starts from the DepthNet's encoders
+   instead (`selftof.models.loading.init_pose_from_depth`), to compare.
 
 Without a bundled model, `--make-model STEPS` first trains a SelfToF* model on other sessions
 (`--train-seeds`) for STEPS steps of the cpu preset and exports it in fp16, as the lead's real
@@ -21,7 +22,7 @@ cached in `--work`.
 
     .venv/bin/python benchmarks/default_model.py --work /tmp/dm                 # the bundle
     .venv/bin/python benchmarks/default_model.py --work /tmp/dm --make-model 300 \\
-        --steps 150 --pose-init from-depth,scratch
+        --steps 150 --pose-init scratch,from-depth
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ from _common import (
     write_json,
 )
 
-POSE_INITS = ("from-depth", "scratch")
+POSE_INITS = ("scratch", "from-depth")
 
 
 def _config(args: argparse.Namespace, steps: int, variant: str, drop_rate: float) -> Any:
@@ -157,19 +158,16 @@ def precision(args: argparse.Namespace, model_name: str, dataset: Path) -> dict[
     return result
 
 
-def _scratch_pose_init(model_name: str, out: Path, seed: int) -> Path:
-    """Write a training checkpoint: the model's DepthNet with a freshly initialised PoseNet."""
-    import torch
-
+def _pose_from_depth_init(model_name: str, out: Path) -> Path:
+    """Write a training checkpoint: the model's DepthNet, and a PoseNet initialised from it."""
     from selftof.io.checkpoint import save_checkpoint
     from selftof.losses.config import LossConfig
-    from selftof.models.loading import load_depth_model
+    from selftof.models.loading import load_depth_model, load_init_weights
     from selftof.train.system import SelfToFSystem
 
     model = load_depth_model(model_name)
-    torch.manual_seed(seed)
     system = SelfToFSystem(model.config, LossConfig())
-    system.depth_net.load_state_dict(model.net.state_dict())
+    load_init_weights(system, model_name, pose_from_depth=True)
     return save_checkpoint(out, {"config": model.train_config, "model": system.state_dict()})
 
 
@@ -191,8 +189,8 @@ def fine_tune(args: argparse.Namespace, model_name: str, dataset: Path) -> dict[
         if pose_init not in POSE_INITS:
             raise SystemExit(f"--pose-init takes {', '.join(POSE_INITS)}, got {pose_init!r}")
         init: Path = Path(model_name)
-        if pose_init == "scratch":
-            init = _scratch_pose_init(model_name, args.work / "scratch-pose-init.pt", args.seed)
+        if pose_init == "from-depth":
+            init = _pose_from_depth_init(model_name, args.work / "pose-from-depth-init.pt")
         run = args.work / "runs" / f"ft-{args.room_seed}-{pose_init}-{args.steps}"
         # The network is the model's, as `selftof train --init` makes it.
         cfg = _config(args, args.steps, model_cfg.name, args.drop_rate)
@@ -247,7 +245,7 @@ def main() -> None:
     parser.add_argument("--room-seed", type=int, default=77, help="the new room's session")
     parser.add_argument("--steps", type=int, default=300, help="fine-tuning steps (cpu preset)")
     parser.add_argument("--drop-rate", type=float, default=0.2, help="training zone drop rate")
-    parser.add_argument("--pose-init", default="from-depth", help="from-depth and/or scratch")
+    parser.add_argument("--pose-init", default="scratch", help="scratch and/or from-depth")
     parser.add_argument("--window", type=int, default=10, help="logged steps averaged per end")
     parser.add_argument("--max-eval-frames", type=int, default=120, help="frames scored")
     parser.add_argument("--seed", type=int, default=0, help="training and drop-mask seed")
@@ -278,7 +276,7 @@ def main() -> None:
         "fine_tune": fine_tune(args, model_name, room) if "fine-tune" in parts else None,
         "seconds": time.monotonic() - started,
     }
-    out = args.work / f"default_model-{'-'.join(parts)}.json"
+    out = args.work / f"default_model-{'-'.join(parts)}-{args.steps}steps.json"
     write_json(out, report)
     print(f"\nwrote {out} ({report['seconds']:.0f} s)")
 

@@ -4,8 +4,8 @@ The file is a selftof checkpoint (`selftof.io.checkpoint`: one `torch.save` of p
 with `weights_only=True`, format version checked) holding only what inference needs: the
 DepthNet's weights, the training config (model config and input size included), the step, and
 its provenance (source file, its sha256, kind and selftof version). `load_depth_model` reads it
-like any checkpoint; `selftof train --init` starts from it (the PoseNet is then initialised from
-the DepthNet, `selftof.models.loading.init_pose_from_depth`).
+like any checkpoint; `selftof train --init` starts from it (with a fresh PoseNet,
+`selftof.models.loading.load_init_weights`).
 
 In half precision the learned parameters are stored as fp16 and cast back to fp32 on load;
 BatchNorm running statistics stay fp32 (they are few, and a variance below fp16's normal range

@@ -4,7 +4,8 @@ A model is named by a checkpoint file, a training run directory (its `model.pt`,
 `checkpoints/last.pt`), or `default`: the model bundled with the package (`selftof.models.bundled`),
 whose sha256 is checked against its manifest on every load. Any of them may be a full training
 checkpoint (DepthNet + PoseNet) or a slim inference file from `selftof export` (DepthNet only,
-fp16 or fp32 weights; fp16 is cast back to fp32 on load).
+fp16 or fp32 weights; fp16 is cast back to fp32 on load). Fine-tuning from a DepthNet-only
+file starts its PoseNet fresh (`load_init_weights`).
 """
 
 from __future__ import annotations
@@ -232,24 +233,34 @@ class InitReport:
     path: Path
     sha256: str
     pose: str
-    """`checkpoint` (the PoseNet's own weights) or `from-depth` (see `init_pose_from_depth`)."""
+    """Where the PoseNet's weights came from: `checkpoint` (its own), `fresh` (random, as a new
+    run's) or `from-depth` (`init_pose_from_depth`)."""
 
     def describe(self) -> str:
         """Return one line on where the weights came from."""
-        pose = (
-            "PoseNet from the checkpoint"
-            if self.pose == "checkpoint"
-            else "PoseNet encoders and fusion from the DepthNet's, pose decoder fresh"
-        )
+        pose = {
+            "checkpoint": "PoseNet from the checkpoint",
+            "fresh": "PoseNet freshly initialised (the file holds none)",
+            "from-depth": "PoseNet encoders and fusion from the DepthNet's, pose decoder fresh",
+        }[self.pose]
         return f"initialised from {self.path} (sha256 {self.sha256[:SHA_SHOWN]}): DepthNet, {pose}"
 
 
-def load_init_weights(system: nn.Module, path: ModelName) -> InitReport:
+def load_init_weights(
+    system: nn.Module, path: ModelName, pose_from_depth: bool = False
+) -> InitReport:
     """Load a fine-tuning start into a training system (a module with `depth_net`, `pose_net`).
 
     A training checkpoint loads whole (DepthNet, PoseNet and anything else the system holds). A
-    DepthNet-only file (an export, such as the bundled default model) loads the DepthNet and
-    initialises the PoseNet from it with `init_pose_from_depth`.
+    DepthNet-only file (an export, such as the bundled default model) loads the DepthNet; the
+    PoseNet keeps the fresh initialisation a new run gives it, or with `pose_from_depth` takes
+    the DepthNet's encoders (`init_pose_from_depth`).
+
+    Fresh is the default because it measured at least as well (benchmarks/default_model.py,
+    room 77 from a 56-step SelfToF*: abs_rel 0.1514 before; after 12 steps 0.1316 fresh vs
+    0.1380 from the DepthNet, photometric 0.2451 vs 0.2448), and because the spread first
+    convolution answers to the sum of the two frames only: the PoseNet starts blind to the
+    motion it has to find, which a fine-tune of a few hundred steps can ill afford.
     """
     depth_net, pose_net = getattr(system, "depth_net", None), getattr(system, "pose_net", None)
     if not isinstance(depth_net, DepthNet) or not isinstance(pose_net, PoseNet):
@@ -259,6 +270,8 @@ def load_init_weights(system: nn.Module, path: ModelName) -> InitReport:
         load_state(system, ckpt.data["model"], ckpt.path, "training")
         return InitReport(ckpt.path, ckpt.sha256, "checkpoint")
     load_state(depth_net, ckpt.depth_state, ckpt.path, "DepthNet")
+    if not pose_from_depth:
+        return InitReport(ckpt.path, ckpt.sha256, "fresh")
     init_pose_from_depth(pose_net, depth_net)
     return InitReport(ckpt.path, ckpt.sha256, "from-depth")
 
@@ -288,7 +301,7 @@ def _spread(
 
 
 def init_pose_from_depth(pose_net: PoseNet, depth_net: DepthNet) -> None:
-    """Initialise a PoseNet from a trained DepthNet, for fine-tuning without a PoseNet file.
+    """Initialise a PoseNet from a trained DepthNet (an option of `load_init_weights`).
 
     The RGB encoder takes the DepthNet's ResNet18 with its first convolution spread over the two
     stacked frames (weights repeated and halved: the paper's and Monodepth2's rule for ImageNet

@@ -12,7 +12,7 @@ export, or `default`) as a slim inference file: the DepthNet's weights, the trai
 (model config and input size included), the step and its provenance (source file, its sha256,
 kind and selftof version). `selftof enhance --model OUT`, `selftof evaluate --model OUT` and
 `selftof train --init OUT` read it like any checkpoint; having no PoseNet, a fine-tuning run
-initialises its PoseNet from the DepthNet.
+starts its PoseNet fresh, as a new run does.
 
 --half (the default) stores the learned weights in fp16, cast back to fp32 on load: a SelfToF*
 DepthNet takes 37.5 MB. --fp32 keeps them as they are. OUT is written atomically and

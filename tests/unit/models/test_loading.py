@@ -185,17 +185,29 @@ def _system() -> SelfToFSystem:
     return SelfToFSystem(model_preset("selftof-star"), LossConfig()).eval()
 
 
-def test_init_from_an_export_spreads_the_depth_encoders_over_the_pose_pair(
+def test_init_from_an_export_loads_the_depth_net_and_starts_the_pose_net_fresh(
+    bundle: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    use_default_dir(monkeypatch, bundle)
+    system = _system()
+    fresh = {k: v.clone() for k, v in system.pose_net.state_dict().items()}
+    report = load_init_weights(system, DEFAULT_MODEL)
+    assert report.pose == "fresh" and "PoseNet freshly initialised" in report.describe()
+    model = load_depth_model(DEFAULT_MODEL)
+    for key, value in model.net.state_dict().items():
+        torch.testing.assert_close(system.depth_net.state_dict()[key], value, msg=key)
+    for key, value in system.pose_net.state_dict().items():
+        torch.testing.assert_close(value, fresh[key], rtol=0, atol=0, msg=key)
+
+
+def test_pose_from_depth_spreads_the_depth_encoders_over_the_pose_pair(
     bundle: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     use_default_dir(monkeypatch, bundle)
     system = _system()
     fresh_decoder = {k: v.clone() for k, v in system.pose_net.decoder.state_dict().items()}
-    report = load_init_weights(system, DEFAULT_MODEL)
+    report = load_init_weights(system, DEFAULT_MODEL, pose_from_depth=True)
     assert report.pose == "from-depth" and "pose decoder fresh" in report.describe()
-    model = load_depth_model(DEFAULT_MODEL)
-    for key, value in model.net.state_dict().items():
-        torch.testing.assert_close(system.depth_net.state_dict()[key], value, msg=key)
     for key, value in system.pose_net.decoder.state_dict().items():
         torch.testing.assert_close(value, fresh_decoder[key], msg=key)
     depth, pose = system.depth_net, system.pose_net
