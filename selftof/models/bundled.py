@@ -49,6 +49,9 @@ MANIFEST_FORMAT = "selftof-default-model"
 MANIFEST_FORMAT_VERSION = 1
 SHA_SHOWN = 12
 """Hex digits of a sha256 shown in messages."""
+NAME_ANOTHER = "pass a trained model (--model or --init RUN_DIR_OR_CKPT)"
+"""The fix a message names when the default cannot be used (enhance and evaluate take --model,
+train takes --init)."""
 
 
 @dataclass(frozen=True)
@@ -103,7 +106,7 @@ def is_default_name(name: str | os.PathLike[str]) -> bool:
 def _damaged(detail: str) -> CheckpointError:
     return CheckpointError(
         f"the bundled default model is missing or damaged ({detail}); "
-        "reinstall selftof or pass --model"
+        f"reinstall selftof or {NAME_ANOTHER}"
     )
 
 
@@ -167,7 +170,7 @@ def default_model_file(directory: Path | None = None) -> tuple[Path, DefaultMani
     if not manifest.bundled:
         raise CheckpointError(
             f"no default model is bundled with this selftof ({__version__}, {directory}): "
-            "pass --model RUN_DIR_OR_CKPT (a run of `selftof train`)"
+            f"{NAME_ANOTHER}"
         )
     path = directory / manifest.file
     if not path.is_file():

@@ -44,5 +44,5 @@ def test_init_default_without_a_bundle_names_the_fix(
     args = ["train", str(tiny_dataset), "-o", str(run), *SMALL, "--init", "default"]
     result = CliRunner().invoke(cli, args)
     (line,) = result.output.strip().splitlines()
-    assert result.exit_code == 1 and "no default model is bundled" in line and "--model" in line
+    assert result.exit_code == 1 and "no default model is bundled" in line and "--init" in line
     assert not run.exists()

@@ -130,7 +130,7 @@ def test_a_damaged_or_missing_default_is_a_clear_error(
     data[len(data) // 2] ^= 0xFF  # one flipped byte inside the weights
     (copy / manifest.file).write_bytes(bytes(data))
     use_default_dir(monkeypatch, copy)
-    fix = r"reinstall selftof or pass --model"
+    fix = r"reinstall selftof or pass a trained model \(--model or --init RUN_DIR_OR_CKPT\)"
     damaged = r"missing or damaged \(sha256 [0-9a-f]{12}, the manifest expects "
     for load in (load_depth_model, resolve_model_file, init_model_config):
         with pytest.raises(CheckpointError, match=damaged + manifest.sha256[:12] + r".*" + fix):
@@ -142,7 +142,7 @@ def test_a_damaged_or_missing_default_is_a_clear_error(
     with pytest.raises(CheckpointError, match=rf"unreadable.*{fix}"):
         load_depth_model(DEFAULT_MODEL)
     use_default_dir(monkeypatch, unbundled_dir(tmp_path / "none"))
-    with pytest.raises(CheckpointError, match=r"no default model is bundled.*--model"):
+    with pytest.raises(CheckpointError, match=r"no default model is bundled.*--model or --init"):
         load_depth_model(DEFAULT_MODEL)
 
 
