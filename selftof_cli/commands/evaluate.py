@@ -46,6 +46,7 @@ Example:
 \b
   selftof evaluate ds/                                  # the three baselines
   selftof evaluate ds/ --model runs/a --split val
+  selftof evaluate ds/ --model default                  # the bundled model
   selftof evaluate demo.mcap --model runs/a/model.pt --drop-rate 0,0.2,0.4
   selftof evaluate robot.mcap --methods nearest,guided --gt-topic /depth -o eval/ --force
 """
@@ -128,8 +129,8 @@ _INGEST_DEFAULTS: dict[str, Any] = {
 @click.argument("source", type=click.Path(exists=True, path_type=Path))
 @click.option(
     "--model",
-    type=click.Path(exists=True, path_type=Path),
-    help="Checkpoint or run directory of the model to score (method `selftof`).",
+    help="Checkpoint or run directory of the model to score (method `selftof`); `default` for "
+    "the model bundled with selftof.",
 )
 @click.option(
     "--methods",
@@ -192,7 +193,7 @@ _INGEST_DEFAULTS: dict[str, Any] = {
 @click.option("--sync-tolerance-s", type=float, help="Log only: camera-ToF pairing tolerance.")
 def command(
     source: Path,
-    model: Path | None,
+    model: str | None,
     methods: str | None,
     drop_rates: str,
     seed: int,

@@ -81,3 +81,25 @@ def test_refusals_are_one_line_usage_errors(
     (line,) = result.output.strip().splitlines()
     assert line.startswith("error: ") and text in line
     assert not out.exists()
+
+
+def test_evaluate_the_bundled_default_model(
+    tiny_dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from unit.models.defaultkit import bundle_tiny_default, use_default_dir
+
+    bundle_tiny_default(tmp_path / "default", size=64)
+    use_default_dir(monkeypatch, tmp_path / "default")
+    out = tmp_path / "eval"
+    args = ["evaluate", str(tiny_dataset), "--model", "default", "-o", str(out)]
+    result = CliRunner().invoke(cli, [*args, "--max-frames", "2", "--figure-frames", "0"])
+    assert result.exit_code == 0, result.output
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert any(row["method"] == "selftof" for row in metrics["results"])
+
+
+def test_evaluate_names_a_missing_model(tiny_dataset: Path, tmp_path: Path) -> None:
+    missing = tmp_path / "no-such-run"
+    result = CliRunner().invoke(cli, ["evaluate", str(tiny_dataset), "--model", str(missing)])
+    assert result.exit_code == 1
+    assert "does not exist" in result.output and str(missing) in result.output
