@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import platform
 import statistics
 from pathlib import Path
 from typing import Any
+
+# As the CLI does: OpenMP threads sleep while they wait instead of spinning, which on a shared or
+# busy CPU made a training step about 5x slower (docs/benchmarks.md). Set before torch loads.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import torch
 

@@ -185,7 +185,7 @@ def run_compare(args: argparse.Namespace) -> dict[str, Any]:
     training: dict[str, Any] = {}
     half = max(1, args.steps // 2)
     for name, row in ROWS.items():
-        if args.only and name not in args.only:
+        if (args.only and name not in args.only) or name in args.skip:
             continue
         key = ("residual" if row["sets"] else "paper") + ("-pre" if row["pretrain"] else "")
         sets = list(row["sets"]) + args.set
@@ -248,6 +248,7 @@ def main() -> None:
     parser.add_argument("--max-eval-frames", type=int, default=120, help="frames scored")
     parser.add_argument("--set", action="append", default=[], help="recipe override key=value")
     parser.add_argument("--only", action="append", help="run only these trials / rows")
+    parser.add_argument("--skip", action="append", default=[], help="leave out these rows")
     parser.add_argument("--seed", type=int, default=0, help="training and drop-mask seed")
     parser.add_argument("--device", default="auto", help="auto, cpu, cuda, ...")
     args = parser.parse_args()
