@@ -1,9 +1,18 @@
 """Synthetic recorded sessions with ground truth: procedural rooms, a moving camera, a VL53L5CX."""
 
-from selftof.sim.config import CameraConfig, MotionConfig, SceneConfig, SimConfig, ToFConfig
+from selftof.sim.config import (
+    SIM_PRESETS,
+    CameraConfig,
+    MotionConfig,
+    SceneConfig,
+    SimConfig,
+    ToFConfig,
+    sim_preset,
+)
 from selftof.sim.session import TOPICS, SimCameraFrame, SimSession, SimSummary, simulate_session
 
 __all__ = [
+    "SIM_PRESETS",
     "TOPICS",
     "CameraConfig",
     "MotionConfig",
@@ -13,5 +22,6 @@ __all__ = [
     "SimSession",
     "SimSummary",
     "ToFConfig",
+    "sim_preset",
     "simulate_session",
 ]

@@ -13,7 +13,15 @@ from selftof.errors import UsageError
 from selftof.geometry.tof_histogram import DELTAR_BIN_M, DELTAR_MAX_RANGE_M, DELTAR_MIN_COUNT
 from selftof.types import Intrinsics
 
-__all__ = ["CameraConfig", "MotionConfig", "SceneConfig", "SimConfig", "ToFConfig"]
+__all__ = [
+    "SIM_PRESETS",
+    "CameraConfig",
+    "MotionConfig",
+    "SceneConfig",
+    "SimConfig",
+    "ToFConfig",
+    "sim_preset",
+]
 
 Range = tuple[float, float]
 
@@ -37,13 +45,38 @@ class CameraConfig:
     rate_hz: float = 30.0
     """Frame rate (RealSense / Kinect class RGB cameras)."""
     noise_std: float = 0.008
-    """Sensor noise, standard deviation in units of full scale (about 2 of 255 levels)."""
+    """Read noise, standard deviation in units of full scale (about 2 of 255 levels)."""
+    shot_noise: float = 0.00012
+    """Shot noise: variance per unit of sRGB level (full scale 1), so bright pixels are noisier:
+    at mid grey the total noise is about 0.011 of full scale (phone and webcam sensors)."""
     exposure: float = 1.0
-    """Fixed exposure gain; fixed so that brightness stays constant along the session."""
+    """Exposure gain at the start of the session (the target of the auto exposure)."""
+    auto_exposure: bool = True
+    """Auto exposure: the gain follows the scene's mean brightness with a lag, so brightness
+    changes between views as on a real camera (and holds still while the view holds still)."""
+    auto_exposure_strength: float = 0.5
+    """How much of a brightness change the auto exposure undoes (0 none, 1 all)."""
+    auto_white_balance: bool = True
+    """Auto white balance: grey-world channel gains, following the scene's mean colour."""
+    auto_white_balance_strength: float = 0.4
+    """How much of a colour cast the auto white balance undoes (0 none, 1 all)."""
+    auto_time_constant_s: float = 0.5
+    """Lag of the auto exposure and white balance (first-order filter)."""
+    exposure_time_s: float = 0.012
+    """Shutter time: sets the motion blur (indoor video exposes 10-30 ms)."""
+    motion_blur: bool = True
+    """Blur each image along its pixels' motion during the shutter time."""
+    motion_blur_max_samples: int = 9
+    """Most sub-frame samples along a pixel's motion (the blur's cost bound)."""
+    vignetting: float = 0.25
+    """Brightness fall-off at the image corners (0: none; 0.25: corners get 75 %)."""
+    jpeg_artefacts: bool = True
+    """Raw images carry the blocks and ringing of a JPEG camera stream at `jpeg_quality` (a
+    JPEG log already has them)."""
     latency_s: float = 0.010
     """Log time minus header stamp: the driver's transport delay."""
     jpeg_quality: int = 90
-    """JPEG quality with `image_format = "jpeg"`."""
+    """JPEG quality, of `image_format = "jpeg"` messages and of the artefacts."""
 
     def intrinsics(self) -> Intrinsics:
         """Return the pinhole intrinsics."""
@@ -77,23 +110,59 @@ class ToFConfig:
     """Range cap: surfaces at or beyond it return nothing (DELTAR; the L5's ~4 m)."""
     min_count: float = DELTAR_MIN_COUNT
     """Counts subtracted from every bin (DELTAR)."""
+    integration_s: float = 0.04
+    """Time the sensor integrates each ranging over, centred on its stamp: zones smear the
+    motion of that window (the L5 in continuous mode integrates most of its 1/15 s period);
+    0: an instant."""
+    integration_samples: int = 4
+    """Instants the integration window is sampled at (interleaved rows of the ray grid)."""
     drop_rate: float = 0.0
     """Probability that a zone is lost at random (status 1 or 255), as real sensors lose zones."""
+    mounted_offset: bool = True
+    """The ToF sits a few centimetres beside the camera, slightly turned (the true camera -> ToF
+    transform is in /tf_static); off: exactly at the camera, looking the same way."""
+    mount_offset_m: tuple[float, float, float] = (0.02, 0.0, 0.005)
+    """Nominal ToF position in the camera optical frame (x right, y down, z forward)."""
+    mount_jitter_m: float = 0.005
+    """Per-session deviation of the position from nominal, uniform per axis."""
+    mount_rotation_deg: float = 1.0
+    """Per-session mounting rotation, uniform in +-this about each axis."""
+    signal_dropouts: bool = True
+    """Zones whose return signal (reflectance x cos(incidence) / range^2, summed over the kept
+    peak) is too weak report status 1: dark, grazing or far surfaces drop out."""
+    white_range_m: float = 7.0
+    """Range at which a zone filled by a white (88 %) surface facing the sensor would reach the
+    signal threshold (beyond the 4 m cap): sets the sensitivity so that grazing floors a few
+    metres off, dark objects and far corners drop out, a few per cent of the zones in range
+    (calibrated: docs/simulator.md)."""
     range_noise: bool = True
-    """Add Gaussian range noise to valid zones."""
-    range_noise_sigma_scale: float = 0.2
-    """Range noise standard deviation as a multiple of the zone's sigma."""
+    """Add Gaussian range noise to valid zones, with the noise sigma the zone reports."""
+    noise_at_threshold_m: float = 0.05
+    """Range noise sigma at the signal threshold; it falls as 1 / sqrt(signal) (shot noise)."""
+    noise_floor_m: float = 0.003
+    """Smallest range noise sigma (strong returns)."""
+    zone_bias: float = 0.01
+    """Systematic range error of each zone, fixed for a session: a relative standard deviation
+    (the datasheet's few per cent of ranging accuracy beyond the noise); 0: none."""
+    merged_status: bool = True
+    """Zones whose kept peak holds surfaces at clearly different depths report status 9
+    (valid, merged pulse); off: every valid zone reports 5."""
+    merge_min_sep_m: float = 0.1
+    """Depth gap between two surfaces of one peak that makes it a merged pulse."""
+    merge_min_share: float = 0.15
+    """Share of the peak's samples a surface needs to count towards a merged pulse."""
 
 
 @dataclass(frozen=True)
 class SceneConfig:
     """Procedural indoor rooms."""
 
-    room_size_m: Range = (2.5, 8.0)
-    """Floor extent along each horizontal axis; rooms beyond 4 m put walls out of ToF range."""
+    room_size_m: Range = (2.5, 6.0)
+    """Floor extent along each horizontal axis; rooms beyond 4 m put walls out of ToF range
+    (NYU Depth v2's rooms: bedrooms, offices, kitchens, mostly within 5 m)."""
     room_height_m: Range = (2.4, 3.2)
     """Ceiling height."""
-    furniture_count: tuple[int, int] = (6, 12)
+    furniture_count: tuple[int, int] = (8, 14)
     """Pieces of furniture and clutter (each a few primitives), inclusive range."""
     wall_decor_count: tuple[int, int] = (2, 6)
     """Posters, doors and window panes flat on the walls."""
@@ -108,28 +177,65 @@ class SceneConfig:
     """Ambient share of the lighting (light bounced off the room)."""
     texel_m: Range = (0.004, 0.009)
     """Texture resolution on surfaces, metres per texel."""
-    keep_out_m: float = 0.5
-    """Minimum horizontal distance from the camera path to any furniture."""
+    keep_out_m: float = 0.7
+    """Minimum horizontal distance from the camera path to any furniture (people and robots
+    keep clear of furniture; NYU's views rarely come closer)."""
+    partitions: tuple[int, int] = (0, 2)
+    """Floor-to-ceiling wall blocks in the room's corners and along its walls (L-shaped rooms,
+    alcoves, chimney breasts), inclusive range."""
+    near_wall_fraction: float = 0.5
+    """Share of free-standing furniture placed just in front of a wall, so that zones see the
+    piece and the wall behind it at different depths."""
+    dark_fraction: float = 0.15
+    """Share of the objects' materials that are dark (black plastic, dark fabric, stained wood):
+    albedo scaled by `dark_scale`; weak returns for the ToF."""
+    dark_scale: Range = (0.12, 0.35)
+    """Albedo factor of dark materials."""
+    glossy_fraction: float = 0.2
+    """Share of materials with a specular highlight (varnish, plastic, tiles)."""
+    specular: Range = (0.15, 0.5)
+    """Specular reflectance of glossy materials (Blinn-Phong lobe, exponent 32)."""
+    ir_reflectance: Range = (0.45, 0.5)
+    """Reflectance at 940 nm from a material's mean visible albedo a: first + second * a, times
+    the dark factor of dark materials. Paints, wood and fabric reflect the near infrared well
+    whatever their colour (their pigments are transparent there); dark ones (carbon black) do
+    not."""
 
 
 @dataclass(frozen=True)
 class MotionConfig:
-    """A smooth hand-held / robot-like camera path inside the room."""
+    """The camera's path: hand-held (6-DoF) or on a ground robot (planar, with stops)."""
 
+    profile: Literal["handheld", "robot", "mixed"] = "mixed"
+    """handheld: smooth 6-DoF walking motion; robot: planar, yaw only, drives and stops;
+    mixed: each session draws one (`robot_share` robot)."""
+    robot_share: float = 0.5
+    """Share of robot sessions with `profile = "mixed"`."""
     speed_m_s: Range = (0.2, 0.4)
-    """Mean translational speed of a session, drawn from this range."""
+    """Mean translational speed of a session while moving, drawn from this range (at 30 Hz and
+    sources 1/3 s away, a 7-13 cm baseline: the paper's parallax)."""
     max_speed_m_s: float = 0.5
     """Translational speed never exceeds this."""
     max_rate_deg_s: float = 30.0
     """Angular speed never exceeds this."""
     height_m: Range = (0.9, 1.6)
-    """Mean camera height above the floor (robot to hand-held)."""
+    """Mean camera height above the floor of a hand-held session."""
     wall_margin_m: float = 0.6
     """The path keeps at least this far from the walls."""
     yaw_sweep_deg: Range = (20.0, 45.0)
     """Amplitude of the left-right panning."""
     pitch_deg: Range = (-25.0, -5.0)
-    """Mean pitch (negative looks down, at the floor and the furniture)."""
+    """Mean pitch of a hand-held session (negative looks down, at the floor and furniture)."""
+    robot_height_m: Range = (0.5, 1.1)
+    """Camera height of a robot session (a mobile base's mast)."""
+    robot_pitch_deg: Range = (-15.0, -3.0)
+    """Fixed pitch of a robot's camera."""
+    drive_s: Range = (2.0, 5.0)
+    """Length of a robot's drives between stops."""
+    stop_s: Range = (0.6, 1.5)
+    """Length of a robot's stops (frames that ingest's still-triplet filter drops)."""
+    ramp_s: float = 0.4
+    """Time a robot takes to reach full speed or to stop (smooth-step ramps)."""
     near_m: float = 0.05
     """Near clipping distance of the renderer."""
 
@@ -167,9 +273,70 @@ class SimConfig:
             (0.0 < tof.fov_deg < 120.0, "the ToF field of view must be in (0, 120) degrees"),
             (tof.rays_across % tof.grid == 0, "tof.rays_across must be a multiple of the grid"),
             (0.0 <= tof.drop_rate <= 1.0, "the drop rate must be in [0, 1]"),
+            (tof.white_range_m > 0, "tof.white_range_m must be positive"),
+            (0.0 <= tof.zone_bias < 0.5, "tof.zone_bias must be in [0, 0.5)"),
+            (tof.integration_s >= 0, "tof.integration_s must not be negative"),
+            (
+                1 <= tof.integration_samples <= tof.rays_across,
+                "tof.integration_samples must be in [1, tof.rays_across]",
+            ),
+            (0.0 <= cam.vignetting < 1.0, "camera.vignetting must be in [0, 1)"),
+            (cam.exposure > 0 and cam.exposure_time_s >= 0, "the exposure must be positive"),
+            (cam.motion_blur_max_samples >= 1, "camera.motion_blur_max_samples must be >= 1"),
+            (cam.auto_time_constant_s > 0, "camera.auto_time_constant_s must be positive"),
+            (0.0 <= self.motion.robot_share <= 1.0, "motion.robot_share must be in [0, 1]"),
+            (self.motion.ramp_s > 0, "motion.ramp_s must be positive"),
             (1 <= cam.jpeg_quality <= 100, "the JPEG quality must be in [1, 100]"),
             (self.start_time_ns >= 0, "start_time_ns must not be negative"),
         ]
         for ok, message in checks:
             if not ok:
                 raise UsageError(message)
+
+
+SIM_PRESETS: tuple[str, ...] = ("default", "simple")
+"""Scene presets: `default`, cluttered rooms with a realistic sensor, camera and motion
+(calibrated against NYU: docs/simulator.md), and `simple`, the clean rooms of selftof 0.1:
+box rooms, a co-located noise-free ToF, an ideal camera, hand-held motion."""
+
+
+def sim_preset(name: str, seed: int = 0, frames: int = 300) -> SimConfig:
+    """Return the SimConfig of scene preset `name` (SIM_PRESETS)."""
+    if name == "default":
+        return SimConfig(seed=seed, frames=frames)
+    if name != "simple":
+        raise UsageError(f"unknown scene preset {name!r}; choose from {', '.join(SIM_PRESETS)}")
+    camera = CameraConfig(
+        noise_std=0.0,
+        shot_noise=0.0,
+        auto_exposure=False,
+        auto_white_balance=False,
+        motion_blur=False,
+        vignetting=0.0,
+        jpeg_artefacts=False,
+    )
+    tof = ToFConfig(
+        integration_s=0.0,
+        zone_bias=0.0,
+        mounted_offset=False,
+        signal_dropouts=False,
+        range_noise=False,
+        merged_status=False,
+    )
+    scene = SceneConfig(
+        room_size_m=(2.5, 8.0),
+        furniture_count=(6, 12),
+        keep_out_m=0.5,
+        partitions=(0, 0),
+        near_wall_fraction=0.0,
+        dark_fraction=0.0,
+        glossy_fraction=0.0,
+    )
+    return SimConfig(
+        seed=seed,
+        frames=frames,
+        camera=camera,
+        tof=tof,
+        scene=scene,
+        motion=MotionConfig(profile="handheld"),
+    )

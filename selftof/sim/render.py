@@ -47,6 +47,8 @@ _TONE_LEVELS = 4096
 _SRGB_GAMMA = 2.2
 # Extra rays around a primitive's projected rectangle, against rounding.
 _RECT_PAD = 1
+# Glossy lobe exponent 2 ** 5 = 32, by five squarings.
+_SPECULAR_SQUARINGS = 5
 
 
 @dataclass(frozen=True)
@@ -159,6 +161,20 @@ def _face_uv(axis: npt.NDArray[np.integer], p: F32) -> tuple[F32, F32]:
     u: F32 = np.where(axis == 0, p[1], p[0])
     v: F32 = np.where(axis == 2, p[1], p[2])
     return u, v
+
+
+@dataclass(frozen=True)
+class _SortedSurfaces:
+    """Hit rays sorted by primitive: flat indices, depth, directions, points, surfaces."""
+
+    order: I64
+    t: F32
+    d: F32
+    p: F32
+    normal: F32
+    u: F32
+    v: F32
+    mat: I64
 
 
 class _Geometry:
@@ -378,6 +394,7 @@ class Renderer:
             (light.position_m.astype(np.float32)[:, None], np.float32(light.weight))
             for light in scene.lights
         ]
+        self._specular = np.array([m.specular for m in scene.materials], dtype=np.float32)
         levels = np.arange(_TONE_LEVELS, dtype=np.float64) / (_TONE_LEVELS - 1)
         self._tone = (np.power(levels, 1.0 / _SRGB_GAMMA) * 255.0).astype(np.float32)
 
@@ -442,8 +459,8 @@ class Renderer:
             depth_m=depth, prim=prim, dirs=dirs, origin_m=origin, grid=grid, room_axis=room_axis
         )
 
-    def _shade_sorted(self, hits: Hits) -> tuple[I64, F32]:
-        """Return the hit rays' flat indices (n,), sorted by primitive, and radiance (n, 3)."""
+    def _surfaces(self, hits: Hits) -> _SortedSurfaces:
+        """Return the hit rays sorted by primitive with their surface points and materials."""
         ids = hits.prim.reshape(-1)
         order = np.argsort(ids, kind="stable")  # a radix sort for int16 ids
         counts = np.bincount(ids.astype(np.int64) + 1, minlength=len(self.geoms) + 1)
@@ -472,7 +489,21 @@ class Renderer:
             v[start:end] = vk
             mat[start:end] = mk
             start = end
+        return _SortedSurfaces(order, t, d, p, normal, u, v, mat)
 
+    def incidence(self, hits: Hits) -> tuple[I64, I64, F32]:
+        """Return the hit rays' flat indices (n,), their material (n,) and the cosine (n,) of
+        the angle between each ray and the surface normal (for the ToF's return signal)."""
+        surf = self._surfaces(hits)
+        cos = np.abs(_dot3(surf.d, surf.normal))
+        cos /= np.sqrt(_dot3(surf.d, surf.d))
+        return surf.order, surf.mat, cos
+
+    def _shade_sorted(self, hits: Hits) -> tuple[I64, F32]:
+        """Return the hit rays' flat indices (n,), sorted by primitive, and radiance (n, 3)."""
+        surf = self._surfaces(hits)
+        t, d, p, normal, mat = surf.t, surf.d, surf.p, surf.normal, surf.mat
+        n = len(t)
         d_norm2 = _dot3(d, d)
         facing = np.abs(_dot3(d, normal))
         np.maximum(facing, np.sqrt(d_norm2) * np.float32(_MIN_COS), out=facing)
@@ -480,26 +511,45 @@ class Renderer:
         footprint = t * pixel
         footprint *= d_norm2
         footprint /= facing
-        albedo = self.atlas.sample(mat, u, v, footprint)
+        albedo = self.atlas.sample(mat, surf.u, surf.v, footprint)
 
         scene = self.scene
         direct = np.zeros(n, dtype=np.float32)
         ref2 = np.float32(scene.light_ref_m**2)
+        specular = self._specular.take(mat)
+        glossy = np.flatnonzero(specular > 0)
+        highlight = np.zeros(len(glossy), dtype=np.float32)
+        view = (-d[:, glossy] / np.sqrt(d_norm2[glossy])).astype(np.float32, copy=False)
         for position, weight in self._lights:
             to_light = position - p
             dist2 = _dot3(to_light, to_light)
+            inv_dist = np.float32(1.0) / np.sqrt(dist2)
             cos = _dot3(to_light, normal)
             np.maximum(cos, 0.0, out=cos)
-            cos /= np.sqrt(dist2)
-            cos *= weight * ref2
-            dist2 += np.float32(_LIGHT_SOFT_M2)
-            cos /= dist2
+            cos *= inv_dist
+            falloff = np.float32(weight) * ref2 / (dist2 + np.float32(_LIGHT_SOFT_M2))
+            cos *= falloff
             direct += cos
+            if len(glossy):
+                # Blinn-Phong: the half vector of light and view; the lobe by repeated squaring
+                # (exact arithmetic only, like the rest of a frame).
+                half = (to_light[:, glossy] * inv_dist[glossy] + view).astype(
+                    np.float32, copy=False
+                )
+                half /= np.sqrt(_dot3(half, half))
+                lobe = np.maximum(_dot3(half, normal[:, glossy]), np.float32(0.0))
+                for _ in range(_SPECULAR_SQUARINGS):
+                    lobe *= lobe
+                lobe *= falloff[glossy]
+                highlight += lobe
         ambient = np.float32(scene.ambient)
         direct *= np.float32(1.0) - ambient
         direct += ambient
         albedo *= direct[:, None]
-        return order, albedo
+        if len(glossy):
+            highlight *= (np.float32(1.0) - ambient) * specular.take(glossy)
+            albedo[glossy] += highlight[:, None]
+        return surf.order, albedo
 
     def shade(self, hits: Hits) -> F32:
         """Return (H, W, 3) float32 linear radiance of the hits (0 where nothing was hit)."""
@@ -509,20 +559,39 @@ class Renderer:
         out[order] = radiance
         return out.reshape(height, width, 3)
 
+    def to_srgb(
+        self,
+        radiance: F32,
+        unit_noise: F32 | None = None,
+        read_noise: float = 0.0,
+        shot_noise: float = 0.0,
+    ) -> npt.NDArray[np.uint8]:
+        """Return the uint8 sRGB image of linear radiance (H, W, 3), exposure applied.
+
+        `unit_noise` is standard normal noise, (3 * H * W,) or longer; it is scaled per pixel to
+        the sensor's noise at that pixel's level, sqrt(read_noise^2 + shot_noise * level), in
+        units of full scale, and added before rounding.
+        """
+        levels = radiance * np.float32(_TONE_LEVELS - 1)
+        np.clip(levels, 0.0, _TONE_LEVELS - 1, out=levels)
+        srgb = self._tone.take(levels.astype(np.int32))
+        if unit_noise is not None:
+            # Noise variance in 0..255 units: read^2 + shot * level, level in [0, 1].
+            var = srgb * np.float32(shot_noise * 255.0)
+            var += np.float32((read_noise * 255.0) ** 2)
+            std = np.sqrt(var)
+            std *= unit_noise[: srgb.size].reshape(srgb.shape)
+            srgb += std
+        srgb += 0.5
+        np.clip(srgb, 0.0, 255.0, out=srgb)
+        return srgb.astype(np.uint8)
+
     def image(self, hits: Hits, exposure: float, noise: F32 | None = None) -> npt.NDArray[np.uint8]:
         """Return the (H, W, 3) uint8 sRGB image of the hits.
 
         `noise` is sensor noise in 0..255 units, (3 * H * W,) or longer, added before rounding.
         """
-        height, width = hits.depth_m.shape
-        order, radiance = self._shade_sorted(hits)
-        radiance *= np.float32(exposure * (_TONE_LEVELS - 1))
-        np.clip(radiance, 0.0, _TONE_LEVELS - 1, out=radiance)
-        srgb = self._tone.take(radiance.astype(np.int32))
-        if noise is not None:
-            srgb += noise[: srgb.size].reshape(srgb.shape)
-        srgb += 0.5
-        np.clip(srgb, 0.0, 255.0, out=srgb)
-        out = np.zeros((height * width, 3), dtype=np.uint8)
-        out[order] = srgb.astype(np.uint8)
-        return out.reshape(height, width, 3)
+        radiance = self.shade(hits)
+        radiance *= np.float32(exposure)
+        unit = None if noise is None else noise / np.float32(255.0)
+        return self.to_srgb(radiance, unit, read_noise=1.0)

@@ -5,11 +5,16 @@ corner, metres; the room spans [0, Lx] x [0, Ly] x [0, H]. Furniture is made of 
 about the vertical axis), vertical cylinders and spheres. Thin parts (table and chair legs, a
 lamp's pole, shelf boards) and clutter make zones that straddle several surfaces, as real rooms do.
 Nothing is placed within `SceneConfig.keep_out_m` of the camera path, so the camera never enters
-an object.
+an object. Floor-to-ceiling partitions in corners and along walls make L-shaped rooms and alcoves;
+half the free-standing pieces stand just in front of a wall; some materials are dark or glossy.
+
+Each part of a room (partitions, room materials, furniture, wall decor, lights, material finish)
+draws from its own random stream, so switching one feature off leaves the others as they were.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -28,8 +33,24 @@ Vec = npt.NDArray[np.float64]
 _ROOM_TILE = 512
 _OBJECT_TILE = 256
 # Placement: tries per object before giving up on it, and the gap kept between objects.
-_PLACE_TRIES = 40
+_PLACE_TRIES = 80
+# Small things on tables and cabinets: how many (low, high exclusive), half sizes (m), and the
+# highest cabinet that gets them.
+_ITEMS_PER_SURFACE = (1, 5)
+_ITEM_HALF_M = (0.03, 0.12)
+_ITEMS_MAX_HEIGHT_M = 1.3
 _GAP_M = 0.05
+# Rec. 709 luminance weights, for a material's brightness.
+_LUMA = np.array([0.2126, 0.7152, 0.0722])
+# Reflectance limits: nothing returns all or none of the light.
+_IR_LIMITS = (0.02, 0.95)
+# Free-standing pieces placed in front of a wall leave this gap to it (m).
+_NEAR_WALL_GAP_M = (0.03, 0.4)
+# Partitions: footprint half-sizes of corner blocks and of blocks along a wall (m).
+_CORNER_HALF_M = (0.25, 0.9)
+_PIER_HALF_M = ((0.25, 0.8), (0.1, 0.35))
+# Random streams of a room's parts, drawn from the world stream in this order.
+_STREAMS = ("partitions", "room", "furniture", "decor", "lights", "finish")
 # Texture start offsets (m): more than any object's half size.
 _UV_OFFSET_M = (2.0, 12.0)
 # Rounding slack for footprints flush with a wall.
@@ -119,6 +140,8 @@ class _Builder:
     rng: np.random.Generator
     room_size: Vec
     path_xy: Vec
+    finish_rng: np.random.Generator
+    """Draws every material's finish (dark, glossy), the same number of draws per material."""
     materials: list[Material] = field(default_factory=list)
     primitives: list[Primitive] = field(default_factory=list)
     footprints: list[tuple[Vec, Vec]] = field(default_factory=list)
@@ -128,13 +151,30 @@ class _Builder:
         """Add a material of a kind drawn from `kinds` (or plain paint) and return its index.
 
         `room` materials (walls, floor, ceiling) get big tiles: their period is several metres.
+        Some materials come out glossy, some objects' dark (`SceneConfig`).
         """
         share = self.cfg.plain_wall_fraction if room else self.cfg.plain_fraction
         tile = _ROOM_TILE if room else _OBJECT_TILE
         plain = self.rng.uniform() < share
         kind = "plain" if plain else str(self.rng.choice(kinds))
         texel = self.rng.uniform(*self.cfg.texel_m)
-        self.materials.append(make_material(kind, self.rng, tile, texel))
+        material = make_material(kind, self.rng, tile, texel)
+        luma = float(material.tile.reshape(-1, 3).mean(axis=0) @ _LUMA)
+        ir = self.cfg.ir_reflectance[0] + self.cfg.ir_reflectance[1] * luma
+        dark, scale, glossy, specular = self.finish_rng.uniform(size=4)
+        factor = 1.0
+        if dark < self.cfg.dark_fraction and not room:
+            low, high = self.cfg.dark_scale
+            factor = float(low + (high - low) * scale)
+        material = dataclasses.replace(
+            material,
+            tile=material.tile * np.float32(factor) if factor != 1.0 else material.tile,
+            ir_reflectance=float(np.clip(ir * factor, *_IR_LIMITS)),
+        )
+        if glossy < self.cfg.glossy_fraction:
+            low, high = self.cfg.specular
+            material = dataclasses.replace(material, specular=float(low + (high - low) * specular))
+        self.materials.append(material)
         return len(self.materials) - 1
 
     def offset(self) -> tuple[float, float]:
@@ -168,10 +208,19 @@ class _Builder:
         self.footprints.append((centre_xy - ext, centre_xy + ext))
 
     def place_free(self, half_xy: Vec) -> tuple[Vec, float] | None:
-        """Find a spot anywhere on the floor with a random heading."""
+        """Find a spot on the floor with a random heading: anywhere, or (a share
+        `near_wall_fraction` of pieces) just in front of a wall."""
+        near_wall = self.rng.uniform() < self.cfg.near_wall_fraction
         for _ in range(_PLACE_TRIES):
             yaw = float(self.rng.uniform(-math.pi, math.pi))
-            centre = self.rng.uniform(half_xy.max(), self.room_size[:2] - half_xy.max())
+            reach = float(np.max(_extent(half_xy, yaw)))
+            centre = self.rng.uniform(reach, self.room_size[:2] - reach)
+            wall, gap = int(self.rng.integers(4)), self.rng.uniform(*_NEAR_WALL_GAP_M)
+            if near_wall:
+                # Push the spot against one wall, leaving a gap the far wall shows through.
+                axis, high = wall // 2, wall % 2
+                ext = _extent(half_xy, yaw)[axis]
+                centre[axis] = self.room_size[axis] - ext - gap if high else ext + gap
             if self.fits(centre, half_xy, yaw):
                 self.claim(centre, half_xy, yaw)
                 return centre, yaw
@@ -243,6 +292,32 @@ def _canonical_yaw(yaw: float) -> float:
 # -- furniture ---------------------------------------------------------------------------------
 
 
+def _items(b: _Builder, centre_xy: Vec, yaw: float, half_xy: tuple[float, float], z: float) -> None:
+    """Put 1-4 small things (boxes, jars, balls) on a surface of half size `half_xy` at height z.
+
+    They sit inside the surface (local frame of the piece), may overlap one another, and are
+    what makes real tables, cabinets and shelves cluttered.
+    """
+    c, s = math.cos(yaw), math.sin(yaw)
+    for _ in range(int(b.rng.integers(*_ITEMS_PER_SURFACE))):
+        size = b.rng.uniform(*_ITEM_HALF_M)
+        local = (
+            b.rng.uniform(-1.0, 1.0) * max(half_xy[0] - size, 0.0),
+            b.rng.uniform(-1.0, 1.0) * max(half_xy[1] - size, 0.0),
+        )
+        xy = centre_xy + np.array([c * local[0] - s * local[1], s * local[0] + c * local[1]])
+        mat = b.material(("noise", "stripes", "poster", "plain"))
+        kind = b.rng.uniform()
+        height = size * b.rng.uniform(0.8, 3.0)
+        if kind < 0.45:
+            item_yaw = yaw + b.rng.uniform(-math.pi / 4, math.pi / 4)
+            b.box(xy, item_yaw, (0.0, 0.0), z, (size, size * b.rng.uniform(0.5, 1.0), height), mat)
+        elif kind < 0.8:
+            b.primitives.append(Cylinder(xy, z, z + 2 * height, size, (mat, mat, mat), b.offset()))
+        else:
+            b.primitives.append(Sphere(np.array([xy[0], xy[1], z + size]), size, mat, b.offset()))
+
+
 def _cabinet(b: _Builder) -> None:
     w, d = b.rng.uniform(0.3, 1.0), b.rng.uniform(0.18, 0.35)
     h = b.rng.uniform(0.5, 2.1)
@@ -253,6 +328,8 @@ def _cabinet(b: _Builder) -> None:
     front = b.material(("tiles", "wood", "stripes"))
     # The front (+y, facing the room) carries drawer-like tiles.
     b.box(spot[0], spot[1], (0.0, 0.0), 0.0, (w, d, h / 2), (body, body, body, front, body, body))
+    if h < _ITEMS_MAX_HEIGHT_M:
+        _items(b, spot[0], spot[1], (w, d), h)
 
 
 def _sofa(b: _Builder) -> None:
@@ -321,16 +398,7 @@ def _table(b: _Builder) -> None:
                 (leg, leg, (h - 2 * top) / 2),
                 wood,
             )
-    if b.rng.uniform() < 0.5:
-        # Something on the table: a mug-like cylinder or a ball.
-        mat = b.material(("noise", "stripes", "poster"))
-        local = (b.rng.uniform(-0.5, 0.5) * w, b.rng.uniform(-0.5, 0.5) * d)
-        c, s = math.cos(spot[1]), math.sin(spot[1])
-        xy = spot[0] + np.array([c * local[0] - s * local[1], s * local[0] + c * local[1]])
-        r = b.rng.uniform(0.04, 0.12)
-        b.primitives.append(
-            Cylinder(xy, h, h + b.rng.uniform(0.08, 0.3), r, (mat, mat, mat), b.offset())
-        )
+    _items(b, spot[0], spot[1], (w, d), h)
 
 
 def _chair(b: _Builder) -> None:
@@ -436,6 +504,15 @@ def _ball(b: _Builder) -> None:
     b.primitives.append(Sphere(np.array([spot[0][0], spot[0][1], r]), r, mat, b.offset()))
 
 
+def _clutter(b: _Builder) -> None:
+    """Add a pile of small things on the floor (bags, boxes, toys), often against a wall."""
+    half = b.rng.uniform(0.15, 0.35, size=2)
+    spot = b.place_free(half)
+    if spot is None:
+        return
+    _items(b, spot[0], spot[1], (float(half[0]), float(half[1])), 0.0)
+
+
 def _pillar(b: _Builder) -> None:
     r = b.rng.uniform(0.12, 0.25)
     spot = b.place_free(np.array([r, r]))
@@ -458,6 +535,7 @@ _FURNITURE: tuple[tuple[Callable[[_Builder], None], float], ...] = (
     (_bin, 1.5),
     (_plant, 1.0),
     (_ball, 1.0),
+    (_clutter, 2.0),
     (_pillar, 0.4),
 )
 
@@ -497,30 +575,73 @@ def make_room(cfg: SceneConfig, rng: np.random.Generator) -> Vec:
     return np.array([lx, ly, rng.uniform(*cfg.room_height_m)])
 
 
+def _partitions(b: _Builder, rng: np.random.Generator, walls: list[int]) -> None:
+    """Add floor-to-ceiling blocks in corners (L-shaped rooms) or along walls (alcoves)."""
+    low, high = b.cfg.partitions
+    lx, ly, height = (float(v) for v in b.room_size)
+    for _ in range(int(rng.integers(low, high + 1))):
+        for _ in range(_PLACE_TRIES):
+            if rng.uniform() < 0.5:  # a corner block
+                half = rng.uniform(*_CORNER_HALF_M, size=2)
+                corner = rng.integers(2, size=2)
+                centre = np.where(corner == 1, [lx, ly] - half, half)
+                faces = (walls[int(corner[0])], walls[2 + int(corner[1])])
+            else:  # a pier or a chimney breast along one wall
+                along_half = rng.uniform(*_PIER_HALF_M[0])
+                depth_half = rng.uniform(*_PIER_HALF_M[1])
+                wall = int(rng.integers(4))
+                axis = wall // 2  # the wall's normal axis
+                half = np.array([depth_half, along_half] if axis == 0 else [along_half, depth_half])
+                centre = rng.uniform(half, [lx, ly] - half)
+                centre[axis] = b.room_size[axis] - half[axis] if wall % 2 else half[axis]
+                faces = (walls[wall], walls[wall])
+            if b.fits(centre, half, 0.0):
+                b.claim(centre, half, 0.0)
+                # Faces: -x, +x, -y, +y take the walls' paint; the cap meets the ceiling.
+                mats = (faces[0], faces[0], faces[1], faces[1], walls[0], walls[0])
+                b.box(centre, 0.0, (0.0, 0.0), 0.0, (half[0], half[1], height / 2), mats)
+                break
+
+
 def furnish(cfg: SceneConfig, rng: np.random.Generator, room_size: Vec, path_xy: Vec) -> Scene:
     """Build a furnished scene in a room of `room_size`, keeping clear of `path_xy` (N, 2)."""
+    streams = dict(
+        zip(
+            _STREAMS,
+            (np.random.default_rng(s) for s in rng.integers(0, 2**63, size=len(_STREAMS))),
+            strict=True,
+        )
+    )
     b = _Builder(
-        cfg, rng, np.asarray(room_size, dtype=np.float64), np.asarray(path_xy, dtype=np.float64)
+        cfg,
+        streams["room"],
+        np.asarray(room_size, dtype=np.float64),
+        np.asarray(path_xy, dtype=np.float64),
+        streams["finish"],
     )
     walls = [b.material(("noise", "stripes", "bricks", "tiles"), room=True) for _ in range(4)]
     floor = b.material(("wood", "tiles", "noise", "fabric"), room=True)
     ceiling = b.material(("noise",), room=True)
     room = Room(b.room_size, (walls[0], walls[1], walls[2], walls[3], floor, ceiling))
+    _partitions(b, streams["partitions"], walls)
+    b.rng = streams["furniture"]
     builders = [f for f, _ in _FURNITURE]
     weights = np.array([w for _, w in _FURNITURE])
     low, high = cfg.furniture_count
-    for _ in range(int(rng.integers(low, high + 1))):
-        builders[int(rng.choice(len(builders), p=weights / weights.sum()))](b)
+    for _ in range(int(b.rng.integers(low, high + 1))):
+        builders[int(b.rng.choice(len(builders), p=weights / weights.sum()))](b)
+    b.rng = streams["decor"]
     low, high = cfg.wall_decor_count
-    for _ in range(int(rng.integers(low, high + 1))):
+    for _ in range(int(b.rng.integers(low, high + 1))):
         _wall_decor(b)
-    n_lights = int(rng.integers(cfg.lights[0], cfg.lights[1] + 1))
+    light_rng = streams["lights"]
+    n_lights = int(light_rng.integers(cfg.lights[0], cfg.lights[1] + 1))
     lights = tuple(
         Light(
             np.array(
                 [
-                    rng.uniform(0.2, 0.8) * room_size[0],
-                    rng.uniform(0.2, 0.8) * room_size[1],
+                    light_rng.uniform(0.2, 0.8) * room_size[0],
+                    light_rng.uniform(0.2, 0.8) * room_size[1],
                     room_size[2] - _LIGHT_DROP_M,
                 ]
             ),

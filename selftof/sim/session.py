@@ -2,8 +2,14 @@
 
 `SimSession` builds everything a seed decides and renders any camera or ToF frame on demand;
 `simulate_session` writes a whole session as a robot log. Random streams are separate per purpose
-(world, ToF clock, each ToF frame's noise, each camera frame's noise), so switching one effect on
-or off changes nothing else.
+(world, ToF clock, ToF mounting, each ToF frame's noise, each camera frame's noise), so switching
+one effect on or off changes nothing else.
+
+The camera: linear radiance, then vignetting, auto exposure and white balance gains, motion blur
+along each pixel's motion during the shutter time, the tone curve, read and shot noise, 8-bit
+rounding and a JPEG round trip. The ToF: its own pose (a few cm beside the camera, slightly
+turned), DELTAR's dominant histogram peak per zone, a return signal from reflectance, incidence
+and range that drops weak zones and sets the range noise, and ST's status codes.
 """
 
 from __future__ import annotations
@@ -37,7 +43,7 @@ from selftof.io.writer import (
 from selftof.sim.config import SimConfig
 from selftof.sim.render import Hits, RayGrid, Renderer
 from selftof.sim.scene import Scene, furnish, make_room
-from selftof.sim.trajectory import Trajectory, make_trajectory, quaternion_xyzw
+from selftof.sim.trajectory import Trajectory, make_trajectory, quaternion_xyzw, stop_fraction
 from selftof.types import Intrinsics, ProgressCallback, ToFFrame
 
 __all__ = [
@@ -47,6 +53,7 @@ __all__ = [
     "SimCameraFrame",
     "SimSession",
     "SimSummary",
+    "ToFRays",
     "simulate_session",
     "tof_image_intrinsics",
 ]
@@ -54,6 +61,8 @@ __all__ = [
 CAMERA_FRAME_ID = "camera_color_optical_frame"
 TOF_FRAME_ID = "tof_optical_frame"
 WORLD_FRAME_ID = "world"
+
+F32 = npt.NDArray[np.float32]
 
 TOPICS = {
     "image": "/camera/color/image_raw",
@@ -78,7 +87,24 @@ _DROP_LOW_SIGNAL_SHARE = 0.5
 # int16 distance_mm holds at most 32.767 m.
 _MAX_DISTANCE_MM = 32767
 # Random streams, one per purpose (the second word of the seed sequence).
-_STREAM_WORLD, _STREAM_TOF_CLOCK, _STREAM_TOF_FRAME, _STREAM_CAMERA_NOISE = range(4)
+(
+    _STREAM_WORLD,
+    _STREAM_TOF_CLOCK,
+    _STREAM_TOF_FRAME,
+    _STREAM_CAMERA_NOISE,
+    _STREAM_TOF_MOUNT,
+    _STREAM_TOF_BIAS,
+) = range(6)
+# A white target for the ToF's range figures (ST's datasheets range on 88 % white).
+_WHITE_REFLECTANCE = 0.88
+# Rec. 709 luminance weights, for a material's brightness and the auto exposure's meter.
+_LUMA = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
+# The auto exposure and white balance meter the scene on a coarse grid of this many rays across.
+_METER_RAYS = 40
+# A box room has six faces.
+_ROOM_FACES = 6
+# Motion blur below this length (pixels) is not worth a sample.
+_MIN_BLUR_PX = 0.5
 # Image noise comes from one pool per session, read at a random offset per frame.
 _NOISE_POOL_FACTOR = 2
 # Frames handed to a worker at a time: enough to hide the hand-over, few enough to stay in order.
@@ -102,6 +128,31 @@ class SimCameraFrame:
 
 
 @dataclass(frozen=True)
+class ToFRays:
+    """The ToF's ray samples of one frame, on its (H, W) grid over the field of view."""
+
+    depth_m: F32
+    """(H, W) z-depth in the ToF frame, metres; 0 where a ray hits nothing."""
+    signal: npt.NDArray[np.float64]
+    """(H, W) each ray's return (see `SimSession._ray_signal`)."""
+    surface: npt.NDArray[np.int64]
+    """(H, W) which surface each ray hit: room faces 0-5, the scene's primitive k at k + 6; -1
+    where none."""
+
+
+def _surface_ids(hits: Hits) -> npt.NDArray[np.int64]:
+    """Return (H, W) the surface each ray hit: the room's faces 0-5 (x=0, x=Lx, y=0, y=Ly,
+    floor, ceiling), primitive k (hits.prim k + 1) at k + 6; -1 where nothing."""
+    prim = hits.prim.astype(np.int64)
+    axis = hits.room_axis.astype(np.int64)
+    ahead = np.take_along_axis(hits.dirs, axis[None], axis=0)[0] > 0
+    out: npt.NDArray[np.int64] = np.where(
+        prim == 0, 2 * axis + ahead, np.where(prim > 0, prim + _ROOM_FACES - 1, -1)
+    )
+    return out
+
+
+@dataclass(frozen=True)
 class SimSummary:
     """What `simulate_session` wrote."""
 
@@ -118,6 +169,10 @@ class SimSummary:
     """Share of zones with status 5 or 9 over the session."""
     messages: dict[str, int]
     """Messages per topic."""
+    motion_profile: str = "handheld"
+    """The session's camera motion: handheld or robot."""
+    still_fraction: float = 0.0
+    """Share of camera frames taken while the camera stood still (a robot's stops)."""
 
 
 class SimSession:
@@ -154,22 +209,38 @@ class SimSession:
 
         pixels = cam.height * cam.width * 3
         noise_rng = np.random.default_rng([cfg.seed, _STREAM_CAMERA_NOISE])
-        self._noise_pool = (
-            noise_rng.standard_normal(pixels * _NOISE_POOL_FACTOR) * (cam.noise_std * 255.0)
-        ).astype(np.float32)
+        self._noise_pool = noise_rng.standard_normal(pixels * _NOISE_POOL_FACTOR).astype(np.float32)
+        self.cam_T_tof = _mount(cfg)
+        """(4, 4) pose of the ToF optical frame in the camera optical frame."""
+        bias_rng = np.random.default_rng([cfg.seed, _STREAM_TOF_BIAS])
+        self.zone_gain = 1.0 + tof.zone_bias * bias_rng.standard_normal((tof.grid, tof.grid))
+        """(grid, grid) each zone's systematic range factor for the session."""
+        self._ir = np.array([m.ir_reflectance for m in self.scene.materials], np.float64)
+        self._vignette = _vignette(self.intrinsics, cam.vignetting)
+        self.gains = self._auto_gains()
+        """(frames, 3) per-channel gains of the auto exposure and white balance, per frame."""
 
     def camera_frame(self, index: int) -> SimCameraFrame:
         """Render camera frame `index`: image, depth and pose."""
         cam = self.cfg.camera
-        pose = self.trajectory.world_T_cam(self.camera_times_s[index : index + 1])[0]
+        time_s = self.camera_times_s[index]
+        pose = self.trajectory.world_T_cam(np.array([time_s]))[0]
         hits = self.renderer.cast(self.camera_grid, pose)
+        radiance = self.renderer.shade(hits)
+        radiance *= (self.gains[index] * np.float32(cam.exposure))[None, None, :]
+        if self._vignette is not None:
+            radiance *= self._vignette[:, :, None]
+        if cam.motion_blur and cam.exposure_time_s > 0:
+            radiance = self._blur(radiance, hits, time_s)
         noise = None
-        if cam.noise_std > 0:
+        if cam.noise_std > 0 or cam.shot_noise > 0:
             pixels = cam.height * cam.width * 3
             rng = np.random.default_rng([self.cfg.seed, _STREAM_CAMERA_NOISE, index])
             offset = int(rng.integers(0, pixels * (_NOISE_POOL_FACTOR - 1) + 1))
             noise = self._noise_pool[offset : offset + pixels]
-        rgb = self.renderer.image(hits, cam.exposure, noise)
+        rgb = self.renderer.to_srgb(radiance, noise, cam.noise_std, cam.shot_noise)
+        if cam.jpeg_artefacts and self.cfg.image_format == "raw":
+            rgb = _jpeg_round_trip(rgb, cam.jpeg_quality)
         depth = hits.depth_m.copy()
         depth[~np.isfinite(depth)] = np.nan
         return SimCameraFrame(
@@ -180,31 +251,178 @@ class SimSession:
             world_T_cam=pose,
         )
 
-    def tof_hits(self, index: int) -> Hits:
-        """Cast the ToF's rays at its stamp `index` (the depth its zones histogram)."""
-        pose = self.trajectory.world_T_cam(self.tof_times_s[index : index + 1])[0]
-        return self.renderer.cast(self.tof_grid, pose)
+    def _auto_gains(self) -> npt.NDArray[np.float32]:
+        """Return (frames, 3) channel gains: auto exposure times auto white balance, lagged.
+
+        Each frame's scene is metered on a coarse grid (its mean linear RGB); the exposure aims
+        to undo `auto_exposure_strength` of the change of mean brightness since the first
+        frame, the white balance `auto_white_balance_strength` of the colour cast (grey world),
+        both through a first-order lag of `auto_time_constant_s`. A still view keeps its gains.
+        """
+        cam = self.cfg.camera
+        frames = self.cfg.frames
+        if not (cam.auto_exposure or cam.auto_white_balance):
+            return np.ones((frames, 3), np.float32)
+        scale = _METER_RAYS / cam.width
+        meter = RayGrid.from_intrinsics(
+            Intrinsics(
+                self.intrinsics.fx * scale,
+                self.intrinsics.fy * scale,
+                (self.intrinsics.cx + 0.5) * scale - 0.5,
+                (self.intrinsics.cy + 0.5) * scale - 0.5,
+                _METER_RAYS,
+                max(1, round(cam.height * scale)),
+            )
+        )
+        poses = self.trajectory.world_T_cam(self.camera_times_s)
+        means = np.empty((frames, 3), np.float64)
+        for i, pose in enumerate(poses):
+            radiance = self.renderer.shade(self.renderer.cast(meter, pose))
+            means[i] = radiance.reshape(-1, 3).mean(axis=0)
+        means = np.maximum(means, 1e-6)
+        luma = means @ _LUMA.astype(np.float64)
+        target = np.zeros((frames, 3))
+        if cam.auto_exposure:
+            target += cam.auto_exposure_strength * np.log(luma[0] / luma)[:, None]
+        if cam.auto_white_balance:
+            target += cam.auto_white_balance_strength * np.log(luma[:, None] / means)
+        alpha = 1.0 - math.exp(-1.0 / (cam.rate_hz * cam.auto_time_constant_s))
+        log_gain = np.empty_like(target)
+        log_gain[0] = target[0]
+        for i in range(1, frames):
+            log_gain[i] = log_gain[i - 1] + alpha * (target[i] - log_gain[i - 1])
+        gains: npt.NDArray[np.float32] = np.exp(log_gain).astype(np.float32)
+        return gains
+
+    def _blur(self, radiance: F32, hits: Hits, time_s: float) -> F32:
+        """Return radiance averaged along each pixel's image motion over the shutter time.
+
+        Each pixel's surface point is projected at the shutter's opening and closing; the frame
+        is resampled at points spread evenly along that motion and averaged. It is the blur of
+        the one rendered view (no disocclusion), at a few resamplings instead of a render per
+        sub-frame.
+        """
+        import cv2
+
+        cam = self.cfg.camera
+        intr = self.intrinsics
+        half = cam.exposure_time_s / 2.0
+        poses = self.trajectory.world_T_cam(np.array([time_s - half, time_s + half]))
+        points = hits.dirs * hits.depth_m[None]
+        points += hits.origin_m.astype(np.float32)[:, None, None]
+        ends = []
+        for pose in poses:
+            rot = pose[:3, :3].astype(np.float32)
+            rel = points - pose[:3, 3].astype(np.float32)[:, None, None]
+            cam_xyz = np.einsum("ji,jhw->ihw", rot, rel)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                u = np.float32(intr.fx) * cam_xyz[0] / cam_xyz[2]
+                v = np.float32(intr.fy) * cam_xyz[1] / cam_xyz[2]
+            ends.append((u, v))
+        flow_u = ends[1][0] - ends[0][0]
+        flow_v = ends[1][1] - ends[0][1]
+        bad = ~(np.isfinite(flow_u) & np.isfinite(flow_v))
+        flow_u[bad] = 0.0
+        flow_v[bad] = 0.0
+        length = float(np.sqrt(np.max(flow_u * flow_u + flow_v * flow_v)))
+        if length < _MIN_BLUR_PX:
+            return radiance
+        samples = int(min(cam.motion_blur_max_samples, math.ceil(length) + 1))
+        rows, cols = np.mgrid[0 : intr.height, 0 : intr.width].astype(np.float32)
+        out = np.zeros_like(radiance)
+        for s in np.linspace(-0.5, 0.5, samples, dtype=np.float32):
+            out += cv2.remap(
+                radiance,
+                cols - s * flow_u,
+                rows - s * flow_v,
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
+        out *= np.float32(1.0 / samples)
+        return out
+
+    def tof_pose(self, index: int, time_offset_s: float = 0.0) -> npt.NDArray[np.float64]:
+        """Return (4, 4) world_T_tof at ToF stamp `index` (plus `time_offset_s`)."""
+        t = self.tof_times_s[index : index + 1] + time_offset_s
+        out: npt.NDArray[np.float64] = self.trajectory.world_T_cam(t)[0] @ self.cam_T_tof
+        return out
+
+    def tof_rays(self, index: int) -> ToFRays:
+        """Cast the ToF's rays for frame `index`: what its zones histogram.
+
+        The sensor integrates over `integration_s` around its stamp: the rows of the ray grid
+        are split into `integration_samples` interleaved sets, each cast at its own instant,
+        so every zone mixes the whole window (the cost of one cast).
+        """
+        tof = self.cfg.tof
+        grid = self.tof_grid
+        samples = tof.integration_samples if tof.integration_s > 0 else 1
+        shape = (grid.height, grid.width)
+        depth = np.zeros(shape, np.float32)
+        signal = np.zeros(shape, np.float64)
+        surface = np.full(shape, -1, np.int64)
+        for k in range(samples):
+            offset = ((k + 0.5) / samples - 0.5) * tof.integration_s
+            sub = RayGrid(
+                grid.x0,
+                grid.dx,
+                grid.width,
+                grid.y0 + k * grid.dy,
+                samples * grid.dy,
+                len(range(k, grid.height, samples)),
+            )
+            hits = self.renderer.cast(sub, self.tof_pose(index, offset))
+            depth[k::samples] = np.where(np.isfinite(hits.depth_m), hits.depth_m, 0.0)
+            signal[k::samples] = self._ray_signal(hits)
+            surface[k::samples] = _surface_ids(hits)
+        return ToFRays(depth, signal, surface)
+
+    def _ray_signal(self, hits: Hits) -> npt.NDArray[np.float64]:
+        """Return (H, W) each ray's return: reflectance at 940 nm x cos(incidence) / range^2.
+
+        The Lambertian return of a surface patch filling the ray's share of the zone: 1 for a
+        perfect white surface facing the sensor 1 m away; 0 where a ray hits nothing.
+        """
+        order, mat, cos = self.renderer.incidence(hits)
+        depth = hits.depth_m.reshape(-1).take(order).astype(np.float64)
+        dirs2 = np.sum(hits.dirs.reshape(3, -1)[:, order].astype(np.float64) ** 2, axis=0)
+        out = np.zeros(hits.depth_m.size, np.float64)
+        out[order] = self._ir.take(mat) * cos / (depth**2 * dirs2)
+        return out.reshape(hits.depth_m.shape)
 
     def tof_frame(self, index: int) -> ToFFrame:
         """Measure ToF frame `index` as the VL53L5CX reports it (DELTAR's zone model)."""
         tof = self.cfg.tof
-        depth = self.tof_hits(index).depth_m
-        depth = np.where(np.isfinite(depth), depth, np.float32(0.0))
+        rays = self.tof_rays(index)
         stats = zone_peak_stats(
-            torch.from_numpy(depth)[None, None],
+            torch.from_numpy(rays.depth_m)[None, None],
             (tof.grid, tof.grid),
             bin_m=tof.bin_m,
             max_range_m=tof.max_range_m,
             min_count=tof.min_count,
         )
         mean = stats.mean_m[0].numpy().astype(np.float64)
-        sigma = stats.sigma_m[0].numpy().astype(np.float64)
+        spread = stats.sigma_m[0].numpy().astype(np.float64)
         valid = stats.valid[0].numpy().copy()
-        status = np.where(
-            valid,
-            np.where(stats.n_peaks[0].numpy() > 1, STATUS_MERGED, STATUS_VALID),
-            STATUS_NO_TARGET,
-        )
+        in_peak = stats.in_peak[0, 0].numpy()
+        zone_ids = self._zone_ids()
+        # The zone's return: its kept peak's rays (the others return nothing to it), per ray.
+        signal = np.bincount(
+            zone_ids[in_peak], weights=rays.signal[in_peak], minlength=tof.grid**2
+        ).reshape(tof.grid, tof.grid) / (in_peak.size / tof.grid**2)
+        status = np.full(valid.shape, STATUS_VALID, dtype=np.int64)
+        if tof.merged_status:
+            status[self._merged(rays, in_peak, zone_ids)] = STATUS_MERGED
+        status[~valid] = STATUS_NO_TARGET
+        threshold = _WHITE_REFLECTANCE / tof.white_range_m**2
+        if tof.signal_dropouts:
+            weak = valid & (signal < threshold)
+            status[weak] = STATUS_LOW_SIGNAL
+            valid &= ~weak
+        # Shot-noise-limited ranging: sigma grows as 1 / sqrt(signal) towards the threshold.
+        noise_sigma = tof.noise_at_threshold_m * np.sqrt(threshold / np.maximum(signal, 1e-12))
+        noise_sigma = np.maximum(noise_sigma, tof.noise_floor_m)
+        sigma = np.sqrt(spread**2 + noise_sigma**2) if tof.range_noise else spread
         rng = np.random.default_rng([self.cfg.seed, _STREAM_TOF_FRAME, index])
         noise = rng.standard_normal(mean.shape)
         dropped = rng.uniform(size=mean.shape) < tof.drop_rate
@@ -213,8 +431,9 @@ class SimSession:
             STATUS_LOW_SIGNAL,
             STATUS_NO_TARGET,
         )
+        mean = mean * self.zone_gain
         if tof.range_noise:
-            mean = mean + noise * tof.range_noise_sigma_scale * sigma
+            mean = mean + noise * noise_sigma
         status = np.where(valid & dropped, drop_status, status)
         valid &= ~dropped
         distance_mm = np.where(valid, np.clip(np.round(mean * _MM_PER_M), 1, _MAX_DISTANCE_MM), 0)
@@ -228,6 +447,42 @@ class SimSession:
             fov_deg=(tof.fov_deg, tof.fov_deg),
             frame_id=TOF_FRAME_ID,
         )
+
+    def _zone_ids(self) -> npt.NDArray[np.int64]:
+        """Return (H, W) the zone index (row-major) of every ToF ray."""
+        grid, rays = self.cfg.tof.grid, self.cfg.tof.rays_across
+        per_zone = rays // grid
+        zone = np.arange(rays) // per_zone
+        out: npt.NDArray[np.int64] = zone[:, None] * grid + zone[None, :]
+        return out
+
+    def _merged(
+        self, rays: ToFRays, in_peak: npt.NDArray[np.bool_], zone_ids: npt.NDArray[np.int64]
+    ) -> npt.NDArray[np.bool_]:
+        """Return (grid, grid) zones whose kept peak merges surfaces at different depths.
+
+        A surface is a primitive or a wall of the room; those with at least `merge_min_share`
+        of the peak's rays count, and the peak is merged when their mean depths lie
+        `merge_min_sep_m` or more apart.
+        """
+        tof = self.cfg.tof
+        zones = tof.grid**2
+        n_surfaces = len(self.renderer.geoms) + _ROOM_FACES
+        keep = in_peak & (rays.surface >= 0)
+        keys = zone_ids[keep] * n_surfaces + rays.surface[keep]
+        size = zones * n_surfaces
+        counts = np.bincount(keys, minlength=size).reshape(zones, n_surfaces)
+        sums = np.bincount(keys, weights=rays.depth_m[keep], minlength=size)
+        sums = sums.reshape(zones, n_surfaces)
+        peak = counts.sum(axis=1, keepdims=True)
+        counted = (counts > 0) & (counts >= tof.merge_min_share * peak)
+        big = np.float64(np.inf)
+        means = sums / np.maximum(counts, 1)
+        gap = np.where(counted, means, -big).max(axis=1) - np.where(counted, means, big).min(axis=1)
+        merged: npt.NDArray[np.bool_] = (
+            counted.any(axis=1) & (gap >= tof.merge_min_sep_m)
+        ).reshape(tof.grid, tof.grid)
+        return merged
 
     def camera_frames(self, workers: int = 1) -> Generator[SimCameraFrame, None, None]:
         """Yield every camera frame in order, rendered by `workers` processes.
@@ -286,6 +541,57 @@ def _torch_single_thread() -> Iterator[None]:
         torch.set_num_threads(threads)
 
 
+def _rotation(angles_rad: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Return the rotation matrix of a rotation vector (Rodrigues)."""
+    angle = float(np.linalg.norm(angles_rad))
+    if angle == 0.0:
+        return np.eye(3)
+    k = angles_rad / angle
+    skew = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    out: npt.NDArray[np.float64] = (
+        np.eye(3) + math.sin(angle) * skew + (1.0 - math.cos(angle)) * skew @ skew
+    )
+    return out
+
+
+def _mount(cfg: SimConfig) -> npt.NDArray[np.float64]:
+    """Return (4, 4) cam_T_tof: where this session's ToF sits on the camera (its own stream)."""
+    tof = cfg.tof
+    rng = np.random.default_rng([cfg.seed, _STREAM_TOF_MOUNT])
+    jitter = rng.uniform(-1.0, 1.0, size=3) * tof.mount_jitter_m
+    angles = np.radians(rng.uniform(-1.0, 1.0, size=3) * tof.mount_rotation_deg)
+    out = np.eye(4)
+    if tof.mounted_offset:
+        out[:3, :3] = _rotation(angles)
+        out[:3, 3] = np.asarray(tof.mount_offset_m, dtype=np.float64) + jitter
+    return out
+
+
+def _vignette(intr: Intrinsics, strength: float) -> npt.NDArray[np.float32] | None:
+    """Return (H, W) the lens's brightness fall-off, 1 - strength (r / r_corner)^2; None if 0."""
+    if strength <= 0:
+        return None
+    rows = np.arange(intr.height, dtype=np.float64) - intr.cy
+    cols = np.arange(intr.width, dtype=np.float64) - intr.cx
+    r2 = rows[:, None] ** 2 + cols[None, :] ** 2
+    corner_x = max(intr.cx, intr.width - 1 - intr.cx)
+    corner_y = max(intr.cy, intr.height - 1 - intr.cy)
+    corner2 = corner_x**2 + corner_y**2
+    out: npt.NDArray[np.float32] = (1.0 - strength * r2 / max(corner2, 1e-9)).astype(np.float32)
+    return out
+
+
+def _jpeg_round_trip(rgb: npt.NDArray[np.uint8], quality: int) -> npt.NDArray[np.uint8]:
+    """Return the image after JPEG compression at `quality` (a camera's compressed stream)."""
+    import cv2
+
+    decoded = cv2.imdecode(np.frombuffer(_jpeg(rgb, quality), np.uint8), cv2.IMREAD_COLOR)
+    if decoded is None:  # pragma: no cover - OpenCV decodes what it encoded
+        raise RuntimeError("JPEG decoding failed")
+    out: npt.NDArray[np.uint8] = np.ascontiguousarray(decoded[:, :, ::-1])
+    return out
+
+
 def _ns(seconds: float) -> int:
     return round(float(seconds) * _NS_PER_S)
 
@@ -321,17 +627,20 @@ def tof_image_intrinsics(grid: int, fov_deg: float) -> Intrinsics:
     return Intrinsics(f, f, c, c, grid, grid)
 
 
-def _tf_static(stamp_ns: int) -> Any:
+def _tf_static(stamp_ns: int, cam_T_tof: npt.NDArray[np.float64]) -> Any:
+    """Return the TFMessage linking the camera optical frame to the ToF's (its true mounting)."""
     types = typestore().types
-    identity = types["geometry_msgs/msg/Transform"](
-        translation=types["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
-        rotation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+    x, y, z = (float(v) for v in cam_T_tof[:3, 3])
+    qx, qy, qz, qw = (float(v) for v in quaternion_xyzw(cam_T_tof[:3, :3]))
+    transform = types["geometry_msgs/msg/Transform"](
+        translation=types["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
+        rotation=types["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
     )
-    # The ToF is co-located with the camera and looks the same way.
+    # tf2: the child frame's pose in the parent frame, p_camera = cam_T_tof @ p_tof.
     link = types["geometry_msgs/msg/TransformStamped"](
         header=header_msg(stamp_ns, CAMERA_FRAME_ID),
         child_frame_id=TOF_FRAME_ID,
-        transform=identity,
+        transform=transform,
     )
     return types["tf2_msgs/msg/TFMessage"](transforms=[link])
 
@@ -371,7 +680,7 @@ def simulate_session(
                 {"version": __version__, "seed": str(cfg.seed), "config": json.dumps(to_dict(cfg))},
             )
         first = session.camera_stamps_ns[0]
-        put("tf_static", _tf_static(first), first)
+        put("tf_static", _tf_static(first, session.cam_T_tof), first)
         for done, (log_time, kind, index) in enumerate(events):
             if kind == "camera":
                 frame = next(camera_frames)
@@ -428,4 +737,6 @@ def simulate_session(
         max_rate_deg_s=float(np.degrees(rates.max())),
         valid_zone_fraction=valid_zones / zones if zones else 0.0,
         messages=counts,
+        motion_profile=session.trajectory.profile,
+        still_fraction=stop_fraction(session.trajectory, t) if len(t) else 0.0,
     )

@@ -43,6 +43,10 @@ class Material:
     """(S, S, 3) float32 linear albedo, S a power of two; periodic in both axes."""
     texel_m: float
     """Metres per texel on the surface."""
+    specular: float = 0.0
+    """Specular reflectance of a glossy finish (0: matte)."""
+    ir_reflectance: float = 0.5
+    """Diffuse reflectance at 940 nm (the ToF's wavelength)."""
 
 
 def _noise(

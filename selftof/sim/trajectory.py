@@ -1,4 +1,8 @@
-"""A smooth camera path inside the room: sums of slow sinusoids, time-scaled to realistic speeds.
+"""A camera path inside the room: sums of slow sinusoids, time-scaled to realistic speeds.
+
+Two profiles. Hand-held: 6-DoF, smooth walking motion. Ground robot: planar at a fixed mast
+height and pitch, turning only about the vertical, and driving in stretches separated by stops
+(smooth-step ramps in and out of each), so the log holds still stretches as a robot's does.
 
 The pose is an analytic function of time, so the camera (30 Hz) and the ToF (15 Hz, its own clock)
 are both rendered at their exact stamps; nothing is interpolated. Position: a few sinusoids per
@@ -8,21 +12,25 @@ its content), pitch looks slightly down, a little roll as a hand gives. Time sca
 that the mean speed is the session's drawn speed while the speed and the angular rate stay under
 `MotionConfig`'s limits.
 
+A robot's stops are a time warp: the path is followed at path time tau(t) = integral of a speed
+factor in [0, 1] (1 driving, 0 stopped), analytic like the path, so poses stay exact at any stamp.
+
 Poses are `world_T_cam`: the camera optical frame (x right, y down, z forward) in the world frame
 (z up).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
 from selftof.sim.config import MotionConfig
 
-__all__ = ["Trajectory", "make_trajectory", "quaternion_xyzw"]
+__all__ = ["Trajectory", "make_trajectory", "quaternion_xyzw", "stop_fraction"]
 
 Array = npt.NDArray[np.float64]
 
@@ -66,12 +74,37 @@ class Trajectory:
     """Time scale of the position channels (sets the speed)."""
     rotation_scale: float = 1.0
     """Time scale of the orientation channels (sets the angular rate)."""
+    stops_s: Array = field(default_factory=lambda: np.zeros((0, 2)))
+    """(S, 2) start and end of each full stop, seconds; the ramps lie outside them."""
+    ramp_s: float = 0.4
+    """Duration of the ramp into and out of each stop."""
+    profile: str = "handheld"
+    """The motion profile that drew the path: handheld or robot."""
 
     def _scales(self) -> Array:
         return np.repeat([self.position_scale, self.rotation_scale], 3)[:, None]
 
+    def path_time(self, t_s: Array) -> tuple[Array, Array]:
+        """Return (N,) path time tau(t) and (N,) the speed factor d tau / dt in [0, 1]."""
+        t = np.asarray(t_s, dtype=np.float64)
+        tau = t.copy()
+        factor = np.ones_like(t)
+        r = self.ramp_s
+        for start, end in self.stops_s:
+            # Smooth-step ramp g(x) = 3x^2 - 2x^3 down to the stop, back up after it; tau loses
+            # the integral of g: r (x^3 - x^4 / 2) on the way in, r (y - y^3 + y^4 / 2) out.
+            x = np.clip((t - (start - r)) / r, 0.0, 1.0)
+            y = np.clip((t - end) / r, 0.0, 1.0)
+            held = np.clip(t - start, 0.0, end - start)
+            tau -= r * (x**3 - x**4 / 2) + held + r * (y - y**3 + y**4 / 2)
+            down = 3 * x**2 - 2 * x**3
+            up = 3 * y**2 - 2 * y**3
+            factor -= np.where(t < end, down, 1.0 - up)
+        return tau, factor
+
     def _channels(self, t_s: Array) -> Array:
-        tau = np.asarray(t_s, dtype=np.float64)[:, None, None] * self._scales()
+        path_t, _ = self.path_time(t_s)
+        tau = path_t[:, None, None] * self._scales()
         waves = self.amplitude * np.sin(2.0 * math.pi * self.freq_hz * tau + self.phase)
         out: Array = self.offset + waves.sum(axis=-1)
         return out
@@ -82,10 +115,11 @@ class Trajectory:
 
     def velocity(self, t_s: Array) -> Array:
         """Return (N, 3) velocities in m/s."""
-        tau = np.asarray(t_s, dtype=np.float64)[:, None, None] * self.position_scale
+        path_t, factor = self.path_time(t_s)
+        tau = path_t[:, None, None] * self.position_scale
         omega = 2.0 * math.pi * self.freq_hz[:3]
         d = self.amplitude[:3] * omega * np.cos(omega * tau + self.phase[:3])
-        out: Array = d.sum(axis=-1) * self.position_scale
+        out: Array = d.sum(axis=-1) * (self.position_scale * factor[:, None])
         return out
 
     def rotation(self, t_s: Array) -> Array:
@@ -135,11 +169,34 @@ def _sinusoids(
     return np.asarray(amplitudes, dtype=np.float64), freq, phase
 
 
+def _stops(cfg: MotionConfig, rng: np.random.Generator, duration_s: float) -> Array:
+    """Draw a robot's stops: (S, 2) start and end times, drives of `cfg.drive_s` between."""
+    stops = []
+    t = -rng.uniform(0.0, cfg.drive_s[1])  # the session starts somewhere in a drive
+    while True:
+        start = t + max(rng.uniform(*cfg.drive_s), 2.0 * cfg.ramp_s)
+        end = start + rng.uniform(*cfg.stop_s)
+        if start - cfg.ramp_s > duration_s:
+            break
+        if end + cfg.ramp_s > 0.0:
+            stops.append((start, end))
+        t = end + cfg.ramp_s
+    return np.array(stops, dtype=np.float64).reshape(-1, 2)
+
+
+def stop_fraction(traj: Trajectory, t_s: Array) -> float:
+    """Return the share of the instants `t_s` at which the camera stands still."""
+    _, factor = traj.path_time(t_s)
+    return float(np.mean(factor <= 0.0))
+
+
 def make_trajectory(
     cfg: MotionConfig, rng: np.random.Generator, room_size_m: Array, duration_s: float
 ) -> Trajectory:
     """Draw a path in a room of `room_size_m` (Lx, Ly, H) for a session of `duration_s`."""
     size = np.asarray(room_size_m, dtype=np.float64)
+    robot_draw = rng.uniform()
+    robot = cfg.profile == "robot" or (cfg.profile == "mixed" and robot_draw < cfg.robot_share)
     long_axis = int(np.argmax(size[:2]))
     offset = np.zeros(6)
     amplitude = np.zeros((6, _TERMS))
@@ -159,7 +216,7 @@ def make_trajectory(
         offset[axis] = centre
         shares = (rng.uniform(*_SLOW_SHARE) * budget, rng.uniform(*_FAST_SHARE) * budget)
         amplitude[axis], freq[axis], phase[axis] = _sinusoids(rng, shares)
-    offset[_Z] = rng.uniform(*cfg.height_m)
+    offset[_Z] = rng.uniform(*(cfg.robot_height_m if robot else cfg.height_m))
     amplitude[_Z], freq[_Z], phase[_Z] = _sinusoids(rng, (rng.uniform(*_BOB_M), 0.0))
     # Look down the long axis, towards the far end of the room.
     offset[_YAW] = (0.0 if long_axis == _X else math.pi / 2) + (
@@ -175,6 +232,13 @@ def make_trajectory(
     amplitude[_PITCH], freq[_PITCH], phase[_PITCH] = _sinusoids(rng, swing)
     roll = (math.radians(rng.uniform(*_ROLL_DEG)), 0.0)
     amplitude[_ROLL], freq[_ROLL], phase[_ROLL] = _sinusoids(rng, roll)
+    robot_pitch = math.radians(rng.uniform(*cfg.robot_pitch_deg))
+    stops = _stops(cfg, rng, duration_s)
+    if robot:
+        # A mobile base: the camera rides at a fixed height and pitch and turns only about the
+        # vertical (no bob, no roll).
+        offset[_PITCH] = robot_pitch
+        amplitude[[_Z, _PITCH, _ROLL]] = 0.0
 
     target_speed = rng.uniform(*cfg.speed_m_s)
     span = max(duration_s, 1.0)
@@ -182,11 +246,13 @@ def make_trajectory(
     max_rate = math.radians(cfg.max_rate_deg_s)
 
     def make(pos: float, rot: float) -> Trajectory:
-        return Trajectory(offset, amplitude, freq, phase, pos, rot)
+        return Trajectory(offset, amplitude, freq, phase, pos, rot, ramp_s=cfg.ramp_s)
 
     # Translation and rotation get their own time scales: a hand carries the camera at walking
     # pace while it turns slowly. Fixed-point iterations on the mean speed, then shrinking while
-    # a limit is crossed (a little under it, for the instants between the samples).
+    # a limit is crossed (a little under it, for the instants between the samples). Stops only
+    # slow the path down, so the scales are solved without them: the mean speed is that of the
+    # drives.
     pos = 1.0
     for _ in range(_SCALE_ITERS):
         speed = np.linalg.norm(make(pos, 1.0).velocity(t), axis=1)
@@ -202,7 +268,8 @@ def make_trajectory(
         if over <= 1.0:
             break
         rot *= 0.98 / over
-    return make(pos, rot)
+    traj = make(pos, rot)
+    return dataclasses.replace(traj, stops_s=stops, profile="robot") if robot else traj
 
 
 def quaternion_xyzw(rotation: Array) -> Array:

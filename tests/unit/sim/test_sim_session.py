@@ -15,18 +15,19 @@ from rosbags.highlevel import AnyReader
 
 from selftof.errors import UsageError
 from selftof.io.msgdefs import typestore
-from selftof.sim import CameraConfig, SimConfig, ToFConfig, simulate_session
+from selftof.sim import SimConfig, ToFConfig, sim_preset, simulate_session
 
-# 320 x 240 at the NYU field of view (fx = 525 / 2), noise-free so the warping test measures
-# geometry alone; one second of motion.
-SMALL = SimConfig(
-    seed=3,
-    frames=30,
-    camera=CameraConfig(width=320, height=240, fx=262.5, fy=262.5, noise_std=0.0),
-    tof=ToFConfig(range_noise=False),
+# 320 x 240 at the NYU field of view (fx = 525 / 2), the clean preset (no camera or ToF
+# effects) so the warping test measures geometry alone; one second of motion.
+_CLEAN = sim_preset("simple", seed=3, frames=30)
+SMALL = dataclasses.replace(
+    _CLEAN,
+    camera=dataclasses.replace(_CLEAN.camera, width=320, height=240, fx=262.5, fy=262.5),
 )
 TINY = dataclasses.replace(
-    SMALL, frames=8, camera=CameraConfig(width=64, height=48, fx=52.5, fy=52.5)
+    SMALL,
+    frames=8,
+    camera=dataclasses.replace(_CLEAN.camera, width=64, height=48, fx=52.5, fy=52.5),
 )
 
 

@@ -8,15 +8,17 @@ import math
 import numpy as np
 import pytest
 
-from selftof.sim import CameraConfig, SimConfig, SimSession, ToFConfig
+from selftof.sim import CameraConfig, SimSession, ToFConfig, sim_preset
 
 # The ToF clock is put on every other camera frame (offset 0, no jitter) so each zone can be
 # compared with the camera's ground truth at the same instant.
-SYNCED = SimConfig(
-    seed=2,
-    frames=13,
-    camera=CameraConfig(width=320, height=240, fx=262.5, fy=262.5),
-    tof=ToFConfig(clock_offset_s=0.0, jitter_std_s=0.0, range_noise=False),
+# The clean sensor (co-located, instantaneous, no noise, dropouts or merged-pulse status) on
+# the simple preset's camera.
+_CLEAN = sim_preset("simple", seed=2, frames=13)
+SYNCED = dataclasses.replace(
+    _CLEAN,
+    camera=dataclasses.replace(_CLEAN.camera, width=320, height=240, fx=262.5, fy=262.5),
+    tof=dataclasses.replace(_CLEAN.tof, clock_offset_s=0.0, jitter_std_s=0.0),
 )
 
 
@@ -69,7 +71,7 @@ def test_zone_means_agree_with_the_ground_truth_median() -> None:
                     # mean differs from the median only by the skew of a slanted surface.
                     skew = abs(float(in_range.mean()) - median)
                     assert error <= tof.bin_m / 2 + skew, (k, r, c, error, skew)
-    assert single > 0.4 * total
+    assert single > 0.25 * total  # cluttered rooms: many zones straddle surfaces
     # Zones further off than one bin straddle surfaces (table edges, legs, far walls).
     assert close > 0.8 * total
 
@@ -99,10 +101,11 @@ def test_statuses_noise_and_dropouts() -> None:
         assert set(np.unique(a.status)) <= {5, 9, 255}
         np.testing.assert_array_equal(a.valid, np.isin(a.status, (5, 9)))
         assert np.all(a.depth_m[~a.valid] == 0) and np.all(a.sigma_m[~a.valid] == 0)
-        # Noise moves valid zones by a fraction of their sigma and touches nothing else.
+        # Noise moves valid zones within a few of the sigmas they report, touches nothing else.
         np.testing.assert_array_equal(a.valid, b.valid)
         shift = np.abs(b.depth_m - a.depth_m)[a.valid]
-        assert np.all(shift <= 5 * 0.2 * a.sigma_m[a.valid] + 0.001)
+        assert np.all(shift <= 5 * b.sigma_m[a.valid] + 0.001)
+        assert np.all(b.sigma_m[a.valid] >= a.sigma_m[a.valid])
         # Dropping only removes zones (status 1 or 255); the others keep their values.
         assert np.all(c.valid <= a.valid)
         lost = a.valid & ~c.valid
