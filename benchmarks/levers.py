@@ -3,8 +3,9 @@
 Two parts, both cached in `--work` (a rerun skips every stage that exists):
 
 `--part trials` (the recipe search): short self-supervised runs of the residual-head model from
-scratch, one setting changed at a time against a base recipe (frame gap, auto-masking with
-min-reprojection, learning rate, warm-up, resolution, batch), each scored on a validation
+scratch (or fine-tuning `--trial-init RUN`), one setting changed at a time against a base recipe
+(frame gap, auto-masking with min-reprojection, learning rate, warm-up, resolution, batch, the
+depth-consistency weight), each scored on a validation
 session that is neither trained on nor held out for the comparison. Trials that change the
 resolution or the batch get their step budget scaled so every trial costs about the same
 compute (pixels x samples).
@@ -56,6 +57,9 @@ TRIALS: dict[str, dict[str, Any]] = {
     "lr-3e-4": {"set": ["optim.lr=3e-4", "optim.lr_final=3e-5"]},
     "lr-3e-4-warmup": {"set": ["optim.lr=3e-4", "optim.lr_final=3e-5", "optim.warmup_steps=20"]},
     "lr-3e-5": {"set": ["optim.lr=3e-5", "optim.lr_final=3e-6"]},
+    "lr-1e-5": {"set": ["optim.lr=1e-5", "optim.lr_final=1e-6"]},
+    "dc-0.1": {"set": ["loss.depth_consistency_weight=0.1"]},
+    "dc-1": {"set": ["loss.depth_consistency_weight=1.0"]},
     "res-96": {"size": 96},
     "res-160": {"size": 160},
     "batch-4": {"batch": 4},
@@ -128,8 +132,9 @@ def run_trials(args: argparse.Namespace) -> dict[str, Any]:
         sets = HEAD_RESIDUAL + list(trial.get("set", [])) + args.set
         train_sets = _datasets(args, _seeds(args.train_seeds), args.frames, size, offset_s, "train")
         cfg = _config(args, sets, steps, size, batch)
-        run_dir = args.work / "trials" / f"{name.replace('/', '_')}-{args.trial_steps}"
-        info = train_cached(run_dir, train_sets, cfg)
+        start = "" if args.trial_init is None else f"-from-{args.trial_init.name}"
+        run_dir = args.work / "trials" / f"{name.replace('/', '_')}-{args.trial_steps}{start}"
+        info = train_cached(run_dir, train_sets, cfg, init=args.trial_init)
         rows, _, frames = evaluate_runs(
             val_sets[size],
             {name: run_dir},
@@ -235,6 +240,9 @@ def main() -> None:
     parser.add_argument("--variant", default="selftof-star", help="model preset of every run")
     parser.add_argument("--steps", type=int, default=400, help="optimiser steps per compared model")
     parser.add_argument("--trial-steps", type=int, default=100, help="steps of a base trial")
+    parser.add_argument(
+        "--trial-init", type=Path, help="trials fine-tune from this run [default: from scratch]"
+    )
     parser.add_argument("--size", type=int, default=BASE_SIZE, help="input px of compared runs")
     parser.add_argument("--batch", type=int, default=BASE_BATCH, help="batch of compared runs")
     parser.add_argument("--offset-s", type=float, default=BASE_OFFSET_S, help="frame gap, s")
