@@ -185,6 +185,7 @@ def evaluate_runs(
         figure_frames=0,
     )
     print(f"evaluating {len(methods)} model(s) on {dataset} (guided radius {radius} px) ...")
+    out.parent.mkdir(parents=True, exist_ok=True)
     summary = run_evaluation(dataset, cfg, out_dir=out, force=True, methods=methods)  # type: ignore[arg-type]
     rows = [row.to_dict() for row in summary.evaluation.rows]
     return rows, summary.table, summary.evaluation.frames
