@@ -114,7 +114,7 @@ class ToFConfig:
     """Time the sensor integrates each ranging over, centred on its stamp: zones smear the
     motion of that window (the L5 in continuous mode integrates most of its 1/15 s period);
     0: an instant."""
-    integration_samples: int = 4
+    integration_samples: int = 2
     """Instants the integration window is sampled at (interleaved rows of the ray grid)."""
     drop_rate: float = 0.0
     """Probability that a zone is lost at random (status 1 or 255), as real sensors lose zones."""

@@ -491,13 +491,16 @@ class Renderer:
             start = end
         return _SortedSurfaces(order, t, d, p, normal, u, v, mat)
 
-    def incidence(self, hits: Hits) -> tuple[I64, I64, F32]:
-        """Return the hit rays' flat indices (n,), their material (n,) and the cosine (n,) of
-        the angle between each ray and the surface normal (for the ToF's return signal)."""
+    def incidence(self, hits: Hits) -> tuple[I64, I64, F32, F32]:
+        """Return the hit rays' flat indices (n,), their material (n,), the cosine (n,) of the
+        angle between each ray and the surface normal, and the range (n,) along the ray in
+        metres (for the ToF's return signal)."""
         surf = self._surfaces(hits)
+        length = np.sqrt(_dot3(surf.d, surf.d))
         cos = np.abs(_dot3(surf.d, surf.normal))
-        cos /= np.sqrt(_dot3(surf.d, surf.d))
-        return surf.order, surf.mat, cos
+        cos /= length
+        length *= surf.t
+        return surf.order, surf.mat, cos, length
 
     def _shade_sorted(self, hits: Hits) -> tuple[I64, F32]:
         """Return the hit rays' flat indices (n,), sorted by primitive, and radiance (n, 3)."""

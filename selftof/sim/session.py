@@ -14,6 +14,7 @@ and range that drops weak zones and sets the range noise, and ST's status codes.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import multiprocessing as mp
@@ -308,17 +309,21 @@ class SimSession:
         intr = self.intrinsics
         half = cam.exposure_time_s / 2.0
         poses = self.trajectory.world_T_cam(np.array([time_s - half, time_s + half]))
-        points = hits.dirs * hits.depth_m[None]
-        points += hits.origin_m.astype(np.float32)[:, None, None]
+        # The pixels' surface points, relative to the camera at mid-exposure (world axes).
+        rel = hits.dirs * hits.depth_m[None]
         ends = []
         for pose in poses:
             rot = pose[:3, :3].astype(np.float32)
-            rel = points - pose[:3, 3].astype(np.float32)[:, None, None]
-            cam_xyz = np.einsum("ji,jhw->ihw", rot, rel)
+            shift = (pose[:3, 3] - hits.origin_m).astype(np.float32)
+            # Camera coordinates at that instant: R^T (p - o), one axis at a time.
+            x, y, z = (
+                rot[0, a] * (rel[0] - shift[0])
+                + rot[1, a] * (rel[1] - shift[1])
+                + rot[2, a] * (rel[2] - shift[2])
+                for a in range(3)
+            )
             with np.errstate(divide="ignore", invalid="ignore"):
-                u = np.float32(intr.fx) * cam_xyz[0] / cam_xyz[2]
-                v = np.float32(intr.fy) * cam_xyz[1] / cam_xyz[2]
-            ends.append((u, v))
+                ends.append((np.float32(intr.fx) * x / z, np.float32(intr.fy) * y / z))
         flow_u = ends[1][0] - ends[0][0]
         flow_v = ends[1][1] - ends[0][1]
         bad = ~(np.isfinite(flow_u) & np.isfinite(flow_v))
@@ -328,7 +333,7 @@ class SimSession:
         if length < _MIN_BLUR_PX:
             return radiance
         samples = int(min(cam.motion_blur_max_samples, math.ceil(length) + 1))
-        rows, cols = np.mgrid[0 : intr.height, 0 : intr.width].astype(np.float32)
+        cols, rows = self._pixel_grid()
         out = np.zeros_like(radiance)
         for s in np.linspace(-0.5, 0.5, samples, dtype=np.float32):
             out += cv2.remap(
@@ -340,6 +345,12 @@ class SimSession:
             )
         out *= np.float32(1.0 / samples)
         return out
+
+    @functools.cache  # noqa: B019 - one grid per session, which lives as long as its frames
+    def _pixel_grid(self) -> tuple[F32, F32]:
+        """Return (H, W) float32 column and row coordinates of the camera's pixels."""
+        rows, cols = np.mgrid[0 : self.intrinsics.height, 0 : self.intrinsics.width]
+        return cols.astype(np.float32), rows.astype(np.float32)
 
     def tof_pose(self, index: int, time_offset_s: float = 0.0) -> npt.NDArray[np.float64]:
         """Return (4, 4) world_T_tof at ToF stamp `index` (plus `time_offset_s`)."""
@@ -383,11 +394,11 @@ class SimSession:
         The Lambertian return of a surface patch filling the ray's share of the zone: 1 for a
         perfect white surface facing the sensor 1 m away; 0 where a ray hits nothing.
         """
-        order, mat, cos = self.renderer.incidence(hits)
-        depth = hits.depth_m.reshape(-1).take(order).astype(np.float64)
-        dirs2 = np.sum(hits.dirs.reshape(3, -1)[:, order].astype(np.float64) ** 2, axis=0)
+        order, mat, cos, range_m = self.renderer.incidence(hits)
+        cos /= range_m
+        cos /= range_m
         out = np.zeros(hits.depth_m.size, np.float64)
-        out[order] = self._ir.take(mat) * cos / (depth**2 * dirs2)
+        out[order] = self._ir.take(mat) * cos
         return out.reshape(hits.depth_m.shape)
 
     def tof_frame(self, index: int) -> ToFFrame:

@@ -10,8 +10,15 @@ import click
 
 HELP = """\
 Render a synthetic recorded session and write it as a robot log: a procedural indoor room
-(seeded), a smooth hand-held camera path, RGB at 30 Hz, a co-located VL53L5CX-like 8x8 ToF at
+(seeded), a hand-held or ground-robot camera path, RGB at 30 Hz, a VL53L5CX-like 8x8 ToF at
 15 Hz on its own clock (DELTAR's zone model), ground-truth depth and camera pose.
+
+--scene default (the default) makes sessions about as hard as real rooms, calibrated against
+NYU Depth v2: cluttered rooms with dark and glossy surfaces, a ToF mounted beside the camera
+(the true transform in /tf_static) with realistic noise, dropouts and statuses, a camera with
+auto exposure, noise, motion blur, vignetting and JPEG artefacts, and robot sessions that stop
+and start. --scene simple gives the clean rooms of selftof 0.1: an ideal co-located ToF, an
+ideal camera, hand-held motion. See docs/simulator.md.
 
 Topics: /camera/color/image_raw (or .../compressed with --image-format jpeg),
 /camera/color/camera_info, /tof/zones (selftof_msgs/msg/ToFZones; or /tof/depth/image_raw +
@@ -25,11 +32,13 @@ Example:
 
 \b
   selftof simulate -o demo.mcap
+  selftof simulate -o clean.mcap --scene simple
   selftof simulate -o room7.mcap --seed 7 --frames 600 --drop-rate 0.2
   selftof simulate -o small.mcap --width 320 --height 240 --tof-grid 4
   selftof simulate -o demo_bag --format sqlite3 --image-format jpeg
   selftof simulate -o demo.bag --format ros1 --tof-format image --force
   selftof simulate -o big.mcap --set scene.room_size_m=6,8 --set motion.speed_m_s=0.3,0.5
+  selftof simulate -o robot.mcap --set motion.profile=robot --set camera.motion_blur=false
 """
 
 _BASE_WIDTH = 640  # the default focal length is 525 px at this width (NYU / Kinect)
@@ -42,6 +51,13 @@ _BASE_WIDTH = 640  # the default focal length is 525 px at this width (NYU / Kin
     type=click.Path(path_type=Path),
     required=True,
     help="Log to write: a .mcap or .bag file, or a bag folder for --format sqlite3.",
+)
+@click.option(
+    "--scene",
+    type=click.Choice(["default", "simple"]),
+    default="default",
+    show_default=True,
+    help="Scene preset: realistic rooms and sensors, or the clean rooms of selftof 0.1.",
 )
 @click.option("--seed", default=0, show_default=True, help="Seed of the room, path and noise.")
 @click.option(
@@ -67,9 +83,9 @@ _BASE_WIDTH = 640  # the default focal length is 525 px at this width (NYU / Kin
 )
 @click.option(
     "--range-noise/--no-range-noise",
-    default=True,
-    show_default=True,
-    help="Gaussian range noise on valid zones, 0.2 x the zone's sigma.",
+    default=None,
+    help="Gaussian range noise on valid zones, with the sigma they report.  "
+    "[default: the scene preset's: on for default, off for simple]",
 )
 @click.option(
     "--image-format",
@@ -110,6 +126,7 @@ _BASE_WIDTH = 640  # the default focal length is 525 px at this width (NYU / Kin
 @click.option("--force", is_flag=True, help="Replace OUTPUT if it exists.")
 def command(
     output: Path,
+    scene: str,
     seed: int,
     frames: int,
     width: int,
@@ -118,7 +135,7 @@ def command(
     fy: float | None,
     tof_grid: str,
     drop_rate: float,
-    range_noise: bool,
+    range_noise: bool | None,
     image_format: str,
     tof_format: str,
     log_format: str,
@@ -126,19 +143,24 @@ def command(
     overrides: tuple[str, ...],
     force: bool,
 ) -> None:
+    import dataclasses
+
     from selftof.config import apply_overrides
-    from selftof.sim import CameraConfig, SimConfig, ToFConfig, simulate_session
+    from selftof.sim import sim_preset, simulate_session
     from selftof_cli.common import check_output_path, progress_bar
 
     check_output_path(output, force)
     focal = fx if fx is not None else 525.0 * width / _BASE_WIDTH
-    cfg = SimConfig(
-        seed=seed,
-        frames=frames,
-        camera=CameraConfig(
-            width=width, height=height, fx=focal, fy=fy if fy is not None else focal
+    base = sim_preset(scene, seed=seed, frames=frames)
+    tof = dataclasses.replace(base.tof, grid=int(tof_grid), drop_rate=drop_rate)
+    if range_noise is not None:
+        tof = dataclasses.replace(tof, range_noise=range_noise)
+    cfg = dataclasses.replace(
+        base,
+        camera=dataclasses.replace(
+            base.camera, width=width, height=height, fx=focal, fy=fy if fy is not None else focal
         ),
-        tof=ToFConfig(grid=int(tof_grid), drop_rate=drop_rate, range_noise=range_noise),
+        tof=tof,
         image_format=image_format,  # type: ignore[arg-type]  # click.Choice checked it
         tof_format=tof_format,  # type: ignore[arg-type]
         log_format=log_format,  # type: ignore[arg-type]
@@ -161,8 +183,14 @@ def command(
         f"{summary.duration_s:.2f} s; room {lx:.1f} x {ly:.1f} x {lz:.1f} m, "
         f"{summary.primitives} primitives"
     )
+    still = (
+        f", still {100 * summary.still_fraction:.0f} % of the time"
+        if summary.still_fraction
+        else ""
+    )
     click.echo(
-        f"  camera {summary.mean_speed_m_s:.2f} m/s mean, {summary.max_rate_deg_s:.0f} deg/s max; "
+        f"  {summary.motion_profile} camera {summary.mean_speed_m_s:.2f} m/s mean, "
+        f"{summary.max_rate_deg_s:.0f} deg/s max{still}; "
         f"valid zones {100 * summary.valid_zone_fraction:.0f} %"
     )
     for topic, count in summary.messages.items():

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
+from typing import Any
 
 from click.testing import CliRunner
 from rosbags.highlevel import AnyReader
@@ -23,6 +25,7 @@ def test_help_explains_every_option_with_examples() -> None:
     assert result.exit_code == 0
     for option in (
         "--output",
+        "--scene",
         "--seed",
         "--frames",
         "--width",
@@ -86,3 +89,34 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
         assert message in result.output
         assert "Traceback" not in result.output
     assert not (tmp_path / "x.mcap").exists()
+
+
+def _sim_config(path: Path) -> dict[str, Any]:
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        (record,) = [m for m in make_reader(f).iter_metadata() if m.name == "selftof.sim"]
+    config: dict[str, Any] = json.loads(record.metadata["config"])
+    return config
+
+
+def test_scene_presets_and_inspect(tmp_path: Path) -> None:
+    runner = CliRunner()
+    default, simple = tmp_path / "d.mcap", tmp_path / "s.mcap"
+    for out, extra in ((default, []), (simple, ["--scene", "simple"])):
+        result = runner.invoke(cli, ["simulate", "-o", str(out), *SMALL, *extra])
+        assert result.exit_code == 0, result.output
+    realistic, clean = _sim_config(default), _sim_config(simple)
+    assert realistic["tof"]["mounted_offset"] and realistic["camera"]["motion_blur"]
+    assert realistic["tof"]["range_noise"]
+    assert not clean["tof"]["mounted_offset"] and not clean["camera"]["motion_blur"]
+    assert not clean["tof"]["range_noise"]  # the preset's, since --range-noise was not given
+    noisy = tmp_path / "n.mcap"
+    result = runner.invoke(
+        cli, ["simulate", "-o", str(noisy), *SMALL, "--scene", "simple", "--range-noise"]
+    )
+    assert result.exit_code == 0 and _sim_config(noisy)["tof"]["range_noise"]
+    # The realistic log still reads as a camera + ToF log.
+    inspected = runner.invoke(cli, ["inspect", str(default)])
+    assert inspected.exit_code == 0, inspected.output
+    assert "/tof/zones" in inspected.output and "8x8 zones" in inspected.output

@@ -28,6 +28,7 @@ TINY = dataclasses.replace(
     SMALL,
     frames=8,
     camera=dataclasses.replace(_CLEAN.camera, width=64, height=48, fx=52.5, fy=52.5),
+    tof=dataclasses.replace(_CLEAN.tof, rays_across=128),
 )
 
 

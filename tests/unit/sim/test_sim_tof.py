@@ -91,7 +91,12 @@ def test_clock_is_15_hz_with_offset_and_jitter() -> None:
 
 
 def test_statuses_noise_and_dropouts() -> None:
-    cfg = dataclasses.replace(SYNCED, frames=31, camera=CameraConfig(width=64, height=48, fx=52.5))
+    cfg = dataclasses.replace(
+        SYNCED,
+        frames=31,
+        camera=CameraConfig(width=64, height=48, fx=52.5),
+        tof=dataclasses.replace(SYNCED.tof, rays_across=224),
+    )
     clean = SimSession(cfg)
     noisy = SimSession(dataclasses.replace(cfg, tof=dataclasses.replace(cfg.tof, range_noise=True)))
     dropped = SimSession(dataclasses.replace(cfg, tof=dataclasses.replace(cfg.tof, drop_rate=0.3)))
