@@ -1,9 +1,10 @@
 """The README's demo: the whole chain on bundled defaults, on a laptop CPU.
 
-simulate a session -> inspect it -> ingest it -> train the `cpu` preset briefly -> enhance the log
--> evaluate against the simulated ground truth -> save a Rerun recording. Every output lands in
-demo-output/ and the end prints where each one is. Stages whose command is not installed are
-skipped with a note.
+simulate a session -> inspect it -> enhance it with the bundled default model -> ingest it ->
+evaluate the default model against the simulated ground truth and the baselines -> fine-tune the
+default model on the session, self-supervised (no ground truth), briefly -> evaluate the
+fine-tuned model -> save a Rerun recording of the enhanced log. Every output lands in
+demo-output/ and the end prints where each one is.
 """
 
 from __future__ import annotations
@@ -15,17 +16,10 @@ import sys
 import time
 from pathlib import Path
 
-import click
-
-from selftof_cli.main import cli
-
 OUT = Path(os.environ.get("SELFTOF_DEMO_OUT", "demo-output"))
-TRAIN_STEPS = os.environ.get("SELFTOF_DEMO_STEPS", "200")
-
-
-def have(command: str) -> bool:
-    """Return whether this install has the `selftof` subcommand."""
-    return command in cli.list_commands(click.Context(cli))
+FINE_TUNE_STEPS = os.environ.get("SELFTOF_DEMO_STEPS", "60")
+SEED = "5"
+"""A room the default model was not trained on (docs/model-card.md lists its seeds)."""
 
 
 def run(*args: str) -> None:
@@ -41,51 +35,38 @@ def main() -> None:
         shutil.rmtree(OUT)
     OUT.mkdir()
     log = OUT / "demo.mcap"
-    dataset = OUT / "dataset"
-    run_dir = OUT / "run"
     enhanced = OUT / "demo.depth.mcap"
-    evaluation = OUT / "evaluation"
+    dataset = OUT / "dataset"
+    run_dir = OUT / "fine-tuned"
     recording = OUT / "demo.rrd"
     outputs: list[tuple[str, Path]] = []
 
-    run("simulate", "-o", str(log), "--seed", "0", "--image-format", "jpeg")
+    run("simulate", "-o", str(log), "--seed", SEED, "--image-format", "jpeg")
     outputs.append(("simulated log", log))
     run("inspect", str(log))
+    run("enhance", str(log), "-o", str(enhanced))
+    outputs.append(("log with enhanced depth (default model)", enhanced))
     run("ingest", str(log), "-o", str(dataset), "--size", "128", "--stride", "2")
     outputs.append(("dataset", dataset))
+    run("evaluate", str(dataset), "--model", "default", "-o", str(OUT / "eval-default"))
+    outputs.append(("evaluation of the default model", OUT / "eval-default"))
     run(
         "train",
         str(dataset),
         "-o",
         str(run_dir),
+        "--init",
+        "default",
         "--preset",
         "cpu",
         "--max-steps",
-        TRAIN_STEPS,
+        FINE_TUNE_STEPS,
     )
-    outputs.append(("trained model", run_dir / "model.pt"))
-    view_input = log
-    if have("enhance"):
-        run("enhance", str(log), "-o", str(enhanced), "--model", str(run_dir))
-        outputs.append(("log with enhanced depth", enhanced))
-        view_input = enhanced
-    else:
-        print("\n(enhance is not in this install yet; skipped)")
-    if have("evaluate"):
-        run(
-            "evaluate",
-            str(dataset),
-            "--model",
-            str(run_dir),
-            "--methods",
-            "selftof,nearest,bilinear,guided",
-            "-o",
-            str(evaluation),
-        )
-        outputs.append(("evaluation", evaluation))
-    if have("view"):
-        run("view", str(view_input), "--save", str(recording))
-        outputs.append(("Rerun recording (open with: rerun " + str(recording) + ")", recording))
+    outputs.append(("fine-tuned model", run_dir / "model.pt"))
+    run("evaluate", str(dataset), "--model", str(run_dir), "-o", str(OUT / "eval-fine-tuned"))
+    outputs.append(("evaluation of the fine-tuned model", OUT / "eval-fine-tuned"))
+    run("view", str(enhanced), "--save", str(recording))
+    outputs.append(("Rerun recording (open with: rerun " + str(recording) + ")", recording))
 
     print("\nDemo outputs:")
     for name, path in outputs:
