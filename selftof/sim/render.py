@@ -9,8 +9,10 @@ Casting tests every primitive only against the rays inside the image rectangle i
 projects to (the room, which surrounds the camera, against all). Shading sorts the hit pixels by
 primitive so each primitive computes its normals and surface coordinates on one contiguous slice,
 then samples all textures and lights in one pass: Lambertian reflection of point lights plus an
-ambient term, no shadows. Per pixel only exactly rounded arithmetic and square roots run, so a
-frame's bytes do not depend on the machine's vector units.
+ambient term and, on glossy materials, a Blinn-Phong highlight; no shadows. Per pixel only exactly
+rounded arithmetic and square roots run, so a frame's bytes do not depend on the machine's vector
+units. `to_srgb` turns linear radiance into the camera's 8-bit sRGB with read and shot noise;
+`incidence` gives the ToF what its return signal needs (material, incidence angle, range).
 
 numpy rather than torch: single-threaded numpy measured 2x faster than torch's one-thread CPU
 kernels on these element-wise passes here, and torch's two-thread kernels slow down several times
