@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 
 from selftof.io.decode import decode_depth, decode_intrinsics
 from selftof.io.reader import open_log
-from selftof.sim.config import CameraConfig, SceneConfig, SimConfig, ToFConfig
+from selftof.sim.config import CameraConfig, SceneConfig, SimConfig, ToFConfig, sim_preset
 from selftof.sim.session import simulate_session
 from selftof.types import Intrinsics
 
@@ -38,14 +38,26 @@ def simulate(
     tof = ToFConfig(grid=grid, rays_across=16 * grid)
     if jitter_s is not None:
         tof = dataclasses.replace(tof, jitter_std_s=jitter_s)
-    # A small bare room: walls, floor and ceiling all within the ToF's 4 m range.
-    scene = SceneConfig(furniture_count=(0, 0), room_size_m=(2.5, 3.5)) if planar else SceneConfig()
+    camera = CameraConfig(width=WIDTH, height=HEIGHT, fx=F, fy=F)
+    scene = SceneConfig()
+    if planar:
+        # A small bare room of the clean `simple` preset: walls, floor and ceiling all within the
+        # ToF's 4 m range, the ToF at the camera, no partitions or furniture.
+        simple = sim_preset("simple", seed, frames)
+        camera = dataclasses.replace(simple.camera, width=WIDTH, height=HEIGHT, fx=F, fy=F)
+        tof = dataclasses.replace(simple.tof, grid=grid, rays_across=tof.rays_across)
+        if jitter_s is not None:
+            tof = dataclasses.replace(tof, jitter_std_s=jitter_s)
+        scene = dataclasses.replace(
+            simple.scene, furniture_count=(0, 0), room_size_m=(2.5, 3.5), partitions=(0, 0)
+        )
     cfg = SimConfig(
         seed=seed,
         frames=frames,
-        camera=CameraConfig(width=WIDTH, height=HEIGHT, fx=F, fy=F),
+        camera=camera,
         tof=tof,
         scene=scene,
+        motion=sim_preset("simple").motion if planar else SimConfig().motion,
         log_format=log_format,  # type: ignore[arg-type]
     )
     simulate_session(cfg, path)
