@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 import pytest
+from trainkit import tiny_train_config
 
 from selftof.data.frames import FrameBatch
 
@@ -61,23 +62,12 @@ def tiny_model(tmp_path_factory: pytest.TempPathFactory, dataset: Path) -> Path:
     Trained once per test session: the run is kept under the session's base temp folder, so the
     unit and CLI tests share it.
     """
-    from selftof.train.config import train_preset
     from selftof.train.trainer import train
 
     run = tmp_path_factory.getbasetemp() / "evaluate-tiny-model"
     if (run / "model.pt").is_file():
         return run
-    cfg = dataclasses.replace(
-        train_preset("cpu", "selftof"),
-        height=64,
-        width=64,
-        batch_size=2,
-        max_steps=1,
-        num_workers=0,
-        precision="fp32",
-        save_every_steps=0,
-        val_max_frames=2,
-    )
+    cfg = tiny_train_config("selftof", max_steps=1, val_max_frames=2)
     train([dataset], run, cfg)
     return run
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from trainkit import tiny_train_config
 
 from selftof.errors import UsageError
 from selftof.losses.config import LossConfig
@@ -108,15 +109,9 @@ def test_unknown_preset_is_a_usage_error() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list(ABLATIONS))
 def test_two_steps_of_training_per_preset(tiny_dataset: Path, tmp_path: Path, name: str) -> None:
-    cfg = dataclasses.replace(
-        train_preset("cpu", name),
-        height=64,
-        width=64,
-        batch_size=2,
+    cfg = tiny_train_config(
+        name,
         max_steps=2,
-        num_workers=0,
-        precision="fp32",
-        save_every_steps=0,
         log_every_steps=1,
         val_max_frames=2,
         drop_rate=0.2 if ABLATIONS[name].base == "selftof-star" else 0.0,

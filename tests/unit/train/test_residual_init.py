@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from trainkit import tiny_train_config
 
 from selftof.data.dataset import TripletDataset
 from selftof.geometry import bilinear_zones
@@ -18,17 +19,10 @@ from selftof.train.trainer import train
 
 def _cfg(head: str, lr: float) -> TrainConfig:
     cfg = train_preset("cpu")
-    return dataclasses.replace(
-        cfg,
-        model=dataclasses.replace(cfg.model, head=head),  # type: ignore[arg-type]
+    return tiny_train_config(
+        model=dataclasses.replace(cfg.model, head=head),
         optim=dataclasses.replace(cfg.optim, lr=lr, lr_final=lr),
-        height=64,
-        width=64,
-        batch_size=2,
         max_steps=1,
-        num_workers=0,
-        precision="fp32",
-        save_every_steps=0,
         val_max_frames=1,
     )
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 from torch.utils.data import Dataset
+from trainkit import tiny_train_config
 
 from selftof.data.dataset import TripletDataset
 from selftof.io.checkpoint import load_checkpoint
@@ -23,19 +24,8 @@ from selftof.train.trainer import TrainError, load_train_config, train
 
 
 def _cfg(**changes: Any) -> TrainConfig:
-    settings: dict[str, Any] = {
-        "height": 64,
-        "width": 64,
-        "batch_size": 2,
-        "max_steps": 2,
-        "num_workers": 0,
-        "precision": "fp32",
-        "save_every_steps": 0,
-        "log_every_steps": 1,
-        "objective": "supervised",
-    }
-    settings.update(changes)
-    return dataclasses.replace(train_preset("cpu"), **settings)
+    settings: dict[str, Any] = {"max_steps": 2, "log_every_steps": 1, "objective": "supervised"}
+    return tiny_train_config(**{**settings, **changes})
 
 
 def _split(state: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:

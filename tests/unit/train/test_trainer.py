@@ -11,27 +11,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from trainkit import tiny_train_config
 
 from selftof.errors import UsageError
 from selftof.io.checkpoint import load_checkpoint
 from selftof.models.loading import load_depth_model
-from selftof.train.config import TrainConfig, train_preset
+from selftof.train.config import TrainConfig
 from selftof.train.trainer import StepReport, TrainError, load_train_config, train
 
 
 def _cfg(variant: str = "selftof", **changes: object) -> TrainConfig:
-    settings: dict[str, object] = {
-        "height": 64,
-        "width": 64,
-        "batch_size": 2,
-        "max_steps": 2,
-        "num_workers": 0,
-        "precision": "fp32",
-        "save_every_steps": 0,
-        "log_every_steps": 1,
-    }
-    settings.update(changes)
-    return dataclasses.replace(train_preset("cpu", variant), **settings)  # type: ignore[arg-type]
+    settings: dict[str, object] = {"max_steps": 2, "log_every_steps": 1}
+    return tiny_train_config(variant, **{**settings, **changes})
 
 
 @pytest.mark.parametrize("variant", ["selftof", "selftof-star"])
