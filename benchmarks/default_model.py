@@ -11,7 +11,10 @@ Two measurements of a model (`--model`, by default the bundled `default`):
    ground truth) for `--steps` steps of the `cpu` preset; the room's photometric loss (the
    training loss's photometric term, mean of the first and of the last `--window` logged steps)
    and abs_rel (all of the room's frames, the ground truth never seen in training) before and
-   after. The PoseNet starts fresh, as `--init` starts it (`--pose-init scratch`);
+   after (for a recipe that holds the DepthNet first, `optim.freeze_depth_steps`, "before" is
+   the end of the hold: the initial DepthNet with a PoseNet that has caught up). `--recipe
+   NAME:KEY=VALUE,...` (repeatable) compares fine-tuning recipes. The PoseNet starts fresh, as
+   `--init` starts it (`--pose-init scratch`);
    `--pose-init scratch,from-depth` adds a run whose PoseNet starts from the DepthNet's encoders
    instead (`selftof.models.loading.init_pose_from_depth`), to compare.
 
@@ -23,6 +26,8 @@ cached in `--work`.
     .venv/bin/python benchmarks/default_model.py --work /tmp/dm                 # the bundle
     .venv/bin/python benchmarks/default_model.py --work /tmp/dm --make-model 300 \\
         --steps 150 --pose-init scratch,from-depth
+    .venv/bin/python benchmarks/default_model.py --work /tmp/dm --parts fine-tune --steps 300 \\
+        --recipe plain: --recipe hold:optim.freeze_depth_steps=60,optim.depth_lr_scale=0.1
 """
 
 from __future__ import annotations
@@ -171,11 +176,29 @@ def _pose_from_depth_init(model_name: str, out: Path) -> Path:
     return save_checkpoint(out, {"config": model.train_config, "model": system.state_dict()})
 
 
-def _photometric(run: Path, window: int) -> tuple[float, float]:
-    """Return the mean photometric term of a run's first and last `window` logged steps."""
+def _photometric(run: Path, window: int, held_steps: int) -> tuple[float, float]:
+    """Return a run's mean photometric term before and after fine-tuning the DepthNet.
+
+    Before: the first `window` logged steps; or, for a run that holds the DepthNet for its first
+    `held_steps`, the last `window` steps of the hold: the initial DepthNet with a PoseNet that
+    has caught up, which is the fair reference. After: the last `window` logged steps."""
     records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
-    values = [r["photometric"] for r in records if r["kind"] == "step"]
-    return float(np.mean(values[:window])), float(np.mean(values[-window:]))
+    steps = [r for r in records if r["kind"] == "step"]
+    values = [r["photometric"] for r in steps]
+    held = [r["photometric"] for r in steps if r["step"] <= held_steps]
+    before = held[-window:] if held else values[:window]
+    return float(np.mean(before)), float(np.mean(values[-window:]))
+
+
+def _recipes(texts: list[str]) -> dict[str, list[str]]:
+    """Parse `--recipe NAME:KEY=VALUE,KEY=VALUE` options (none: one recipe, `plain`)."""
+    recipes: dict[str, list[str]] = {}
+    for text in texts or ["plain:"]:
+        name, _, sets = text.partition(":")
+        if not name:
+            raise SystemExit(f"--recipe takes NAME:KEY=VALUE,..., got {text!r}")
+        recipes[name] = [s for s in sets.split(",") if s]
+    return recipes
 
 
 def fine_tune(args: argparse.Namespace, model_name: str, dataset: Path) -> dict[str, Any]:
@@ -185,18 +208,26 @@ def fine_tune(args: argparse.Namespace, model_name: str, dataset: Path) -> dict[
     model_cfg = init_model_config(model_name)
     runs: dict[str, Path] = {"before": Path(model_name)}
     training: dict[str, Any] = {}
+    from selftof.config import apply_overrides
+
+    held: dict[str, int] = {}
     for pose_init in args.pose_init.split(","):
         if pose_init not in POSE_INITS:
             raise SystemExit(f"--pose-init takes {', '.join(POSE_INITS)}, got {pose_init!r}")
         init: Path = Path(model_name)
         if pose_init == "from-depth":
             init = _pose_from_depth_init(model_name, args.work / "pose-from-depth-init.pt")
-        run = args.work / "runs" / f"ft-{args.room_seed}-{pose_init}-{args.steps}"
-        # The network is the model's, as `selftof train --init` makes it.
-        cfg = _config(args, args.steps, model_cfg.name, args.drop_rate)
-        cfg = dataclasses.replace(cfg, model=model_cfg)
-        training[pose_init] = train_cached(run, [dataset], cfg, init=init)
-        runs[f"after ({pose_init})"] = run
+        for recipe, sets in _recipes(args.recipe).items():
+            label = pose_init if recipe == "plain" else f"{pose_init}, {recipe}"
+            tag = pose_init if recipe == "plain" else f"{pose_init}-{recipe}"
+            run = args.work / "runs" / f"ft-{args.room_seed}-{tag}-{args.steps}"
+            # The network is the model's, as `selftof train --init` makes it.
+            cfg = _config(args, args.steps, model_cfg.name, args.drop_rate)
+            cfg = apply_overrides(dataclasses.replace(cfg, model=model_cfg), sets)
+            print(f"fine-tune {label}: {' '.join(sets) or 'the cpu preset as it is'}", flush=True)
+            training[label] = train_cached(run, [dataset], cfg, init=init)
+            runs[f"after ({label})"] = run
+            held[f"after ({label})"] = cfg.optim.freeze_depth_steps
     size = _config(args, 1, model_cfg.name, 0.0).height
     (args.work / "eval").mkdir(exist_ok=True)
     rows, table, frames = evaluate_runs(
@@ -213,16 +244,15 @@ def fine_tune(args: argparse.Namespace, model_name: str, dataset: Path) -> dict[
     print(table)
     result: dict[str, Any] = {"frames": frames, "training": training, "rows": rows}
     before = find_metric(rows, "before", 0.0)
-    print(f"\n| model | abs_rel (room {args.room_seed}) | photometric first -> last |")
+    print(f"\n| model | abs_rel (room {args.room_seed}) | photometric before -> after |")
     print("| --- | ---: | ---: |")
     print(f"| before fine-tuning | {before:.4f} | - |")
-    for pose_init in args.pose_init.split(","):
-        name = f"after ({pose_init})"
-        first, last = _photometric(runs[name], args.window)
+    for name in held:
+        first, last = _photometric(runs[name], args.window, held[name])
         result[name] = {
             "abs_rel": find_metric(rows, name, 0.0),
-            "photometric_first": first,
-            "photometric_last": last,
+            "photometric_before": first,
+            "photometric_after": last,
         }
         print(
             f"| {name}, {args.steps} steps | {result[name]['abs_rel']:.4f} | "
@@ -246,6 +276,11 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=300, help="fine-tuning steps (cpu preset)")
     parser.add_argument("--drop-rate", type=float, default=0.2, help="training zone drop rate")
     parser.add_argument("--pose-init", default="scratch", help="scratch and/or from-depth")
+    parser.add_argument(
+        "--recipe",
+        action="append",
+        help="fine-tuning recipe NAME:KEY=VALUE,... (repeatable) [default: the cpu preset]",
+    )
     parser.add_argument("--window", type=int, default=10, help="logged steps averaged per end")
     parser.add_argument("--max-eval-frames", type=int, default=120, help="frames scored")
     parser.add_argument("--seed", type=int, default=0, help="training and drop-mask seed")

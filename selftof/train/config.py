@@ -37,6 +37,15 @@ class OptimConfig:
     """Adam's weight decay (the paper uses none)."""
     warmup_steps: int = 0
     """Linear warm-up from 0 over this many steps (0: none, as the paper)."""
+    depth_lr_scale: float = 1.0
+    """The DepthNet's learning rate as a share of the schedule's (1: the paper). For fine-tuning
+    an initialised DepthNet beside a fresh PoseNet, e.g. 0.1: the PoseNet learns at the full rate,
+    the DepthNet moves slowly."""
+    freeze_depth_steps: int = 0
+    """Hold the DepthNet's weights for this many first steps while the PoseNet trains (0: none).
+    A fresh PoseNet's first poses are wrong, and the photometric loss would then pull a good
+    initialised DepthNet (`--init default`) towards them; this lets the poses catch up first.
+    BatchNorm statistics still adapt to the new data meanwhile."""
 
 
 @dataclass(frozen=True)
@@ -102,6 +111,17 @@ class TrainConfig:
         rates = (self.optim.lr, self.optim.lr_final)
         if not all(math.isfinite(r) and r > 0 for r in rates):
             raise UsageError(f"learning rates must be positive numbers, got {rates}")
+        if not (math.isfinite(self.optim.depth_lr_scale) and self.optim.depth_lr_scale >= 0):
+            raise UsageError(
+                f"optim.depth_lr_scale must be a number >= 0, got {self.optim.depth_lr_scale}"
+            )
+        if self.optim.freeze_depth_steps < 0 or self.optim.warmup_steps < 0:
+            raise UsageError("optim.freeze_depth_steps and optim.warmup_steps must be >= 0")
+        if self.optim.freeze_depth_steps and self.objective == "supervised":
+            raise UsageError(
+                "optim.freeze_depth_steps holds the DepthNet while the PoseNet trains; "
+                "objective=supervised trains no PoseNet, so it would train nothing"
+            )
         if not 0.0 <= self.hflip_p <= 1.0:
             raise UsageError(f"hflip_p must be in [0, 1], got {self.hflip_p}")
 

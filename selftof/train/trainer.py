@@ -221,6 +221,27 @@ def _lr_at(cfg: TrainConfig, step: int, total_steps: int) -> float:
     return lr
 
 
+def _param_groups(system: SelfToFSystem) -> list[dict[str, Any]]:
+    """The optimiser's two groups, `depth` (the DepthNet) and `pose` (the rest), each with its
+    own learning rate; frozen parameters (the PoseNet of a supervised run) stay out."""
+    depth_ids = {id(p) for p in system.depth_net.parameters()}
+    trainable = [p for p in system.parameters() if p.requires_grad]
+    groups = [
+        {"name": "depth", "params": [p for p in trainable if id(p) in depth_ids]},
+        {"name": "pose", "params": [p for p in trainable if id(p) not in depth_ids]},
+    ]
+    return [g for g in groups if g["params"]]
+
+
+def _group_lr_scale(cfg: TrainConfig, group: str, step: int) -> float:
+    """The share of the schedule's learning rate a parameter group gets at `step` (0-based)."""
+    if group != "depth":
+        return 1.0
+    if step < cfg.optim.freeze_depth_steps:
+        return 0.0
+    return cfg.optim.depth_lr_scale
+
+
 def _to_device(
     batch: dict[str, Any], device: torch.device, size: tuple[int, int], channels_last: bool
 ) -> dict[str, Any]:
@@ -427,8 +448,7 @@ def _train(
             system, device_ids=[device.index] if device.type == "cuda" else None
         )
     optimizer = torch.optim.Adam(
-        # Frozen parameters (the PoseNet of a supervised run) stay out of the optimiser.
-        [p for p in system.parameters() if p.requires_grad],
+        _param_groups(system),
         lr=cfg.optim.lr,
         betas=cfg.optim.betas,
         weight_decay=cfg.optim.weight_decay,
@@ -436,7 +456,13 @@ def _train(
     autocast = _autocast_dtype(cfg, device)
     scaler = torch.amp.GradScaler(device.type, enabled=autocast is torch.float16)
     if state is not None:
-        optimizer.load_state_dict(state["optimizer"])
+        try:
+            optimizer.load_state_dict(state["optimizer"])
+        except ValueError as exc:
+            raise TrainError(
+                f"cannot resume {last_path}: its optimiser state does not fit this selftof's "
+                f"({exc}); start a new run from its weights with --init {last_path}"
+            ) from exc
         if state.get("scaler"):
             scaler.load_state_dict(state["scaler"])
         _set_rng_state(state["rng"])
@@ -524,7 +550,7 @@ def _train(
                     batch = _to_device(batch, device, (cfg.height, cfg.width), cfg.channels_last)
                     lr = _lr_at(cfg, step, total_steps)
                     for group in optimizer.param_groups:
-                        group["lr"] = lr
+                        group["lr"] = lr * _group_lr_scale(cfg, group["name"], step)
                     with torch.autocast(
                         device.type, dtype=autocast or torch.float32, enabled=autocast is not None
                     ):
