@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import importlib
 import logging
 import os
@@ -30,6 +31,12 @@ A typical session, from recordings to enhanced depth:
   selftof enhance demo.mcap -o out.mcap    # the log plus dense metric depth
   selftof view out.mcap --save out.rrd     # Rerun playback
 """
+
+
+_FILE_SYSTEM_ERRNOS = frozenset(
+    {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EFBIG}
+)
+"""OSError numbers reported as one line: the file system refused to store an output."""
 
 
 class _SelftofGroup(click.Group):
@@ -62,6 +69,19 @@ class _SelftofGroup(click.Group):
                 raise
             click.echo(f"error: {err}", err=True)
             ctx.exit(err.exit_code)
+        except OSError as err:
+            # The file system refused a write (disk full, read-only, no permission): the
+            # system's words and the file, not a traceback from deep inside a writer.
+            if err.errno not in _FILE_SYSTEM_ERRNOS or ctx.find_root().params.get("verbose", 0):
+                raise
+            where = f": {err.filename}" if err.filename else ""
+            click.echo(
+                f"error: {err.strerror or err}{where}. Outputs are written to a temporary file "
+                "and renamed only when complete, so no existing file was replaced; free space "
+                "or choose another -o and rerun",
+                err=True,
+            )
+            ctx.exit(1)
 
 
 @click.group(

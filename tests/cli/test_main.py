@@ -54,3 +54,30 @@ def test_console_script_runs() -> None:
         [sys.executable, "-m", "selftof_cli", "--help"], capture_output=True, text=True, check=True
     )
     assert "Usage" in out.stdout
+
+
+def test_a_refused_write_is_one_line_naming_the_file_and_exit_1() -> None:
+    import errno
+
+    @click.command("full")
+    def full() -> None:
+        raise OSError(errno.ENOSPC, "No space left on device", "/data/out.mcap")
+
+    @click.command("other")
+    def other() -> None:
+        raise OSError(errno.ECONNREFUSED, "Connection refused")
+
+    cli.add_command(full)
+    cli.add_command(other)
+    try:
+        result = CliRunner().invoke(cli, ["full"])
+        assert result.exit_code == 1
+        (line,) = result.output.strip().splitlines()
+        assert line.startswith("error: No space left on device: /data/out.mcap.")
+        assert "no existing file was replaced" in line
+        assert isinstance(CliRunner().invoke(cli, ["-v", "full"]).exception, OSError)
+        # Other OS errors are not the file system refusing a write: they stay tracebacks.
+        assert isinstance(CliRunner().invoke(cli, ["other"]).exception, OSError)
+    finally:
+        cli.commands.pop("full")
+        cli.commands.pop("other")
