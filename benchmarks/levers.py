@@ -5,7 +5,8 @@ Two parts, both cached in `--work` (a rerun skips every stage that exists):
 `--part trials` (the recipe search): short self-supervised runs of the residual-head model from
 scratch (or fine-tuning `--trial-init RUN`), one setting changed at a time against a base recipe
 (frame gap, auto-masking with min-reprojection, learning rate, warm-up, resolution, batch, the
-depth-consistency weight), each scored on a validation
+depth-consistency weight, and for fine-tuning: holding the DepthNet for the first steps while the
+PoseNet catches up, a lower DepthNet learning rate), each scored on a validation
 session that is neither trained on nor held out for the comparison. Trials that change the
 resolution or the batch get their step budget scaled so every trial costs about the same
 compute (pixels x samples).
@@ -22,7 +23,9 @@ pretrained ones spend half on each stage. Both stages are reported.
         --set loss.auto_mask=true
 
 `--set key=value` (repeatable) changes the recipe of every compared run (the trials' winners);
-`--offset-s` the frame gap.
+`--finetune-set key=value` that of the self-supervised fine-tuning stage alone (e.g. hold the
+DepthNet while the fresh PoseNet catches up: `optim.freeze_depth_steps=20`); `--offset-s` the
+frame gap.
 """
 
 from __future__ import annotations
@@ -60,6 +63,9 @@ TRIALS: dict[str, dict[str, Any]] = {
     "lr-1e-5": {"set": ["optim.lr=1e-5", "optim.lr_final=1e-6"]},
     "dc-0.1": {"set": ["loss.depth_consistency_weight=0.1"]},
     "dc-1": {"set": ["loss.depth_consistency_weight=1.0"]},
+    "hold-20": {"set": ["optim.freeze_depth_steps=20"]},
+    "depth-lr-0.1": {"set": ["optim.depth_lr_scale=0.1"]},
+    "hold-20-depth-lr-0.1": {"set": ["optim.freeze_depth_steps=20", "optim.depth_lr_scale=0.1"]},
     "res-96": {"size": 96},
     "res-160": {"size": 160},
     "batch-4": {"batch": 4},
@@ -169,12 +175,22 @@ def run_trials(args: argparse.Namespace) -> dict[str, Any]:
     return results
 
 
+HEAD_RESIDUAL_GUIDED = [*HEAD_RESIDUAL, "model.residual_base=guided"]
 ROWS: dict[str, dict[str, Any]] = {
-    # name: {"head": sets, "pretrain": bool}
-    "paper head, scratch": {"sets": [], "pretrain": False},
-    "residual head, scratch": {"sets": HEAD_RESIDUAL, "pretrain": False},
-    "paper head, sim-GT pretrain + fine-tune": {"sets": [], "pretrain": True},
-    "residual head, sim-GT pretrain + fine-tune": {"sets": HEAD_RESIDUAL, "pretrain": True},
+    # name: {"sets": the head's overrides, "key": run folder stem, "pretrain": bool}
+    "paper head, scratch": {"sets": [], "key": "paper", "pretrain": False},
+    "residual head, scratch": {"sets": HEAD_RESIDUAL, "key": "residual", "pretrain": False},
+    "paper head, sim-GT pretrain + fine-tune": {"sets": [], "key": "paper", "pretrain": True},
+    "residual head, sim-GT pretrain + fine-tune": {
+        "sets": HEAD_RESIDUAL,
+        "key": "residual",
+        "pretrain": True,
+    },
+    "residual head (guided base), sim-GT pretrain + fine-tune": {
+        "sets": HEAD_RESIDUAL_GUIDED,
+        "key": "residual-guided",
+        "pretrain": True,
+    },
 }
 
 
@@ -192,15 +208,16 @@ def run_compare(args: argparse.Namespace) -> dict[str, Any]:
     for name, row in ROWS.items():
         if (args.only and name not in args.only) or name in args.skip:
             continue
-        key = ("residual" if row["sets"] else "paper") + ("-pre" if row["pretrain"] else "")
+        key = row["key"] + ("-pre" if row["pretrain"] else "")
         sets = list(row["sets"]) + args.set
         if row["pretrain"]:
             pre_dir = args.work / "runs" / f"{key}-stage1-{half}"
             cfg = _config(args, sets + SUPERVISED, half, size, args.batch)
             training[f"{name} (stage 1: supervised)"] = train_cached(pre_dir, pre_sets, cfg)
             runs[f"{name} (stage 1: supervised pretrain only)"] = pre_dir
-            ft_dir = args.work / "runs" / f"{key}-stage2-{half}"
-            cfg = _config(args, sets, half, size, args.batch)
+            ft_tag = "-ft" + "-".join(args.finetune_set) if args.finetune_set else ""
+            ft_dir = args.work / "runs" / f"{key}-stage2-{half}{ft_tag.replace('/', '_')}"
+            cfg = _config(args, sets + args.finetune_set, half, size, args.batch)
             training[name] = train_cached(ft_dir, train_sets, cfg, init=pre_dir)
             runs[name] = ft_dir
         else:
@@ -255,6 +272,12 @@ def main() -> None:
     parser.add_argument("--test-frames", type=int, default=150, help="frames per scored session")
     parser.add_argument("--max-eval-frames", type=int, default=120, help="frames scored")
     parser.add_argument("--set", action="append", default=[], help="recipe override key=value")
+    parser.add_argument(
+        "--finetune-set",
+        action="append",
+        default=[],
+        help="override of the fine-tuning stage only (e.g. optim.freeze_depth_steps=20)",
+    )
     parser.add_argument("--only", action="append", help="run only these trials / rows")
     parser.add_argument("--skip", action="append", default=[], help="leave out these rows")
     parser.add_argument("--seed", type=int, default=0, help="training and drop-mask seed")
