@@ -46,7 +46,7 @@ from selftof.io.errors import DecodeError
 from selftof.io.reader import LogMessage, LogReader, open_log
 from selftof.types import Intrinsics, ProgressCallback, ToFFrame
 
-__all__ = ["IngestSummary", "LogSummary", "ingest_logs"]
+__all__ = ["IngestSummary", "LogPlan", "LogSummary", "ingest_logs", "plan_log", "try_decode_tof"]
 
 log = logging.getLogger(__name__)
 
@@ -120,7 +120,7 @@ class IngestSummary:
 
 
 @dataclass
-class _Plan:
+class LogPlan:
     """One log, opened, with its topics chosen and its geometry settled."""
 
     path: Path
@@ -201,7 +201,7 @@ def _fit_intrinsics(k: Intrinsics, width: int, height: int, where: str) -> Intri
     return k.resize(width, height)
 
 
-def _plan(path: Path, reader: LogReader, cfg: IngestConfig) -> _Plan:
+def plan_log(path: Path, reader: LogReader, cfg: IngestConfig) -> LogPlan:
     """Choose a log's topics; read its intrinsics, ToF grid and field of view; build the layout."""
     detection = detect_topics(reader, cfg.topics)
     detection.require(("camera", "tof"))
@@ -228,10 +228,10 @@ def _plan(path: Path, reader: LogReader, cfg: IngestConfig) -> _Plan:
                 info_topic,
             )
     tof_look = detection.look(tof)
-    first_tof = _try_tof(tof_look.first, cfg) if tof_look and tof_look.first else None
+    first_tof = try_decode_tof(tof_look.first, cfg) if tof_look and tof_look.first else None
     if first_tof is None:  # the first message is unreadable: take the first good one
         first_tof = next(
-            (z for m in reader.messages([tof]) if (z := _try_tof(m, cfg)) is not None), None
+            (z for m in reader.messages([tof]) if (z := try_decode_tof(m, cfg)) is not None), None
         )
     if first_tof is None:
         raise InputError(f"{path}: ToF topic {tof} has no readable messages")
@@ -245,10 +245,10 @@ def _plan(path: Path, reader: LogReader, cfg: IngestConfig) -> _Plan:
     optional = (detection.topic("gt"), detection.topic("pose"))
     known = [counts.get(t) for t in (camera, tof, *optional) if t]
     total = None if any(c is None for c in known) else sum(c or 0 for c in known)
-    return _Plan(path, reader, detection, layout, k, layout.intrinsics(k), fov, total)
+    return LogPlan(path, reader, detection, layout, k, layout.intrinsics(k), fov, total)
 
 
-def _try_tof(message: LogMessage, cfg: IngestConfig) -> ToFFrame | None:
+def try_decode_tof(message: LogMessage, cfg: IngestConfig) -> ToFFrame | None:
     """Return the decoded ToF frame, or None for an unreadable message."""
     try:
         return decode_tof(message, frozenset(cfg.tof.valid_status), cfg.tof.max_range_m)
@@ -265,7 +265,7 @@ def _scaled(layout: ZoneLayout, sx: float, sy: float) -> ZoneLayout:
 
 
 def _read_log(
-    plan: _Plan,
+    plan: LogPlan,
     cfg: IngestConfig,
     images: GrowingArray,
     gt_array: GrowingArray | None,
@@ -300,7 +300,7 @@ def _read_log(
             frames.log_ns.append(message.log_time_ns)
             summary.camera_frames += 1
         elif message.topic == tof:
-            zones = _try_tof(message, cfg)
+            zones = try_decode_tof(message, cfg)
             if zones is None or zones.grid != layout.grid:
                 summary.corrupt_tof += 1
                 continue
@@ -341,7 +341,7 @@ def _read_log(
 
 
 def _sync_log(
-    plan: _Plan,
+    plan: LogPlan,
     cfg: IngestConfig,
     frames: _Frames,
     images: npt.NDArray[np.uint8],
@@ -441,7 +441,7 @@ def _check_paths(paths: Sequence[Path], out_dir: Path) -> None:
             raise UsageError(f"output {out_dir} overlaps the input {path}; choose another folder")
 
 
-def _layout_record(plan: _Plan) -> dict[str, Any]:
+def _layout_record(plan: LogPlan) -> dict[str, Any]:
     layout = plan.layout
     r = layout.region
     return {
@@ -476,7 +476,7 @@ def ingest_logs(
         plans = []
         for path in log_paths:
             reader = stack.enter_context(open_log(path))
-            plans.append(_plan(path, reader, cfg))
+            plans.append(plan_log(path, reader, cfg))
         grids = {p.layout.model_grid for p in plans}
         if len(grids) > 1:
             raise InputError(f"the logs have different ToF grids: {sorted(grids)}")

@@ -41,7 +41,7 @@ import numpy as np
 from selftof._version import __version__
 from selftof.config import to_dict
 from selftof.data.config import IngestConfig
-from selftof.data.ingest import _plan, _try_tof
+from selftof.data.ingest import plan_log, try_decode_tof
 from selftof.data.layout import ZoneLayout
 from selftof.data.stream import StreamSyncConfig, sync_tolerance_ns
 from selftof.errors import InputError, UsageError
@@ -268,7 +268,7 @@ def _sync_plan(
     stream = reader.messages([tof])
     try:
         for message in stream:
-            zones = _try_tof(message, cfg)
+            zones = try_decode_tof(message, cfg)
             if zones is not None and zones.grid == layout.grid:
                 tof_stamps.append(zones.stamp_ns)
                 tof_log.append(message.log_time_ns)
@@ -472,7 +472,7 @@ def _plan_log(
     def layout_for(width: int, height: int) -> ZoneLayout:
         """Plan the log with ingest's code for a working size; return its layout."""
         sized = replace(ingest, layout=replace(ingest.layout, width=width, height=height))
-        plans.append(_plan(log_path, reader, sized))
+        plans.append(plan_log(log_path, reader, sized))
         layout: ZoneLayout = plans[-1].layout
         return layout
 

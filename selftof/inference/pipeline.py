@@ -24,7 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from selftof.data.config import IngestConfig
-from selftof.data.ingest import _try_tof
+from selftof.data.ingest import try_decode_tof
 from selftof.data.layout import ZoneLayout
 from selftof.data.stream import Pair, StreamPairer, StreamSyncConfig
 from selftof.inference.estimate import DepthEstimator, FrameInput
@@ -283,7 +283,7 @@ class FrameReader:
         if topic == self.camera:
             return self._take_camera(record)
         if topic == self.tof:
-            zones = _try_tof(self._message(record), self.ingest)
+            zones = try_decode_tof(self._message(record), self.ingest)
             if zones is not None and zones.grid == self.layout.grid:
                 t = record.log_time_ns if self.sync.use_log_time else zones.stamp_ns
                 arranged = (self.layout.arrange(zones.depth_m), self.layout.arrange(zones.valid))
