@@ -121,6 +121,14 @@ class DepthCheckpoint:
         return any(k.startswith(POSE_PREFIX) for k in self.data["model"])
 
     @property
+    def pose_trained(self) -> bool:
+        """Return whether the checkpoint holds a PoseNet that was trained: not so for a
+        DepthNet-only file, nor for a supervised run's (frozen as initialised)."""
+        cfg = self.data.get("config")
+        supervised = isinstance(cfg, dict) and cfg.get("objective") == "supervised"
+        return self.has_pose and not supervised
+
+    @property
     def weights_precision(self) -> str:
         """Return fp16 when the DepthNet's floating weights are stored in half precision."""
         half = any(v.dtype == torch.float16 for v in self.depth_state.values())

@@ -17,7 +17,14 @@ from selftof.losses.config import LossConfig
 from selftof.models.config import MODEL_PRESETS, ModelConfig, model_preset
 from selftof.train.ablations import ABLATIONS, apply_ablation
 
-__all__ = ["TRAIN_PRESETS", "OptimConfig", "TrainConfig", "train_preset"]
+__all__ = [
+    "FRESH_POSE_FINETUNE",
+    "TRAIN_PRESETS",
+    "OptimConfig",
+    "TrainConfig",
+    "fresh_pose_finetune",
+    "train_preset",
+]
 
 
 @dataclass(frozen=True)
@@ -79,7 +86,8 @@ class TrainConfig:
     seed: int = 0
     """Seed of weights, shuffling and augmentation."""
     save_every_steps: int = 500
-    """Save a checkpoint this often (and at every epoch end, and on SIGINT/SIGTERM)."""
+    """Save a checkpoint this often (and at an epoch end when the last save is a minute old, at
+    the end, and on SIGINT/SIGTERM)."""
     log_every_steps: int = 10
     """Write a metrics record this often."""
     precision: Literal["auto", "fp32", "bf16", "fp16"] = "auto"
@@ -163,3 +171,26 @@ def train_preset(name: str, variant: str = "selftof", **changes: Any) -> TrainCo
         known = ", ".join([*MODEL_PRESETS, *ABLATIONS])
         raise UsageError(f"unknown variant {variant!r}; choose from {known}")
     return dataclasses.replace(cfg, model=model_preset(variant), **changes)
+
+
+FRESH_POSE_FINETUNE: dict[str, Any] = {
+    "optim.freeze_depth_steps": 40,
+    "optim.depth_lr_scale": 0.1,
+}
+"""The fine-tuning settings for a trained DepthNet beside an untrained PoseNet (`--init default`):
+measured with benchmarks/default_model.py --recipe (docs/default-model.md)."""
+
+
+def fresh_pose_finetune(cfg: TrainConfig, keep: set[str]) -> tuple[TrainConfig, list[str]]:
+    """Return `cfg` with FRESH_POSE_FINETUNE's settings, except the keys in `keep` (set by the
+    user), and the `key=value` texts applied. A supervised config is returned as it is."""
+    if cfg.objective != "self_supervised":
+        return cfg, []
+    optim = cfg.optim
+    applied: list[str] = []
+    for key, value in FRESH_POSE_FINETUNE.items():
+        if key in keep:
+            continue
+        optim = dataclasses.replace(optim, **{key.removeprefix("optim."): value})
+        applied.append(f"{key}={value}")
+    return dataclasses.replace(cfg, optim=optim), applied

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import os
 import random
 import signal
@@ -219,6 +220,12 @@ def _lr_at(cfg: TrainConfig, step: int, total_steps: int) -> float:
     if optim.warmup_steps > 0 and step < optim.warmup_steps:
         lr *= (step + 1) / optim.warmup_steps
     return lr
+
+
+EPOCH_SAVE_MIN_S = 60.0
+"""An epoch end saves a checkpoint only when the last save is at least this old: on a small
+dataset (a few steps an epoch) a save per epoch, optimiser state included, cost more than the
+steps. Periodic saves (save_every_steps), the end of the run and Ctrl-C always save."""
 
 
 def _param_groups(system: SelfToFSystem) -> list[dict[str, Any]]:
@@ -531,8 +538,11 @@ def _train(
     window_steps = 0
     sums: dict[str, float] = {}
 
+    last_save_s = time.monotonic() if resume else -math.inf
+
     def save_now() -> None:
-        nonlocal saved, saved_step
+        nonlocal saved, saved_step, last_save_s
+        last_save_s = time.monotonic()
         if saved_step != step:
             saved = save(epoch) or saved
             saved_step = step
@@ -595,7 +605,8 @@ def _train(
                         last_val = _validate(system, val_loader, cfg, device, autocast)
                         if last_val is not None and metrics is not None:
                             metrics.write("val", step, epoch, last_val)
-                    save_now()
+                    if time.monotonic() - last_save_s >= EPOCH_SAVE_MIN_S:
+                        save_now()
             save_now()
     finally:
         if metrics is not None:

@@ -20,10 +20,11 @@ HELP = """\
 Train a depth model on ingested datasets: self-supervised (no ground truth needed) by default.
 
 DATASET... are folders written by `selftof ingest`. The run directory gets config.json (the full
-resolved config), checkpoints/last.pt (saved every --save-every steps, at each epoch end and on
-Ctrl-C), model.pt (the final weights, for `selftof enhance --model`), metrics.jsonl and, when
-tensorboard is installed, TensorBoard events. Any config field can be set with --set KEY=VALUE
-(e.g. --set optim.lr=3e-4 --set loss.auto_mask=true --set model.gff_scale_logits=true).
+resolved config), checkpoints/last.pt (saved every --save-every steps, at an epoch end when the
+last save is a minute old, and on Ctrl-C), model.pt (the final weights, for `selftof enhance
+--model`), metrics.jsonl and, when tensorboard is installed, TensorBoard events. Any config
+field can be set with --set KEY=VALUE (e.g. --set optim.lr=3e-4 --set loss.auto_mask=true
+--set model.gff_scale_logits=true).
 
 Two levers beyond the paper: --set model.head=residual predicts a correction of the upsampled
 zones (the untrained model already equals bilinear upsampling; model.residual_base=guided for the
@@ -151,8 +152,12 @@ def command(
 ) -> None:
     from selftof.config import apply_overrides
     from selftof.errors import UsageError
-    from selftof.models.loading import init_model_config, resolve_model_file
-    from selftof.train.config import train_preset
+    from selftof.models.loading import (
+        init_model_config,
+        read_depth_checkpoint,
+        resolve_model_file,
+    )
+    from selftof.train.config import fresh_pose_finetune, train_preset
     from selftof.train.trainer import StepReport, load_run_datasets, load_train_config, train
 
     changes: dict[str, Any] = {}
@@ -203,6 +208,15 @@ def command(
             cfg = dataclasses.replace(cfg, model=init_model_config(init))
     cfg = apply_overrides(cfg, list(overrides))
     init_file = resolve_model_file(init) if init is not None else None
+    if init is not None and resume is None and not read_depth_checkpoint(init).pose_trained:
+        user_keys = {o.partition("=")[0].strip() for o in overrides}
+        cfg, applied = fresh_pose_finetune(cfg, user_keys)
+        if applied:
+            click.echo(
+                f"fine-tuning a trained DepthNet with an untrained PoseNet: {' '.join(applied)} "
+                "(change with --set)",
+                err=True,
+            )
 
     click.echo(
         f"training {cfg.model.name} ({cfg.preset} preset, {cfg.height}x{cfg.width}, batch "

@@ -23,8 +23,14 @@ def test_init_default_fine_tunes_the_bundled_network(
     use_default_dir(monkeypatch, file.parent)
     run = tmp_path / "ft"
     args = ["train", str(tiny_dataset), "-o", str(run), *SMALL, "--max-steps", "2"]
-    result = CliRunner().invoke(cli, [*args, "--init", "default", "--precision", "fp32"])
+    # The DepthNet trains from step 1 here (the fine-tuning default would hold it 40 steps).
+    hold = ["--set", "optim.freeze_depth_steps=0"]
+    result = CliRunner().invoke(cli, [*args, "--init", "default", "--precision", "fp32", *hold])
     assert result.exit_code == 0, result.output
+    # The other fine-tuning default still applies, and is said.
+    assert "untrained PoseNet: optim.depth_lr_scale=0.1 (change with --set)" in result.output
+    optim = json.loads((run / "config.json").read_text())["optim"]
+    assert optim["freeze_depth_steps"] == 0 and optim["depth_lr_scale"] == 0.1
     # The network is the bundled one (SelfToF*), though --variant's default is selftof.
     assert "training selftof-star" in result.output
     assert json.loads((run / "config.json").read_text())["model"]["name"] == "selftof-star"
@@ -46,3 +52,26 @@ def test_init_default_without_a_bundle_names_the_fix(
     (line,) = result.output.strip().splitlines()
     assert result.exit_code == 1 and "no default model is bundled" in line and "--init" in line
     assert not run.exists()
+
+
+def test_init_default_holds_the_depth_net_while_the_fresh_pose_net_catches_up(
+    tiny_dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from selftof.train.config import FRESH_POSE_FINETUNE
+
+    file = bundle_tiny_default(tmp_path / "default")
+    use_default_dir(monkeypatch, file.parent)
+    run = tmp_path / "ft"
+    args = ["train", str(tiny_dataset), "-o", str(run), *SMALL, "--max-steps", "2"]
+    result = CliRunner().invoke(cli, [*args, "--init", "default", "--precision", "fp32"])
+    assert result.exit_code == 0, result.output
+    optim = json.loads((run / "config.json").read_text())["optim"]
+    for key, value in FRESH_POSE_FINETUNE.items():
+        assert optim[key.removeprefix("optim.")] == value
+        assert f"{key}={value}" in result.output
+    start = load_checkpoint(file)["model"]
+    after = load_checkpoint(run / "model.pt")["model"]
+    weights = [k for k in start if k.startswith("depth_net.") and k.endswith(".weight")]
+    assert len(weights) > 20
+    assert all(after[k].equal(start[k].float()) for k in weights), "the DepthNet was held"
+    assert any(k.startswith("pose_net.") for k in after)

@@ -83,3 +83,30 @@ def test_group_learning_rates_follow_the_hold_and_the_share() -> None:
 def test_bad_settings_are_refused(optim: dict[str, Any], objective: str, match: str) -> None:
     with pytest.raises(UsageError, match=match):
         tiny_train_config(objective=objective, optim=dataclasses.replace(OptimConfig(), **optim))
+
+
+@pytest.mark.parametrize(("min_s", "saves_per_epoch"), [(0.0, 1), (float("inf"), 0)])
+def test_epoch_ends_save_only_when_the_last_save_is_old_enough(
+    tiny_dataset: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    min_s: float,
+    saves_per_epoch: int,
+) -> None:
+    import selftof.train.trainer as trainer
+
+    saved: list[str] = []
+    real = trainer.save_checkpoint
+
+    def counting(path: Path, data: dict[str, Any]) -> Path:
+        saved.append(Path(path).name)
+        return real(path, data)
+
+    monkeypatch.setattr(trainer, "save_checkpoint", counting)
+    monkeypatch.setattr(trainer, "EPOCH_SAVE_MIN_S", min_s)
+    cfg = dataclasses.replace(_cfg(), max_steps=0, epochs=3)
+    summary = train([tiny_dataset], tmp_path / "run", cfg)
+    assert summary.epochs_done == 3 and summary.checkpoint is not None
+    # Every epoch end saves when due; otherwise the first one (no save yet) and the run's end.
+    expected = 3 if saves_per_epoch else 2
+    assert saved.count("last.pt") == expected and saved.count("model.pt") == 1
