@@ -16,7 +16,7 @@ import os
 import random
 import signal
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
@@ -26,7 +26,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
-from torch.utils.data import ConcatDataset, DataLoader, Dataset, DistributedSampler
+from torch.utils.data import ConcatDataset, DataLoader, Dataset, DistributedSampler, Sampler
 
 from selftof.config import from_dict, to_dict
 from selftof.errors import SelftofError, UsageError
@@ -100,19 +100,52 @@ class _Augmented(Dataset[dict[str, Any]]):
     def __init__(self, base: Dataset[dict[str, Any]], cfg: TrainConfig) -> None:
         self.base = base
         self.cfg = cfg
-        self.epoch = 0
 
     def __len__(self) -> int:
         return len(self.base)  # type: ignore[arg-type]
 
-    def __getitem__(self, index: int) -> dict[str, Any]:
+    def __getitem__(self, key: tuple[int, int]) -> dict[str, Any]:
+        """Return sample `index` augmented as for `epoch`; `key` is (epoch, index) (_Epochs)."""
+        epoch, index = key
         sample = self.base[index]
         gen = torch.Generator().manual_seed(
-            (self.cfg.seed * 1_000_003 + self.epoch) * 10_000_019 + index
+            (self.cfg.seed * 1_000_003 + epoch) * 10_000_019 + index
         )
         if float(torch.rand((), generator=gen)) < self.cfg.hflip_p:
             sample = hflip_sample(sample)
         return drop_zones(sample, self.cfg.drop_rate, gen)
+
+
+class _Epochs(Sampler[tuple[int, int]]):
+    """The (epoch, index) keys of every remaining step of a run, epoch after epoch, in the order
+    the DistributedSampler gives each epoch: one DataLoader (one set of worker processes) serves
+    the whole run, where a loader per epoch paid the workers' start-up every epoch (4 s beside
+    1.4 s steps, on 3-step epochs, measured on this machine)."""
+
+    def __init__(
+        self,
+        sampler: DistributedSampler[Any],
+        first_epoch: int,
+        skip_steps: int,
+        steps_per_epoch: int,
+        per_rank_batch: int,
+        epochs: int,
+    ) -> None:
+        self.sampler = sampler
+        self.first_epoch = first_epoch
+        self.skip = skip_steps * per_rank_batch
+        self.per_epoch = steps_per_epoch * per_rank_batch
+        self.epochs = epochs
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        for epoch in range(self.first_epoch, self.first_epoch + self.epochs):
+            self.sampler.set_epoch(epoch)
+            order: list[int] = list(iter(self.sampler))[: self.per_epoch]
+            start = self.skip if epoch == self.first_epoch else 0
+            yield from ((epoch, index) for index in order[start:])
+
+    def __len__(self) -> int:
+        return max(0, self.epochs * self.per_epoch - self.skip)
 
 
 DatasetSource = Path | Dataset[dict[str, Any]]
@@ -547,15 +580,14 @@ def _train(
             saved = save(epoch) or saved
             saved_step = step
 
+    epochs_left = -(-total_steps // steps_per_epoch) - epoch if steps_per_epoch else 0
+    keys = _Epochs(
+        sampler, epoch, step - epoch * steps_per_epoch, steps_per_epoch, per_rank_batch, epochs_left
+    )
+    loader = DataLoader(augmented, sampler=keys, **loader_kwargs)
     try:
         with _StopFlag() as stop:
-            while step < total_steps and not interrupted:
-                augmented.epoch = epoch
-                sampler.set_epoch(epoch)
-                order = list(iter(sampler))
-                done_in_epoch = step - epoch * steps_per_epoch
-                order = order[done_in_epoch * per_rank_batch : steps_per_epoch * per_rank_batch]
-                loader = DataLoader(augmented, sampler=order, **loader_kwargs)
+            if step < total_steps:
                 for batch in loader:
                     batch = _to_device(batch, device, (cfg.height, cfg.width), cfg.channels_last)
                     lr = _lr_at(cfg, step, total_steps)
@@ -592,21 +624,22 @@ def _train(
                         save_now()
                     if stop.requested:
                         interrupted = True
+                    if step - epoch * steps_per_epoch >= steps_per_epoch:
+                        epoch += 1
+                        if metrics is not None:
+                            n = max(window_steps, 1)
+                            means = {k: v / n for k, v in sums.items()}
+                            metrics.write("epoch", step, epoch, means)
+                        sums.clear()
+                        window_start, window_steps = time.monotonic(), 0
+                        if val_loader is not None:
+                            last_val = _validate(system, val_loader, cfg, device, autocast)
+                            if last_val is not None and metrics is not None:
+                                metrics.write("val", step, epoch, last_val)
+                        if time.monotonic() - last_save_s >= EPOCH_SAVE_MIN_S:
+                            save_now()
                     if interrupted or step >= total_steps:
                         break
-                if step - epoch * steps_per_epoch >= steps_per_epoch:
-                    epoch += 1
-                    if metrics is not None:
-                        n = max(window_steps, 1)
-                        metrics.write("epoch", step, epoch, {k: v / n for k, v in sums.items()})
-                    sums.clear()
-                    window_start, window_steps = time.monotonic(), 0
-                    if val_loader is not None:
-                        last_val = _validate(system, val_loader, cfg, device, autocast)
-                        if last_val is not None and metrics is not None:
-                            metrics.write("val", step, epoch, last_val)
-                    if time.monotonic() - last_save_s >= EPOCH_SAVE_MIN_S:
-                        save_now()
             save_now()
     finally:
         if metrics is not None:
