@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from selftof.config import apply_overrides
 from selftof.errors import UsageError
 from selftof.losses.config import LossConfig
 from selftof.models.config import MODEL_PRESETS, ModelConfig, model_preset
@@ -173,12 +174,15 @@ def train_preset(name: str, variant: str = "selftof", **changes: Any) -> TrainCo
     return dataclasses.replace(cfg, model=model_preset(variant), **changes)
 
 
-FRESH_POSE_FINETUNE: dict[str, Any] = {
-    "optim.freeze_depth_steps": 40,
-    "optim.depth_lr_scale": 0.1,
+FRESH_POSE_FINETUNE: dict[str, str] = {
+    "optim.freeze_depth_steps": "40",
+    "optim.depth_lr_scale": "0.1",
+    "loss.depth_consistency_weight": "1.0",
 }
-"""The fine-tuning settings for a trained DepthNet beside an untrained PoseNet (`--init default`):
-measured with benchmarks/default_model.py --recipe (docs/default-model.md)."""
+"""The fine-tuning settings for a trained DepthNet beside an untrained PoseNet (`--init default`),
+as `--set` values: hold the DepthNet while the PoseNet catches up, then train it slowly and tied
+to the zones. Measured with benchmarks/default_model.py --recipe on a new room (docs/model-card.md):
+without the zone tie (the paper's weight 0.01) the same steps made abs_rel 2-3x worse."""
 
 
 def fresh_pose_finetune(cfg: TrainConfig, keep: set[str]) -> tuple[TrainConfig, list[str]]:
@@ -186,11 +190,5 @@ def fresh_pose_finetune(cfg: TrainConfig, keep: set[str]) -> tuple[TrainConfig, 
     user), and the `key=value` texts applied. A supervised config is returned as it is."""
     if cfg.objective != "self_supervised":
         return cfg, []
-    optim = cfg.optim
-    applied: list[str] = []
-    for key, value in FRESH_POSE_FINETUNE.items():
-        if key in keep:
-            continue
-        optim = dataclasses.replace(optim, **{key.removeprefix("optim."): value})
-        applied.append(f"{key}={value}")
-    return dataclasses.replace(cfg, optim=optim), applied
+    applied = [f"{k}={v}" for k, v in FRESH_POSE_FINETUNE.items() if k not in keep]
+    return apply_overrides(cfg, applied), applied

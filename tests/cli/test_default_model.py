@@ -28,9 +28,11 @@ def test_init_default_fine_tunes_the_bundled_network(
     result = CliRunner().invoke(cli, [*args, "--init", "default", "--precision", "fp32", *hold])
     assert result.exit_code == 0, result.output
     # The other fine-tuning default still applies, and is said.
-    assert "untrained PoseNet: optim.depth_lr_scale=0.1 (change with --set)" in result.output
-    optim = json.loads((run / "config.json").read_text())["optim"]
-    assert optim["freeze_depth_steps"] == 0 and optim["depth_lr_scale"] == 0.1
+    assert "untrained PoseNet: optim.depth_lr_scale=0.1 loss.depth_consistency_weight=1.0" in (
+        result.output
+    )
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["optim"]["freeze_depth_steps"] == 0 and saved["optim"]["depth_lr_scale"] == 0.1
     # The network is the bundled one (SelfToF*), though --variant's default is selftof.
     assert "training selftof-star" in result.output
     assert json.loads((run / "config.json").read_text())["model"]["name"] == "selftof-star"
@@ -65,9 +67,10 @@ def test_init_default_holds_the_depth_net_while_the_fresh_pose_net_catches_up(
     args = ["train", str(tiny_dataset), "-o", str(run), *SMALL, "--max-steps", "2"]
     result = CliRunner().invoke(cli, [*args, "--init", "default", "--precision", "fp32"])
     assert result.exit_code == 0, result.output
-    optim = json.loads((run / "config.json").read_text())["optim"]
+    saved = json.loads((run / "config.json").read_text())
     for key, value in FRESH_POSE_FINETUNE.items():
-        assert optim[key.removeprefix("optim.")] == value
+        section, field = key.split(".")
+        assert saved[section][field] == float(value)
         assert f"{key}={value}" in result.output
     start = load_checkpoint(file)["model"]
     after = load_checkpoint(run / "model.pt")["model"]
