@@ -666,8 +666,9 @@ def ordering_text(checks: list[Check], spread: float | None, paper: bool = True)
         else f"The paper has no such table; here {len(held)} of {len(known)} comparisons come out"
     )
     if spread is not None and unresolved:
+        verb = "is" if len(unresolved) == 1 else "are"
         text += (
-            f", but {len(unresolved)} of the {len(known)} margins are within the seed-to-seed "
+            f", but {len(unresolved)} of the {len(known)} margins {verb} within the seed-to-seed "
             f"spread ({spread:.3f} abs_rel) and do not resolve either way at this budget"
         )
     text += "."
