@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner
+from click.testing import CliRunner, Result
 from unit.models.defaultkit import bundle_tiny_default, unbundled_dir, use_default_dir
 
 from selftof.io.checkpoint import load_checkpoint
@@ -16,17 +16,25 @@ from selftof_cli.main import cli
 SMALL = ["--preset", "cpu", "--size", "64x64", "--batch-size", "2", "--workers", "0"]
 
 
-def test_init_default_fine_tunes_the_bundled_network(
-    tiny_dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def _fine_tune_default(
+    tiny_dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, *extra: str
+) -> tuple[Path, Path, Result]:
+    """Bundle a tiny default, train 2 steps from `--init default`; return file, run, result."""
     file = bundle_tiny_default(tmp_path / "default")
     use_default_dir(monkeypatch, file.parent)
     run = tmp_path / "ft"
     args = ["train", str(tiny_dataset), "-o", str(run), *SMALL, "--max-steps", "2"]
+    result = CliRunner().invoke(cli, [*args, "--init", "default", "--precision", "fp32", *extra])
+    assert result.exit_code == 0, result.output
+    return file, run, result
+
+
+def test_init_default_fine_tunes_the_bundled_network(
+    tiny_dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     # The DepthNet trains from step 1 here (the fine-tuning default would hold it 40 steps).
     hold = ["--set", "optim.freeze_depth_steps=0"]
-    result = CliRunner().invoke(cli, [*args, "--init", "default", "--precision", "fp32", *hold])
-    assert result.exit_code == 0, result.output
+    file, run, result = _fine_tune_default(tiny_dataset, tmp_path, monkeypatch, *hold)
     # The other fine-tuning default still applies, and is said.
     assert "untrained PoseNet: optim.depth_lr_scale=0.1 loss.depth_consistency_weight=1.0" in (
         result.output
@@ -61,12 +69,7 @@ def test_init_default_holds_the_depth_net_while_the_fresh_pose_net_catches_up(
 ) -> None:
     from selftof.train.config import FRESH_POSE_FINETUNE
 
-    file = bundle_tiny_default(tmp_path / "default")
-    use_default_dir(monkeypatch, file.parent)
-    run = tmp_path / "ft"
-    args = ["train", str(tiny_dataset), "-o", str(run), *SMALL, "--max-steps", "2"]
-    result = CliRunner().invoke(cli, [*args, "--init", "default", "--precision", "fp32"])
-    assert result.exit_code == 0, result.output
+    file, run, result = _fine_tune_default(tiny_dataset, tmp_path, monkeypatch)
     saved = json.loads((run / "config.json").read_text())
     for key, value in FRESH_POSE_FINETUNE.items():
         section, field = key.split(".")
