@@ -41,6 +41,7 @@ __all__ = [
     "LoadedModel",
     "init_model_config",
     "init_pose_from_depth",
+    "init_pose_trained",
     "load_depth_model",
     "load_init_weights",
     "load_state",
@@ -119,14 +120,6 @@ class DepthCheckpoint:
     def has_pose(self) -> bool:
         """Return whether the checkpoint also holds a PoseNet (a training checkpoint)."""
         return any(k.startswith(POSE_PREFIX) for k in self.data["model"])
-
-    @property
-    def pose_trained(self) -> bool:
-        """Return whether the checkpoint holds a PoseNet that was trained: not so for a
-        DepthNet-only file, nor for a supervised run's (frozen as initialised)."""
-        cfg = self.data.get("config")
-        supervised = isinstance(cfg, dict) and cfg.get("objective") == "supervised"
-        return self.has_pose and not supervised
 
     @property
     def weights_precision(self) -> str:
@@ -232,6 +225,17 @@ def init_model_config(path: ModelName) -> ModelConfig:
     file = resolve_model_file(path)
     data = load_checkpoint(file, mmap=True)
     return _model_config(file, data.get("config"))
+
+
+def init_pose_trained(file: Path) -> bool:
+    """Return whether a resolved checkpoint file holds a PoseNet that was trained: not so for a
+    DepthNet-only file, nor for a supervised run's (frozen as initialised). Memory-mapped, as
+    `init_model_config` reads it."""
+    data = load_checkpoint(file, mmap=True)
+    cfg = data.get("config")
+    supervised = isinstance(cfg, dict) and cfg.get("objective") == "supervised"
+    has_pose = any(k.startswith(POSE_PREFIX) for k in data.get("model", {}))
+    return has_pose and not supervised
 
 
 @dataclass(frozen=True)

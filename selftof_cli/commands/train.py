@@ -154,7 +154,7 @@ def command(
     from selftof.errors import UsageError
     from selftof.models.loading import (
         init_model_config,
-        read_depth_checkpoint,
+        init_pose_trained,
         resolve_model_file,
     )
     from selftof.train.config import fresh_pose_finetune, train_preset
@@ -208,7 +208,7 @@ def command(
             cfg = dataclasses.replace(cfg, model=init_model_config(init))
     cfg = apply_overrides(cfg, list(overrides))
     init_file = resolve_model_file(init) if init is not None else None
-    if init is not None and resume is None and not read_depth_checkpoint(init).pose_trained:
+    if init_file is not None and resume is None and not init_pose_trained(init_file):
         user_keys = {o.partition("=")[0].strip() for o in overrides}
         cfg, applied = fresh_pose_finetune(cfg, user_keys)
         if applied:
