@@ -142,9 +142,9 @@ def train_cached(
 
 def guided_radius_for(size: int) -> int:
     """Return the paper's 10 px guided-filter radius (for 256 px inputs) scaled to `size` px."""
-    from selftof.evaluation.baselines import BaselineConfig
+    from selftof.geometry import PUBLISHED_GUIDED_RADIUS_PX, scaled_guided_radius
 
-    return max(1, round(BaselineConfig().guided_radius_px * size / 256))
+    return scaled_guided_radius(PUBLISHED_GUIDED_RADIUS_PX, size)
 
 
 def evaluate_runs(

@@ -1,4 +1,4 @@
-"""The training dataset: triplets read lazily from an ingested dataset folder.
+"""The training dataset: triplets (or single frames) read lazily from an ingested dataset folder.
 
 Arrays are memory-mapped on first access in each process, never pickled, so a DataLoader with
 many workers (fork or spawn) and several DDP ranks share the page cache instead of copies.
@@ -19,10 +19,33 @@ from selftof.data.store import read_manifest
 from selftof.data.triplets import SPLIT_CODES
 from selftof.errors import DatasetError
 
-__all__ = ["Split", "TripletDataset"]
+__all__ = ["SAMPLES", "Samples", "Split", "TripletDataset", "frame_split"]
 
 Split = Literal["train", "val", "all"]
+Samples = Literal["triplets", "frames"]
+SAMPLES: tuple[Samples, ...] = ("triplets", "frames")
 _FRAME_ARRAYS = ("images", "K", "tof_depth_m", "tof_sigma_m", "tof_valid", "gt_index")
+
+
+def frame_split(
+    triplets: npt.NDArray[np.int64],
+    codes: npt.NDArray[np.uint8],
+    stamps_ns: npt.NDArray[np.int64],
+    sequence: npt.NDArray[np.int32],
+) -> npt.NDArray[np.uint8]:
+    """Return the split code (`SPLIT_CODES`) of every frame, by time as the triplets split.
+
+    In each sequence (log), frames from the first frame of its first validation triplet on are
+    validation, earlier ones training; a sequence without validation triplets is all training.
+    So a frame-wise split never trains on a frame that a validation triplet uses.
+    """
+    out = np.full(len(stamps_ns), SPLIT_CODES["train"], np.uint8)
+    val_rows = triplets[codes == SPLIT_CODES["val"]].reshape(-1)
+    for seq in np.unique(sequence[val_rows]) if val_rows.size else ():
+        rows = val_rows[sequence[val_rows] == seq]
+        first_ns = stamps_ns[rows].min()
+        out[(sequence == seq) & (stamps_ns >= first_ns)] = SPLIT_CODES["val"]
+    return out
 
 
 class TripletDataset(Dataset[dict[str, torch.Tensor]]):
@@ -35,10 +58,19 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
     triplet's row in the dataset's `triplets.npy`. With `poses` (for pose evaluation; the
     dataset must have them): `world_T_cam` (3, 4, 4) float64 of the three frames, NaN for a
     frame without a pose; training leaves it out, since augmentation does not mirror it.
+
+    With `samples="frames"` (supervised training: every frame with ground truth is a sample,
+    not only triplet targets) an item is one frame: the same keys with a frame axis of 1
+    (`images` (1, 3, H, W), zones (1, R, C)) and `index` the frame's row; the frames are those
+    with ground truth and at least one valid zone, split by `frame_split`.
     """
 
     def __init__(
-        self, root: str | os.PathLike[str], split: Split | str = "train", poses: bool = False
+        self,
+        root: str | os.PathLike[str],
+        split: Split | str = "train",
+        poses: bool = False,
+        samples: Samples | str = "triplets",
     ) -> None:
         self.root = Path(root)
         self.manifest = read_manifest(self.root)
@@ -49,13 +81,36 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
         codes = self._load("split")
         if triplets.ndim != 2 or triplets.shape[1] != 3 or codes.shape != triplets.shape[:1]:
             raise DatasetError(f"{self.root}: triplets.npy and split.npy do not match")
-        keep = np.ones(len(codes), bool) if split == "all" else codes == SPLIT_CODES[split]
-        self._index = np.flatnonzero(keep).astype(np.int64)
-        self._triplets = np.asarray(triplets[keep], np.int64)
+        if samples not in SAMPLES:
+            raise DatasetError(f"unknown samples {samples!r}; choose triplets or frames")
+        self.samples = samples
         frames = int(self.manifest["frames"])
-        if self._triplets.size and (self._triplets.min() < 0 or self._triplets.max() >= frames):
+        if triplets.size and (np.min(triplets) < 0 or np.max(triplets) >= frames):
             raise DatasetError(f"{self.root}: triplets point outside the {frames} frames")
         self.has_gt = bool(self.manifest.get("has_gt"))
+        if samples == "frames":
+            if poses:
+                raise DatasetError("poses are read with triplets, not with samples='frames'")
+            if not self.has_gt:
+                raise DatasetError(f"{self.root} has no ground-truth depth to train frames on")
+            frame_codes = frame_split(
+                np.asarray(triplets, np.int64),
+                np.asarray(codes, np.uint8),
+                np.asarray(self._load("stamp_ns"), np.int64),
+                np.asarray(self._load("sequence"), np.int32),
+            )
+            usable = (np.asarray(self._load("gt_index")) >= 0) & np.asarray(
+                self._load("tof_valid")
+            ).reshape(frames, -1).any(axis=1)
+            keep = usable & (
+                np.ones(frames, bool) if split == "all" else frame_codes == SPLIT_CODES[split]
+            )
+            self._index = np.flatnonzero(keep).astype(np.int64)
+            self._triplets = self._index[:, None]
+        else:
+            keep = np.ones(len(codes), bool) if split == "all" else codes == SPLIT_CODES[split]
+            self._index = np.flatnonzero(keep).astype(np.int64)
+            self._triplets = np.asarray(triplets[keep], np.int64)
         self.has_sigma = bool(self.manifest.get("has_sigma"))
         self.has_pose = bool(self.manifest.get("has_pose"))
         if poses and not self.has_pose:
@@ -93,7 +148,8 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
 
     @property
     def frame_rows(self) -> npt.NDArray[np.int64]:
-        """Return (M, 3) the dataset frame rows [t-k, t, t+k] of this split's triplets."""
+        """Return (M, 3) the dataset frame rows [t-k, t, t+k] of this split's triplets ((M, 1)
+        with samples='frames')."""
         return self._triplets.copy()
 
     def frame_poses(self, rows: npt.ArrayLike) -> npt.NDArray[np.float64]:
@@ -111,7 +167,7 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
             raise IndexError(i)
         arrays = self._open()
         rows = self._triplets[i]
-        target = int(rows[1])
+        target = int(rows[len(rows) // 2])
         images = np.stack([arrays["images"][r] for r in rows])
         item = {
             "images": torch.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0),

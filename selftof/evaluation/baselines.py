@@ -13,6 +13,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from selftof.geometry.upsample import (
+    PUBLISHED_GUIDED_EPS,
+    PUBLISHED_GUIDED_RADIUS_PX,
+    scaled_guided_radius,
+)
+
 __all__ = ["BASELINES", "BaselineConfig", "upsample_zones"]
 
 FloatArray = npt.NDArray[np.float32]
@@ -25,10 +31,27 @@ BASELINES: tuple[str, ...] = ("nearest", "bilinear", "guided")
 class BaselineConfig:
     """Settings of the classic baselines."""
 
-    guided_radius_px: int = 10
-    """Guided-filter window radius; the paper's comparison uses 10."""
-    guided_eps: float = 1.0
-    """Guided-filter regulariser, in squared guide units (the guide is the 0-255 RGB image)."""
+    guided_radius_px: int | None = None
+    """Guided-filter window radius in pixels; None: the published comparison's 10 px at a
+    256 px image height, scaled to the image's height (5 px at 128)."""
+    guided_eps: float = PUBLISHED_GUIDED_EPS
+    """Guided-filter regulariser in squared units of the guide scaled to [0, 1], as the
+    published comparison filters (its eps 1.0)."""
+
+    def radius_for(self, height_px: int) -> int:
+        """Return the guided-filter radius used on an image `height_px` tall."""
+        if self.guided_radius_px is not None:
+            return self.guided_radius_px
+        return scaled_guided_radius(PUBLISHED_GUIDED_RADIUS_PX, height_px)
+
+    def describe(self) -> str:
+        """Return the guided filter's settings as a short text, e.g. 'r 5 px, eps 1'."""
+        radius = (
+            f"{self.guided_radius_px} px"
+            if self.guided_radius_px is not None
+            else f"{PUBLISHED_GUIDED_RADIUS_PX} px at 256 px, scaled"
+        )
+        return f"radius {radius}, eps {self.guided_eps:g}"
 
 
 def _fill_invalid(depth_m: FloatArray, valid: npt.NDArray[np.bool_]) -> FloatArray:
@@ -93,10 +116,14 @@ def _guided(
 
     height, width = image_rgb.shape[:2]
     near = _nearest(depth_m, valid, height, width)
-    # The published comparison filters inverse depth, guided by the RGB image.
+    # The published comparison filters inverse depth, guided by the RGB image in [0, 1] with
+    # eps in those units. The same filter on the 0-255 image with eps x 255^2 gives the same
+    # output, and OpenCV computes it exactly: with a float [0, 1] guide its result drifts from
+    # the filter's below eps ~1e-3 (measured: 0.33 in inverse depth at eps 1e-4).
     inv = (1.0 / np.maximum(near, 1e-3)).astype(np.float32)
+    eps_255 = cfg.guided_eps * 255.0**2
     out = cv2.ximgproc.guidedFilter(
-        np.ascontiguousarray(image_rgb), inv, cfg.guided_radius_px, cfg.guided_eps
+        np.ascontiguousarray(image_rgb), inv, cfg.radius_for(height), eps_255
     )
     return (1.0 / np.maximum(out, 1e-6)).astype(np.float32)
 

@@ -26,8 +26,11 @@ __all__ = [
     "HIGHER_IS_BETTER",
     "REGIONS",
     "REGION_TEXT",
+    "BestClassic",
     "DepthBinErrors",
     "MetricRow",
+    "best_classic",
+    "format_best_classic",
     "format_table",
     "rate_text",
     "rows_to_csv",
@@ -79,6 +82,66 @@ class MetricRow:
         for name in METRIC_NAMES:
             out[name] = None if self.metrics is None else float(self.metrics[name])
         return out
+
+
+@dataclass(frozen=True)
+class BestClassic:
+    """The best classic method at one drop rate and region, and every other method against it."""
+
+    drop_rate: float
+    region: str
+    method: str
+    """Key of the classic method with the lowest abs_rel there."""
+    abs_rel: float
+    ratios: Mapping[str, float]
+    """Method key (the non-classic ones) to its abs_rel / the best classic abs_rel."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return a JSON-ready dict."""
+        return {
+            "drop_rate": self.drop_rate,
+            "region": self.region,
+            "method": self.method,
+            "abs_rel": self.abs_rel,
+            "ratios": dict(self.ratios),
+        }
+
+
+def best_classic(rows: Sequence[MetricRow], classic: Iterable[str]) -> list[BestClassic]:
+    """Return, per (drop rate, region), the classic method (keys in `classic`) with the lowest
+    mean abs_rel, and each other method's abs_rel as a multiple of it (below 1: better)."""
+    classic = set(classic)
+    out = []
+    keys = sorted(
+        {(r.drop_rate, r.region) for r in rows}, key=lambda k: (k[0], REGIONS.index(k[1]))
+    )
+    for rate, region in keys:
+        group = [r for r in rows if (r.drop_rate, r.region) == (rate, region) and r.metrics]
+        scored = [r for r in group if r.method in classic]
+        if not scored:
+            continue
+        best = min(scored, key=lambda r: float(r.metrics["abs_rel"]))  # type: ignore[index]
+        value = float(best.metrics["abs_rel"])  # type: ignore[index]
+        ratios = {
+            r.method: float(r.metrics["abs_rel"]) / value  # type: ignore[index]
+            for r in group
+            if r.method not in classic and value > 0
+        }
+        out.append(BestClassic(rate, region, best.method, value, ratios))
+    return out
+
+
+def format_best_classic(results: Sequence[BestClassic], labels: Mapping[str, str]) -> str:
+    """Return one line per (drop rate, region): the best classic method and the others' ratio."""
+    lines = []
+    for b in results:
+        ratios = ", ".join(f"{labels.get(k, k)} {v:.3f}x" for k, v in b.ratios.items())
+        lines.append(
+            f"best classic at SR {rate_text(b.drop_rate)}, {REGION_TEXT.get(b.region, b.region)}: "
+            f"{labels.get(b.method, b.method)} (abs_rel {b.abs_rel:.4f})"
+            + (f"; abs_rel against it: {ratios}" if ratios else "")
+        )
+    return "\n".join(lines)
 
 
 class DepthBinErrors:

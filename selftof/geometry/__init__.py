@@ -17,11 +17,15 @@ from selftof.geometry.scale import (
 )
 from selftof.geometry.upsample import (
     EMPTY_FRAME_DEPTH,
+    GUIDED_REFERENCE_HEIGHT,
+    PUBLISHED_GUIDED_EPS,
+    PUBLISHED_GUIDED_RADIUS_PX,
     bilinear_zones,
     box_filter,
     fill_invalid_zones,
     guided_filter,
     guided_zones,
+    scaled_guided_radius,
 )
 from selftof.geometry.warp import WarpResult, inverse_warp
 from selftof.geometry.zones import (
@@ -34,6 +38,9 @@ from selftof.geometry.zones import (
 
 __all__ = [
     "EMPTY_FRAME_DEPTH",
+    "GUIDED_REFERENCE_HEIGHT",
+    "PUBLISHED_GUIDED_EPS",
+    "PUBLISHED_GUIDED_RADIUS_PX",
     "ScaleResult",
     "ShapeError",
     "WarpResult",
@@ -55,6 +62,7 @@ __all__ = [
     "pixel_grid",
     "project",
     "scale_intrinsics",
+    "scaled_guided_radius",
     "se3_from_axis_angle",
     "upsample_zones",
     "zone_blocks",

@@ -7,9 +7,12 @@ The zones tile the image (R x C equal blocks, row-major, as everywhere in selfto
   same numbers as `selftof.evaluation.baselines.upsample_zones("bilinear", ...)` (numpy) to
   float32 precision, so a model built on it starts where the evaluation's bilinear row stands.
 - `guided_zones`: He et al.'s colour guided filter (Guided Image Filtering, ECCV 2010, Alg. 1
-  with a 3-channel guide) of the inverse of the nearest-upsampled zones, guided by the RGB image
-  in 0-255 units: the published comparison's baseline (`cv2.ximgproc.guidedFilter`, radius 10,
-  eps 1.0, on inverse depth), which `guided_filter` matches.
+  with a 3-channel guide) of the inverse of the nearest-upsampled zones, guided by the RGB image.
+  The published comparison (`cv2.ximgproc.guidedFilter` on inverse depth, radius 10 px at
+  256x256, eps 1.0) filters with the guide in [0, 1], so its eps is in squared [0, 1] units
+  (`guide_range` 1); `guided_filter` matches OpenCV's filter. `guide_range` 255 filters with the
+  0-255 guide instead (eps 1.0 is then 65,025 times less regularised), as the first bundled
+  models' residual base did.
 
 A frame without any valid zone has no depth to spread: it gets `EMPTY_FRAME_DEPTH` everywhere
 (the networks' MMS then gives such a frame its fallback scale and flags it). Everything runs in
@@ -26,25 +29,37 @@ from selftof.geometry.zones import upsample_zones, zone_size
 
 __all__ = [
     "EMPTY_FRAME_DEPTH",
-    "GUIDE_RANGE",
+    "GUIDED_REFERENCE_HEIGHT",
+    "PUBLISHED_GUIDED_EPS",
+    "PUBLISHED_GUIDED_RADIUS_PX",
     "bilinear_zones",
     "box_filter",
     "fill_invalid_zones",
     "guided_filter",
     "guided_zones",
+    "scaled_guided_radius",
 ]
 
 EMPTY_FRAME_DEPTH = 1.0
 """Base depth of a frame with no valid zone (relative units: MMS gives it a fallback scale)."""
-GUIDE_RANGE = 255.0
-"""The guide's intensity range: the published comparison filters with the 0-255 RGB image, so
-its eps of 1.0 is in squared 0-255 units."""
+GUIDED_REFERENCE_HEIGHT = 256
+"""Input height at which the published guided-filter radius holds (the paper's 256x256)."""
+PUBLISHED_GUIDED_RADIUS_PX = 10
+"""The published comparison's guided-filter radius, at `GUIDED_REFERENCE_HEIGHT`."""
+PUBLISHED_GUIDED_EPS = 1.0
+"""The published comparison's eps, in squared units of the guide scaled to [0, 1]."""
 MIN_WEIGHT = 1e-6
 """Interpolation weight below which a pixel counts as seeing no valid zone (the baseline's)."""
 MIN_DEPTH_M = 1e-3
 """Depth floor before inverting for the guided filter (the baseline's)."""
 MIN_INVERSE_DEPTH = 1e-6
 """Floor of the filtered inverse depth before inverting back (the baseline's)."""
+
+
+def scaled_guided_radius(radius_at_reference_px: int, height_px: int) -> int:
+    """Return a guided-filter radius given at a 256 px image height, scaled to `height_px`
+    (at least 1): the paper's 10 px is 5 px at 128 and 19 px at 480."""
+    return max(1, round(radius_at_reference_px * height_px / GUIDED_REFERENCE_HEIGHT))
 
 
 def _zone_inputs(
@@ -189,12 +204,13 @@ def guided_zones(
     image: torch.Tensor,
     radius: int,
     eps: float,
+    guide_range: float = 1.0,
 ) -> torch.Tensor:
     """Upsample the zones with the guided filter of the published comparison: (B, 1, H, W).
 
     The nearest-upsampled zones (invalid ones filled from the nearest valid zone) are filtered
-    as inverse depth, guided by `image` (B, 3, H, W) in [0, 1] (scaled to 0-255), `radius` px
-    and `eps` in squared 0-255 units; returns float32 metres.
+    as inverse depth, guided by `image` (B, 3, H, W) in [0, 1] scaled by `guide_range` (1: the
+    published setting), `radius` px and `eps` in squared guide units; returns float32 metres.
     """
     if image.dim() != 4 or image.shape[1] != 3:
         raise ShapeError(f"image must be (B, 3, H, W), got {tuple(image.shape)}")
@@ -203,5 +219,5 @@ def guided_zones(
     with torch.autocast(device_type=image.device.type, enabled=False):
         near = upsample_zones(fill_invalid_zones(depth, usable), size)
         inverse = 1.0 / near.clamp_min(MIN_DEPTH_M)
-        filtered = guided_filter(image.float() * GUIDE_RANGE, inverse, radius, eps)
+        filtered = guided_filter(image.float() * guide_range, inverse, radius, eps)
         return 1.0 / filtered.clamp_min(MIN_INVERSE_DEPTH)

@@ -15,6 +15,7 @@ frames and zones a method sees are exactly those training saw. `run_evaluation` 
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -73,7 +74,12 @@ class EvaluateConfig:
     """Depth range and accuracy threshold; median scaling is per method, so `median_scale`
     stays off."""
     baselines: BaselineConfig = field(default_factory=BaselineConfig)
-    """Guided-filter radius and eps (the paper's comparison: 10 and 1.0)."""
+    """Guided-filter radius and eps (the published comparison's: 10 px at 256, scaled to the
+    resolution, and 1.0 with the guide in [0, 1])."""
+    guided_sweep: tuple[tuple[int, float], ...] = ()
+    """(radius px, eps) settings of the guided filter, each scored as its own method
+    `guided@r<R>,eps<E>` in place of `guided` (a sweep, e.g. to choose the best setting on a
+    validation room); empty: `baselines` alone."""
     batch_size: int = 8
     """Frames per model forward pass."""
     depth_bin_m: float = 0.25
@@ -108,8 +114,24 @@ class EvaluateConfig:
                 "evaluate: median scaling is per method (the scale-ambiguous ones get it); "
                 "leave protocol.median_scale off"
             )
-        if self.baselines.guided_radius_px < 1 or self.baselines.guided_eps <= 0:
+        radius = self.baselines.guided_radius_px
+        if (radius is not None and radius < 1) or not self.baselines.guided_eps > 0:
             raise UsageError("evaluate: the guided filter needs radius >= 1 and eps > 0")
+        if any(r < 1 or not e > 0 for r, e in self.guided_sweep):
+            raise UsageError("evaluate: every guided-filter setting needs radius >= 1, eps > 0")
+
+    def baseline_methods(self, name: str) -> list[BaselineMethod]:
+        """Return the method(s) that score the classic baseline `name` under this config."""
+        if name != "guided" or not self.guided_sweep:
+            return [BaselineMethod(name, self.baselines)]
+        return [
+            BaselineMethod(
+                name,
+                dataclasses.replace(self.baselines, guided_radius_px=radius, guided_eps=eps),
+                key=f"guided@r{radius},eps{eps:g}",
+            )
+            for radius, eps in self.guided_sweep
+        ]
 
 
 class DepthMethod(Protocol):
@@ -133,11 +155,12 @@ class BaselineMethod:
 
     scale_aware = True
 
-    def __init__(self, name: str, cfg: BaselineConfig) -> None:
+    def __init__(self, name: str, cfg: BaselineConfig, key: str | None = None) -> None:
         if name not in BASELINES:
             raise UsageError(f"unknown baseline {name!r}; choose from {', '.join(BASELINES)}")
-        self.name = name
-        self.label = name
+        self.method = name
+        self.name = key or name
+        self.label = key or name
         self.cfg = cfg
 
     def predict(self, batch: FrameBatch) -> FloatArray:
@@ -145,7 +168,11 @@ class BaselineMethod:
         return np.stack(
             [
                 upsample_zones(
-                    self.name, batch.tof_depth_m[i], batch.tof_valid[i], batch.images[i], self.cfg
+                    self.method,
+                    batch.tof_depth_m[i],
+                    batch.tof_valid[i],
+                    batch.images[i],
+                    self.cfg,
                 )
                 for i in range(len(batch))
             ]

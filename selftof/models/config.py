@@ -59,7 +59,11 @@ class ModelConfig:
     """Guided-filter radius at a 256 px input height, scaled with the height (the published
     comparison's 10 px at the paper's 256x256; 5 px at the cpu preset's 128)."""
     residual_guided_eps: float = 1.0
-    """Guided-filter eps in squared 0-255 guide units (the published comparison's 1.0)."""
+    """Guided-filter eps, in squared units of the guide scaled by `residual_guide_range`."""
+    residual_guide_range: float = 255.0
+    """What the [0, 1] image is multiplied by to guide the filter: 255 (the 0-255 guide, so
+    eps 1.0 regularises very little: the first bundled models' base) or 1 (the published
+    comparison's [0, 1] guide, where eps 1.0 is close to a box filter of the zones)."""
 
     def __post_init__(self) -> None:
         """Reject combinations that do not make a network."""
@@ -80,8 +84,8 @@ class ModelConfig:
             raise UsageError("model: head='residual' upsamples the zones: it needs a ToF encoder")
         if self.residual_max_log <= 0 or self.residual_guided_radius_px < 1:
             raise UsageError("model: need residual_max_log > 0 and residual_guided_radius_px >= 1")
-        if self.residual_guided_eps <= 0:
-            raise UsageError("model: residual_guided_eps must be positive")
+        if not self.residual_guided_eps > 0 or not self.residual_guide_range > 0:
+            raise UsageError("model: residual_guided_eps and residual_guide_range must be positive")
 
     @property
     def uses_tof(self) -> bool:

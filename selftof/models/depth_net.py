@@ -14,7 +14,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from selftof.geometry import bilinear_zones, depth_to_disp, disp_to_depth, guided_zones
+from selftof.geometry import (
+    GUIDED_REFERENCE_HEIGHT,
+    bilinear_zones,
+    depth_to_disp,
+    disp_to_depth,
+    guided_zones,
+    scaled_guided_radius,
+)
 from selftof.models._checks import check_image, check_tof
 from selftof.models.config import ModelConfig
 from selftof.models.fusion import AddFusion, GuidedFeatureFusion
@@ -29,9 +36,6 @@ __all__ = [
     "build_depth_net",
     "make_fusion",
 ]
-
-GUIDED_REFERENCE_HEIGHT = 256
-"""Input height at which `ModelConfig.residual_guided_radius_px` holds (the paper's 256x256)."""
 
 
 class ConvBlock(nn.Module):
@@ -162,8 +166,7 @@ class DepthNet(nn.Module):
 
     def guided_radius(self, height: int) -> int:
         """Return the residual base's guided-filter radius in pixels at this input height."""
-        scaled = self.cfg.residual_guided_radius_px * height / GUIDED_REFERENCE_HEIGHT
-        return max(1, round(scaled))
+        return scaled_guided_radius(self.cfg.residual_guided_radius_px, height)
 
     def base_depth(
         self, image: torch.Tensor, tof_depth_m: torch.Tensor, tof_valid: torch.Tensor
@@ -176,7 +179,14 @@ class DepthNet(nn.Module):
         size = (image.shape[-2], image.shape[-1])
         if self.cfg.residual_base == "guided":
             radius = self.guided_radius(size[0])
-            return guided_zones(tof_depth_m, tof_valid, image, radius, self.cfg.residual_guided_eps)
+            return guided_zones(
+                tof_depth_m,
+                tof_valid,
+                image,
+                radius,
+                self.cfg.residual_guided_eps,
+                self.cfg.residual_guide_range,
+            )
         return bilinear_zones(tof_depth_m, tof_valid, size)
 
     def disp_to_depth(self, disp: torch.Tensor) -> torch.Tensor:

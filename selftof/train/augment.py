@@ -1,16 +1,99 @@
 """Training-time augmentation of dataset samples (interface: selftof.data.dataset items).
 
-Both augmentations act on a whole sample (all three frames) at once, so the frames stay
+Every augmentation acts on a whole sample (all its frames) at once, so the frames stay
 consistent with each other, with the zones and with the intrinsics.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
+import cv2
+import numpy as np
 import torch
+import torch.nn.functional as F
 
-__all__ = ["drop_zones", "hflip_sample"]
+__all__ = ["drop_zones", "hflip_sample", "photometric"]
+
+BRIGHTNESS = (0.75, 1.3)
+"""Range of the image gain of the colour jitter."""
+CONTRAST = (0.75, 1.3)
+"""Range of the contrast factor (about each frame's mean)."""
+SATURATION = (0.7, 1.3)
+"""Range of the saturation factor (0: grey)."""
+CHANNEL_GAIN = (0.9, 1.1)
+"""Range of each colour channel's gain (a white balance unlike the simulator's)."""
+GAMMA = (0.8, 1.25)
+"""Range of the gamma the intensities are raised to."""
+BLUR_P, BLUR_SIGMA_PX = 0.3, (0.4, 1.4)
+"""Probability and sigma range of a Gaussian blur (defocus, motion)."""
+NOISE_P, NOISE_STD = 0.5, (0.0, 0.03)
+"""Probability and range of the standard deviation of additive Gaussian sensor noise."""
+JPEG_P, JPEG_QUALITY = 0.3, (30, 90)
+"""Probability and quality range of a JPEG round trip."""
+
+
+def _uniform(gen: torch.Generator, bounds: tuple[float, float]) -> float:
+    return bounds[0] + (bounds[1] - bounds[0]) * float(torch.rand((), generator=gen))
+
+
+def _gaussian_blur(images: torch.Tensor, sigma_px: float) -> torch.Tensor:
+    radius = max(1, math.ceil(2.5 * sigma_px))
+    x = torch.arange(-radius, radius + 1, dtype=images.dtype)
+    kernel = torch.exp(-0.5 * (x / sigma_px) ** 2)
+    kernel = kernel / kernel.sum()
+    channels = images.shape[1]
+    out = F.pad(images, (radius, radius, radius, radius), mode="replicate")
+    out = F.conv2d(out, kernel.view(1, 1, 1, -1).repeat(channels, 1, 1, 1), groups=channels)
+    return F.conv2d(out, kernel.view(1, 1, -1, 1).repeat(channels, 1, 1, 1), groups=channels)
+
+
+def _jpeg(images: torch.Tensor, quality: int) -> torch.Tensor:
+    out = []
+    for frame in images:
+        rgb = (frame.permute(1, 2, 0).clamp(0, 1) * 255.0).round().to(torch.uint8).numpy()
+        ok, data = cv2.imencode(
+            ".jpg", np.ascontiguousarray(rgb), [cv2.IMWRITE_JPEG_QUALITY, quality]
+        )
+        if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
+            return images
+        decoded = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+        out.append(torch.from_numpy(decoded).permute(2, 0, 1).float() / 255.0)
+    return torch.stack(out)
+
+
+def photometric(sample: dict[str, Any], generator: torch.Generator) -> dict[str, Any]:
+    """Change a sample's images as a different camera would see the same scene.
+
+    Colour jitter (gain, contrast, saturation, per-channel gain, gamma), then with some
+    probability a Gaussian blur, sensor noise and a JPEG round trip (ranges: the module's
+    constants). The same settings for every frame of the sample (the noise itself is drawn per
+    pixel); geometry, zones and ground truth are untouched. Images stay in [0, 1].
+    """
+    images = sample["images"].float()  # (N, 3, H, W)
+    gain = _uniform(generator, BRIGHTNESS)
+    contrast = _uniform(generator, CONTRAST)
+    saturation = _uniform(generator, SATURATION)
+    channel = torch.tensor([_uniform(generator, CHANNEL_GAIN) for _ in range(3)])
+    gamma = _uniform(generator, GAMMA)
+    out = images * gain * channel.view(1, 3, 1, 1)
+    mean = out.mean(dim=(1, 2, 3), keepdim=True)
+    out = (out - mean) * contrast + mean
+    grey = out.mean(dim=1, keepdim=True)
+    out = (out - grey) * saturation + grey
+    out = out.clamp(0.0, 1.0).pow(gamma)
+    if float(torch.rand((), generator=generator)) < BLUR_P:
+        out = _gaussian_blur(out, _uniform(generator, BLUR_SIGMA_PX))
+    if float(torch.rand((), generator=generator)) < NOISE_P:
+        std = _uniform(generator, NOISE_STD)
+        out = out + std * torch.randn(out.shape, generator=generator)
+    out = out.clamp(0.0, 1.0)
+    if float(torch.rand((), generator=generator)) < JPEG_P:
+        out = _jpeg(out, round(_uniform(generator, JPEG_QUALITY)))
+    result = dict(sample)
+    result["images"] = out.to(sample["images"].dtype)
+    return result
 
 
 def hflip_sample(sample: dict[str, Any]) -> dict[str, Any]:

@@ -106,6 +106,21 @@ class TrainConfig:
     L1 on ground-truth depth after scale recovery (the paper's "+S" upper bound; every training
     dataset needs ground truth, e.g. a simulated session). A supervised run leaves the PoseNet
     as initialised (no gradient reaches it) and saves it so, for a self-supervised `--init`."""
+    samples: Literal["auto", "triplets", "frames"] = "auto"
+    """What a training sample is: a triplet (what self-supervision needs), or one frame with
+    ground truth (every such frame, not only triplet targets); auto: frames for the supervised
+    objective, triplets for the self-supervised one."""
+    photometric_aug: float = 0.0
+    """Probability that a sample's images get a photometric augmentation (colour jitter, blur,
+    sensor noise, JPEG; `selftof.train.augment.photometric`), so a model trained on simulated
+    images meets images unlike the simulator's; 0: off (the paper has none besides flips)."""
+
+    @property
+    def sample_kind(self) -> Literal["triplets", "frames"]:
+        """The samples this run trains on (`samples` with auto resolved)."""
+        if self.samples == "auto":
+            return "frames" if self.objective == "supervised" else "triplets"
+        return self.samples
 
     def __post_init__(self) -> None:
         """Reject settings that cannot train."""
@@ -133,6 +148,13 @@ class TrainConfig:
             )
         if not 0.0 <= self.hflip_p <= 1.0:
             raise UsageError(f"hflip_p must be in [0, 1], got {self.hflip_p}")
+        if not 0.0 <= self.photometric_aug <= 1.0:
+            raise UsageError(f"photometric_aug must be in [0, 1], got {self.photometric_aug}")
+        if self.samples == "frames" and self.objective != "supervised":
+            raise UsageError(
+                "samples=frames trains on single frames, which only objective=supervised can "
+                "learn from; self-supervision needs triplets"
+            )
 
 
 def _cpu_preset() -> TrainConfig:

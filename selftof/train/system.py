@@ -55,20 +55,30 @@ class SelfToFSystem(nn.Module):
         """Return the loss terms: {"total", "photometric", "smoothness", "depth_consistency",
         "no_scale"} self-supervised, {"total", "l1", "no_scale"} supervised.
 
-        `batch` holds `images` (B, 3, 3, H, W) in frame order [t-k, t, t+k], zones
+        `batch` holds `images` (B, 3, 3, H, W) in frame order [t-k, t, t+k] (supervised: or
+        single frames, (B, 1, 3, H, W)), zones
         `tof_depth_m`, `tof_sigma_m` (B, 3, R, C), `tof_valid` (B, 3, R, C), `K` (B, 3, 3) and,
         for the supervised objective, `gt_depth_m` (B, 1, H, W) of the target, 0 where invalid.
         """
         images = batch["images"]
         tof = batch["tof_depth_m"].unsqueeze(2)  # (B, 3, 1, R, C)
         valid = batch["tof_valid"].unsqueeze(2)
-        target = images[:, 1]
-        depth_m, disp, no_scale = metric_depth(self.depth_net, target, tof[:, 1], valid[:, 1])
         if self.objective == "supervised":
+            # Triplets or single frames (B, 1, 3, H, W): the target is the middle frame.
+            mid = images.shape[1] // 2
+            depth_m, _, no_scale = metric_depth(
+                self.depth_net, images[:, mid], tof[:, mid], valid[:, mid]
+            )
             if "gt_depth_m" not in batch:
                 raise ShapeError("the supervised objective needs gt_depth_m in every batch")
             l1 = supervised_depth_loss(depth_m, batch["gt_depth_m"])
             return {"total": l1, "l1": l1.detach(), "no_scale": no_scale.float().mean()}
+        if images.shape[1] != 3:
+            raise ShapeError(
+                f"the self-supervised objective needs triplets, got {images.shape[1]} frames"
+            )
+        target = images[:, 1]
+        depth_m, disp, no_scale = metric_depth(self.depth_net, target, tof[:, 1], valid[:, 1])
         sources = [images[:, 1 + off] for off in SOURCE_OFFSETS]
         poses = [
             self.pose_net.src_T_tgt(

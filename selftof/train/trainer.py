@@ -29,6 +29,7 @@ from torch import nn
 from torch.utils.data import ConcatDataset, DataLoader, Dataset, DistributedSampler, Sampler
 
 from selftof.config import from_dict, to_dict
+from selftof.data.store import read_manifest
 from selftof.errors import SelftofError, UsageError
 from selftof.evaluation.metrics import depth_metrics, mean_metrics
 from selftof.geometry.camera import scale_intrinsics
@@ -41,7 +42,7 @@ from selftof.models.loading import (
     load_init_weights,
 )
 from selftof.models.predict import metric_depth
-from selftof.train.augment import drop_zones, hflip_sample
+from selftof.train.augment import drop_zones, hflip_sample, photometric
 from selftof.train.config import TrainConfig
 from selftof.train.distributed import DistInfo, init_distributed, shutdown_distributed
 from selftof.train.metrics_log import MetricsLog
@@ -113,6 +114,10 @@ class _Augmented(Dataset[dict[str, Any]]):
         )
         if float(torch.rand((), generator=gen)) < self.cfg.hflip_p:
             sample = hflip_sample(sample)
+        if self.cfg.photometric_aug > 0 and float(torch.rand((), generator=gen)) < (
+            self.cfg.photometric_aug
+        ):
+            sample = photometric(sample, gen)
         return drop_zones(sample, self.cfg.drop_rate, gen)
 
 
@@ -153,7 +158,9 @@ DatasetSource = Path | Dataset[dict[str, Any]]
 follow the same sample layout; a ready Dataset serves the training split only."""
 
 
-def _open_datasets(sources: Sequence[DatasetSource], split: str) -> Dataset[dict[str, Any]] | None:
+def _open_datasets(
+    sources: Sequence[DatasetSource], split: str, samples: str = "triplets"
+) -> Dataset[dict[str, Any]] | None:
     from selftof.data.dataset import TripletDataset
 
     parts: list[Dataset[dict[str, Any]]] = []
@@ -162,7 +169,7 @@ def _open_datasets(sources: Sequence[DatasetSource], split: str) -> Dataset[dict
             if split == "train":
                 parts.append(source)
         else:
-            parts.append(TripletDataset(source, split=split))
+            parts.append(TripletDataset(source, split=split, samples=samples))
     parts = [p for p in parts if len(p) > 0]  # type: ignore[arg-type]
     if not parts:
         return None
@@ -177,11 +184,14 @@ def _require_ground_truth(train_set: Dataset[dict[str, Any]]) -> None:
         if has_gt is None:  # a ready Dataset: look at an item
             has_gt = "gt_depth_m" in part[0]
         if not has_gt:
-            name = getattr(part, "root", type(part).__name__)
-            raise TrainError(
-                f"{name} has no ground-truth depth, which objective=supervised trains on; "
-                "train it self-supervised, or ingest a session with ground truth (simulated)"
-            )
+            raise _no_ground_truth(getattr(part, "root", type(part).__name__))
+
+
+def _no_ground_truth(name: object) -> TrainError:
+    return TrainError(
+        f"{name} has no ground-truth depth, which objective=supervised trains on; "
+        "train it self-supervised, or ingest a session with ground truth (simulated)"
+    )
 
 
 def _match_init_head(system: SelfToFSystem, init_head: str, head: str) -> None:
@@ -391,9 +401,10 @@ def _validate(
             if "gt_depth_m" not in batch:
                 return None
             batch = _to_device(batch, device, (cfg.height, cfg.width), False)
-            target = batch["images"][:, 1]
-            zones = batch["tof_depth_m"][:, 1:2]
-            valid = batch["tof_valid"][:, 1:2]
+            mid = batch["images"].shape[1] // 2  # triplets or single frames
+            target = batch["images"][:, mid]
+            zones = batch["tof_depth_m"][:, mid : mid + 1]
+            valid = batch["tof_valid"][:, mid : mid + 1]
             with torch.autocast(
                 device.type, dtype=autocast or torch.float32, enabled=bool(autocast)
             ):
@@ -447,15 +458,21 @@ def _train(
             f"batch size {cfg.batch_size} does not split over {dist.world_size} processes"
         )
     per_rank_batch = cfg.batch_size // dist.world_size
-    train_set = _open_datasets(datasets, "train")
+    samples = cfg.sample_kind
+    if samples == "frames":
+        # Frames are chosen by their ground truth: say what is missing before the dataset does.
+        for source in datasets:
+            if isinstance(source, Path) and not read_manifest(source).get("has_gt"):
+                raise _no_ground_truth(source)
+    train_set = _open_datasets(datasets, "train", samples)
     if train_set is None:
-        raise TrainError("the datasets hold no training triplets")
+        raise TrainError(f"the datasets hold no training {samples}")
     if cfg.objective == "supervised":
         _require_ground_truth(train_set)
-    val_set = _open_datasets(datasets, "val")
+    val_set = _open_datasets(datasets, "val", samples)
     if len(train_set) < cfg.batch_size:  # type: ignore[arg-type]
         raise TrainError(
-            f"{len(train_set)} training triplets are fewer than one batch of "  # type: ignore[arg-type]
+            f"{len(train_set)} training {samples} are fewer than one batch of "  # type: ignore[arg-type]
             f"{cfg.batch_size}; lower --batch-size or ingest more"
         )
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -11,7 +12,9 @@ from selftof_cli.options import (
     layout_config,
     layout_options,
     lazy_progress,
+    parse_floats,
     parse_intrinsics,
+    parse_ints,
     parse_size,
     tof_config,
     topic_options,
@@ -161,14 +164,18 @@ _INGEST_DEFAULTS: dict[str, Any] = {
     help="Frames drawn as error maps (0: none).",
 )
 @click.option(
-    "--guided-radius", type=int, default=10, show_default=True, help="Guided-filter radius (px)."
+    "--guided-radius",
+    default="auto",
+    show_default=True,
+    help="Guided-filter radius in px; auto: the paper's 10 px at 256 px, scaled to the "
+    "evaluation size (5 px at 128). Several, comma-separated, sweep it.",
 )
 @click.option(
     "--guided-eps",
-    type=float,
-    default=1.0,
+    default="1",
     show_default=True,
-    help="Guided-filter eps (in squared 0-255 RGB units).",
+    help="Guided-filter eps, guide in [0, 1] as the published comparison filters. Several, "
+    "comma-separated, sweep it (each radius x eps is then its own row).",
 )
 @click.option(
     "--min-depth", type=float, default=0.01, show_default=True, help="Ground truth range low (m)."
@@ -200,8 +207,8 @@ def command(
     split: str,
     max_frames: int | None,
     figure_frames: int,
-    guided_radius: int,
-    guided_eps: float,
+    guided_radius: str,
+    guided_eps: str,
     min_depth: float,
     max_depth: float,
     batch_size: int,
@@ -219,6 +226,21 @@ def command(
 
     if not 0.0 < min_depth < max_depth:
         raise UsageError("need 0 < --min-depth < --max-depth")
+    radii: list[int | None] = (
+        [None]
+        if guided_radius.strip() == "auto"
+        else [int(v) for v in parse_ints(guided_radius, "--guided-radius")]
+    )
+    eps_values = list(parse_floats(guided_eps, "--guided-eps", tuple(range(1, 33))))
+    if any(r is not None and r < 1 for r in radii) or not all(
+        math.isfinite(e) and e > 0 for e in eps_values
+    ):
+        raise UsageError("--guided-radius must be auto or >= 1, --guided-eps > 0")
+    sweep: tuple[tuple[int, float], ...] = ()
+    if len(radii) * len(eps_values) > 1:
+        if None in radii:
+            raise UsageError("--guided-radius auto cannot be swept; give the radii in px")
+        sweep = tuple((int(r), e) for r in radii for e in eps_values if r is not None)
     cfg = EvaluateConfig(
         methods=_methods(methods, model is not None),
         drop_rates=_rates(drop_rates),
@@ -226,7 +248,8 @@ def command(
         split=split,
         max_frames=max_frames,
         protocol=EvalProtocol(min_depth_m=min_depth, max_depth_m=max_depth),
-        baselines=BaselineConfig(guided_radius_px=guided_radius, guided_eps=guided_eps),
+        baselines=BaselineConfig(guided_radius_px=radii[0], guided_eps=eps_values[0]),
+        guided_sweep=sweep,
         batch_size=batch_size,
         figure_frames=figure_frames,
     )

@@ -86,3 +86,40 @@ def test_refuses_incomplete_or_tampered_folders(dataset_dir: Path, tmp_path: Pat
     (copy / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(DatasetError, match="format version 99"):
         TripletDataset(copy)
+
+
+def test_frame_samples_are_every_frame_with_ground_truth_split_by_time(dataset_dir: Path) -> None:
+    train, val, everything = (
+        TripletDataset(dataset_dir, s, samples="frames") for s in ("train", "val", "all")
+    )
+    gt_index = np.load(dataset_dir / "gt_index.npy")
+    valid = np.load(dataset_dir / "tof_valid.npy").reshape(len(gt_index), -1).any(axis=1)
+    assert len(everything) == int(np.count_nonzero((gt_index >= 0) & valid))
+    # More samples than triplet targets: every frame with ground truth counts.
+    assert len(everything) > len(TripletDataset(dataset_dir, "all"))
+    assert len(train) + len(val) == len(everything) and len(val) > 0
+    item = train[0]
+    assert item["images"].shape == (1, 3, 64, 64) and item["tof_valid"].shape == (1, 8, 8)
+    assert item["gt_depth_m"].shape == (1, 64, 64)
+    # No training frame is used by a validation triplet, and validation frames come later.
+    triplets = np.load(dataset_dir / "triplets.npy")
+    split = np.load(dataset_dir / "split.npy")
+    val_rows = set(triplets[split == 1].reshape(-1).tolist())
+    train_rows = {int(train[i]["index"]) for i in range(len(train))}
+    assert train_rows.isdisjoint(val_rows)
+    stamps = np.load(dataset_dir / "stamp_ns.npy")
+    val_first = min(stamps[int(val[i]["index"])] for i in range(len(val)))
+    assert all(stamps[r] < val_first for r in train_rows)
+    images = np.load(dataset_dir / "images.npy", mmap_mode="r")
+    np.testing.assert_allclose(
+        item["images"][0].permute(1, 2, 0).numpy() * 255, images[int(item["index"])], atol=1e-3
+    )
+
+
+def test_frame_samples_need_ground_truth(tmp_path: Path) -> None:
+    log = lm.write_log(tmp_path / "log.mcap", lm.LogSpec(frames=12, gt=False))
+    ingest_logs([log], tmp_path / "ds", CFG)
+    with pytest.raises(DatasetError, match="no ground-truth depth"):
+        TripletDataset(tmp_path / "ds", "train", samples="frames")
+    with pytest.raises(DatasetError, match="unknown samples"):
+        TripletDataset(tmp_path / "ds", "train", samples="pairs")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from selftof.evaluation.baselines import BASELINES, upsample_zones
+from selftof.evaluation.baselines import BASELINES, BaselineConfig, upsample_zones
 
 
 def _zones() -> tuple[np.ndarray, np.ndarray]:
@@ -72,3 +72,34 @@ def test_unknown_method() -> None:
         upsample_zones(
             "cubic", np.ones((2, 2)), np.ones((2, 2), bool), np.zeros((4, 4, 3), np.uint8)
         )
+
+
+def test_the_guided_filter_uses_the_published_units_and_radius() -> None:
+    import cv2
+
+    rng = np.random.default_rng(4)
+    depth = rng.uniform(1.0, 4.0, (8, 8)).astype(np.float32)
+    valid = np.ones((8, 8), bool)
+    image = rng.integers(0, 256, (128, 128, 3), dtype=np.uint8)
+    cfg = BaselineConfig()
+    assert cfg.radius_for(128) == 5 and cfg.radius_for(256) == 10 and cfg.guided_eps == 1.0
+    near = upsample_zones("nearest", depth, valid, image)
+    guide = image.astype(np.float32) / 255.0
+    expected = 1.0 / cv2.ximgproc.guidedFilter(guide, (1.0 / near).astype(np.float32), 5, 1.0)
+    np.testing.assert_allclose(
+        upsample_zones("guided", depth, valid, image, cfg), expected, rtol=1e-5
+    )
+    # With the guide in [0, 1], eps 1 regularises strongly: close to a box filter of the zones;
+    # the same eps on a 0-255 guide (the former setting) follows an image that has the zones'
+    # edges far more.
+    grey = (near - 1.0) / 3.0 * 200.0
+    # Channels with their own noise (a grey guide's colour covariance is singular).
+    photo = np.clip(grey[..., None] + rng.normal(0, 8, (*near.shape, 3)), 0, 255).astype(np.uint8)
+    # (a filter with a = 0 everywhere returns the box mean of the box mean)
+    inverse = (1.0 / near).astype(np.float32)
+    for _ in range(2):
+        inverse = cv2.blur(inverse, (11, 11), borderType=cv2.BORDER_REFLECT)
+    box = 1.0 / inverse
+    published = upsample_zones("guided", depth, valid, photo, cfg)
+    loose = upsample_zones("guided", depth, valid, photo, BaselineConfig(guided_eps=1 / 255**2))
+    assert np.abs(published - box).mean() < 0.2 * np.abs(loose - box).mean()

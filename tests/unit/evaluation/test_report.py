@@ -72,3 +72,33 @@ def test_csv_round_trips() -> None:
     assert float(records[0]["abs_rel"]) == 0.05 and records[0]["median_scaled"] == "False"
     assert records[1]["abs_rel"] == "" and records[1]["frames"] == "0"
     assert rows[1].to_dict()["a1"] is None
+
+
+def _row(method: str, rate: float, region: str, abs_rel: float | None) -> MetricRow:
+    metrics = None if abs_rel is None else _metrics(abs_rel)
+    return MetricRow(method, method, True, rate, region, 3, metrics)
+
+
+def test_best_classic_takes_the_lowest_classic_row_per_rate_and_region() -> None:
+    from selftof.evaluation.report import best_classic, format_best_classic
+
+    rows = [
+        _row("selftof", 0.0, "all", 0.08),
+        _row("nearest", 0.0, "all", 0.12),
+        _row("guided@r3,eps0.1", 0.0, "all", 0.10),
+        _row("bilinear", 0.0, "all", 0.11),
+        _row("selftof", 0.4, "out_of_zone", 0.20),
+        _row("nearest", 0.4, "out_of_zone", 0.16),
+        _row("bilinear", 0.4, "out_of_zone", None),
+    ]
+    best = best_classic(rows, ["nearest", "bilinear", "guided@r3,eps0.1"])
+    assert [(b.drop_rate, b.region, b.method) for b in best] == [
+        (0.0, "all", "guided@r3,eps0.1"),
+        (0.4, "out_of_zone", "nearest"),
+    ]
+    assert best[0].ratios == {"selftof": pytest.approx(0.8)}
+    assert best[1].ratios == {"selftof": pytest.approx(1.25)}
+    text = format_best_classic(best, {"selftof": "default model"})
+    assert "SR 0.0, all: guided@r3,eps0.1 (abs_rel 0.1000)" in text
+    assert "default model 1.250x" in text
+    assert best_classic([_row("selftof", 0.0, "all", 0.1)], ["nearest"]) == []

@@ -121,10 +121,12 @@ def test_guided_zones_equal_the_opencv_baseline(
         [255 * cols / size[1], 255 * rows / size[0], np.where(cols > size[1] // 3, 200, 40)], -1
     )
     photo = photo + rng.normal(0, 4, photo.shape)
-    for guide in (image, np.clip(photo, 0, 255).astype(np.uint8)):
-        cfg = BaselineConfig(guided_radius_px=radius, guided_eps=1.0)
+    guides = (image, np.clip(photo, 0, 255).astype(np.uint8))
+    # eps 1 is the published setting; 1e-4 is where OpenCV's float-guide path drifts.
+    for guide, eps in ((g, e) for g in guides for e in (1.0, 1e-4)):
+        cfg = BaselineConfig(guided_radius_px=radius, guided_eps=eps)
         expected = upsample_zones("guided", depth, valid, guide, cfg)
-        got = guided_zones(_t(depth), _t(valid), _image(guide), radius, 1.0)
+        got = guided_zones(_t(depth), _t(valid), _image(guide), radius, eps)
         # Compare what is filtered, inverse depth: where the filter undershoots towards zero
         # inverse depth, depth itself magnifies float32 rounding without bound.
         atol = GUIDED_TOL / float(depth[valid].min())

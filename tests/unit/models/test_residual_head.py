@@ -27,17 +27,31 @@ def _inputs(batch: int = 2, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, 
 
 
 def _baseline(
-    method: str, image: torch.Tensor, tof: torch.Tensor, valid: torch.Tensor, radius: int
+    method: str,
+    image: torch.Tensor,
+    tof: torch.Tensor,
+    valid: torch.Tensor,
+    radius: int,
+    guide_range: float = 1.0,
 ):
     rgb = (image.permute(1, 2, 0) * 255.0).round().to(torch.uint8).numpy()
-    cfg = BaselineConfig(guided_radius_px=radius)
+    # The baseline's eps is in [0, 1] guide units: a guide scaled by g needs eps / g^2.
+    cfg = BaselineConfig(guided_radius_px=radius, guided_eps=1.0 / guide_range**2)
     return upsample_zones(method, tof[0].numpy(), valid[0].numpy(), rgb, cfg)
 
 
 @pytest.mark.parametrize("preset", ["selftof", "selftof-star"])
-@pytest.mark.parametrize("base", ["bilinear", "guided"])
-def test_the_untrained_net_outputs_exactly_its_base(preset: str, base: str) -> None:
-    net = build_depth_net(model_preset(preset, head="residual", residual_base=base))
+@pytest.mark.parametrize(
+    ("base", "guide_range"), [("bilinear", 255.0), ("guided", 255.0), ("guided", 1.0)]
+)
+def test_the_untrained_net_outputs_exactly_its_base(
+    preset: str, base: str, guide_range: float
+) -> None:
+    net = build_depth_net(
+        model_preset(
+            preset, head="residual", residual_base=base, residual_guide_range=guide_range
+        )
+    )
     images, tof, valid = _inputs()
     for mode in (net.train, net.eval):
         mode()
@@ -46,12 +60,14 @@ def test_the_untrained_net_outputs_exactly_its_base(preset: str, base: str) -> N
         if base == "bilinear":
             expected = bilinear_zones(tof, valid, (SIZE, SIZE))
         else:
-            expected = guided_zones(tof, valid, images, net.guided_radius(SIZE), 1.0)
+            expected = guided_zones(
+                tof, valid, images, net.guided_radius(SIZE), 1.0, guide_range
+            )
         torch.testing.assert_close(depth, expected, rtol=1e-5, atol=0)
     # And the same numbers as the evaluation's baseline rows (numpy, OpenCV).
     radius = net.guided_radius(SIZE)
     for i in range(images.shape[0]):
-        reference = _baseline(base, images[i], tof[i], valid[i], radius)
+        reference = _baseline(base, images[i], tof[i], valid[i], radius, guide_range)
         if base == "bilinear":
             np.testing.assert_allclose(depth[i, 0].numpy(), reference, rtol=2e-5)
         else:  # compared as the filtered inverse depth (see the geometry tests)

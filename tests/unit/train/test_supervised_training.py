@@ -107,3 +107,28 @@ def test_ground_truth_is_flipped_with_the_images() -> None:
     flipped = hflip_sample(sample)
     assert flipped["gt_depth_m"].tolist() == [[[4.0, 0.0, 2.0, 1.0], [8.0, 7.0, 6.0, 5.0]]]
     torch.testing.assert_close(flipped["images"], images.flip(-1))
+
+
+def test_supervised_runs_train_on_every_frame_with_ground_truth(
+    tiny_dataset: Path, tmp_path: Path
+) -> None:
+    frames = TripletDataset(tiny_dataset, "train", samples="frames")
+    triplets = TripletDataset(tiny_dataset, "train")
+    assert len(frames) > len(triplets)
+    cfg = _cfg(max_steps=0, epochs=1, batch_size=4)
+    assert cfg.sample_kind == "frames"
+    summary = train([tiny_dataset], tmp_path / "frames", cfg)
+    # One epoch is a pass over the frames, not the triplets.
+    assert summary.steps == len(frames) // 4
+    assert summary.last_val is not None
+    old = train(
+        [tiny_dataset], tmp_path / "triplets", dataclasses.replace(cfg, samples="triplets")
+    )
+    assert old.steps == len(triplets) // 4
+
+
+def test_frame_samples_refuse_self_supervision() -> None:
+    from selftof.errors import UsageError
+
+    with pytest.raises(UsageError, match="needs triplets"):
+        _cfg(objective="self_supervised", samples="frames")
