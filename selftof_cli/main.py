@@ -8,6 +8,7 @@ import logging
 import os
 import pkgutil
 import sys
+import traceback
 from typing import Any
 
 import click
@@ -39,9 +40,27 @@ _FILE_SYSTEM_ERRNOS = frozenset(
 """OSError numbers reported as one line: the file system refused to store an output."""
 
 
+INTERRUPTED = 130
+"""Exit code of a command stopped by Ctrl-C (128 + SIGINT, as shells report it)."""
+
+
+def _one_line(text: str) -> str:
+    """Return a message on one line (a library message never needs more)."""
+    return " ".join(part.strip() for part in text.splitlines() if part.strip())
+
+
+def _fail(ctx: click.Context, message: str, code: int) -> None:
+    """Print `error: message` (after the traceback under --verbose) and exit with `code`."""
+    if ctx.find_root().params.get("verbose", 0):
+        traceback.print_exc()
+    click.echo(f"error: {_one_line(message)}", err=True)
+    ctx.exit(code)
+
+
 class _SelftofGroup(click.Group):
     """A group whose commands are the modules of `selftof_cli.commands`, and which reports
-    `SelftofError` as one line and its exit code instead of a traceback."""
+    every error a user can cause as one `error: ...` line and its exit code (2 usage, 1 failure,
+    130 interrupted), with the traceback too under --verbose, never instead of the code."""
 
     def _modules(self) -> list[str]:
         return sorted(m.name for m in pkgutil.iter_modules(selftof_cli.commands.__path__))
@@ -65,23 +84,43 @@ class _SelftofGroup(click.Group):
         try:
             return super().invoke(ctx)
         except SelftofError as err:
-            if ctx.find_root().params.get("verbose", 0):
-                raise
-            click.echo(f"error: {err}", err=True)
-            ctx.exit(err.exit_code)
+            _fail(ctx, str(err), err.exit_code)
+        except KeyboardInterrupt:
+            _fail(ctx, "interrupted (Ctrl-C); no output was left half-written", INTERRUPTED)
         except OSError as err:
             # The file system refused a write (disk full, read-only, no permission): the
             # system's words and the file, not a traceback from deep inside a writer.
-            if err.errno not in _FILE_SYSTEM_ERRNOS or ctx.find_root().params.get("verbose", 0):
+            if err.errno not in _FILE_SYSTEM_ERRNOS:
                 raise
             where = f": {err.filename}" if err.filename else ""
-            click.echo(
-                f"error: {err.strerror or err}{where}. Outputs are written to a temporary file "
+            _fail(
+                ctx,
+                f"{err.strerror or err}{where}. Outputs are written to a temporary file "
                 "and renamed only when complete, so no existing file was replaced; free space "
                 "or choose another -o and rerun",
-                err=True,
+                1,
             )
-            ctx.exit(1)
+
+    def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
+        """Run the CLI; click's own errors (a bad option value) are one line too, exit 2."""
+        if not standalone_mode:
+            return super().main(*args, standalone_mode=False, **kwargs)
+        try:
+            code = super().main(*args, standalone_mode=False, **kwargs)
+        except click.ClickException as err:
+            hint = ""
+            if isinstance(err, click.UsageError) and err.ctx is not None:
+                hint = f" (see '{err.ctx.command_path} --help')"
+            click.echo(f"error: {_one_line(err.format_message())}{hint}", err=True)
+            sys.exit(err.exit_code)
+        except click.Abort:  # Ctrl-C while click itself reads or parses
+            click.echo("error: interrupted (Ctrl-C)", err=True)
+            sys.exit(INTERRUPTED)
+        except OSError as err:
+            if err.errno == errno.EPIPE:  # output piped into `head`: stop quietly
+                sys.exit(1)
+            raise
+        sys.exit(code if isinstance(code, int) else 0)
 
 
 @click.group(

@@ -43,10 +43,37 @@ def test_selftof_error_is_one_line_and_exit_code(error: Exception, code: int) ->
         result = CliRunner().invoke(cli, ["boom"])
         assert result.exit_code == code
         assert result.output.strip().splitlines() == [f"error: {error}"]
+        # --verbose adds the traceback, and keeps the message and the exit code.
         verbose = CliRunner().invoke(cli, ["-v", "boom"])
-        assert verbose.exception is error
+        assert verbose.exit_code == code
+        assert "Traceback" in verbose.output
+        assert verbose.output.strip().splitlines()[-1] == f"error: {error}"
     finally:
         cli.commands.pop("boom")
+
+
+@pytest.mark.parametrize("verbose", [[], ["-v"]])
+def test_ctrl_c_is_one_line_and_exit_130(verbose: list[str]) -> None:
+    @click.command("stop")
+    def stop() -> None:
+        raise KeyboardInterrupt
+
+    cli.add_command(stop)
+    try:
+        result = CliRunner().invoke(cli, [*verbose, "stop"])
+        assert result.exit_code == 130
+        assert result.output.strip().splitlines()[-1].startswith("error: interrupted")
+    finally:
+        cli.commands.pop("stop")
+
+
+@pytest.mark.parametrize("verbose", [[], ["-v"]])
+def test_a_bad_option_is_one_line_and_exit_2(verbose: list[str]) -> None:
+    result = CliRunner().invoke(cli, [*verbose, "simulate", "-o", "x.mcap", "--frames", "zero"])
+    assert result.exit_code == 2
+    (line,) = result.output.strip().splitlines()
+    assert line.startswith("error: Invalid value for '--frames'")
+    assert "selftof simulate --help" in line or "cli simulate --help" in line
 
 
 def test_console_script_runs() -> None:
@@ -75,7 +102,8 @@ def test_a_refused_write_is_one_line_naming_the_file_and_exit_1() -> None:
         (line,) = result.output.strip().splitlines()
         assert line.startswith("error: No space left on device: /data/out.mcap.")
         assert "no existing file was replaced" in line
-        assert isinstance(CliRunner().invoke(cli, ["-v", "full"]).exception, OSError)
+        verbose = CliRunner().invoke(cli, ["-v", "full"])
+        assert verbose.exit_code == 1 and "Traceback" in verbose.output
         # Other OS errors are not the file system refusing a write: they stay tracebacks.
         assert isinstance(CliRunner().invoke(cli, ["other"]).exception, OSError)
     finally:
