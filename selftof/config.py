@@ -3,20 +3,31 @@
 Every component keeps its config dataclass beside it (`selftof.models.config.ModelConfig`, ...);
 this module only knows how to serialise any of them (JSON-safe dicts saved beside every checkpoint)
 and how to apply command-line overrides to them, strictly: an unknown key or a value of the wrong
-type is an error, never silently ignored.
+type is an error, never silently ignored. It also reads the one image-size grammar every command
+takes (`parse_size`: N or WxH, width first) and refuses a size whose memory cannot fit
+(`check_frame_memory`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import re
 import types
 import typing
 from typing import Any, TypeVar, Union, get_args, get_origin, get_type_hints
 
 from selftof.errors import UsageError
 
-__all__ = ["apply_overrides", "from_dict", "to_dict"]
+__all__ = [
+    "apply_overrides",
+    "available_memory_bytes",
+    "check_frame_memory",
+    "from_dict",
+    "parse_size",
+    "to_dict",
+]
 
 T = TypeVar("T")
 
@@ -139,3 +150,50 @@ def apply_overrides(cfg: T, overrides: list[str] | tuple[str, ...]) -> T:
             raise UsageError(f"unknown config key {key!r}; known here: {known}")
         node[leaf] = raw
     return from_dict(type(cfg), data)
+
+
+_SIZE = re.compile(r"\s*(\d+)\s*(?:[xX]\s*(\d+)\s*)?")
+
+
+def parse_size(text: str, option: str = "--size") -> tuple[int, int]:
+    """Return (width, height) of an image size: `N` (square) or `WxH`, width first, as image
+    tools write it; raise UsageError naming `option` for anything else."""
+    match = _SIZE.fullmatch(text)
+    if match is None:
+        raise UsageError(f"{option} takes N or WxH in pixels (width first), got {text!r}")
+    width = int(match.group(1))
+    height = int(match.group(2)) if match.group(2) is not None else width
+    if width < 1 or height < 1:
+        raise UsageError(f"{option} must be at least 1x1 pixels, got {text!r}")
+    return width, height
+
+
+def available_memory_bytes() -> int | None:
+    """Return the memory the system can give without swapping (Linux MemAvailable), or the
+    physical memory where that is not known, or None."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def check_frame_memory(
+    width: int, height: int, bytes_per_pixel: float, option: str, copies: int = 1
+) -> None:
+    """Raise UsageError when `copies` frames of width x height at `bytes_per_pixel` (what a
+    command holds per pixel while it works on a frame) need more memory than is available."""
+    needed = float(width) * float(height) * bytes_per_pixel * max(copies, 1)
+    available = available_memory_bytes()
+    if available is not None and needed > available:
+        raise UsageError(
+            f"{option} {width}x{height} needs about {needed / 1e9:.3g} GB of memory "
+            f"({bytes_per_pixel:g} bytes a pixel{f' x {copies} frames' if copies > 1 else ''}); "
+            f"this machine has {available / 1e9:.3g} GB available: choose a smaller size"
+        )

@@ -13,6 +13,7 @@ Conventions used throughout selftof:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -25,6 +26,7 @@ __all__ = [
     "Intrinsics",
     "ProgressCallback",
     "ToFFrame",
+    "pinhole_problem",
 ]
 
 # ST's ULD header: "5 & 9 means ranging OK" (5 valid, 9 valid with merged pulse).
@@ -69,6 +71,29 @@ class Intrinsics:
             width,
             height,
         )
+
+    def problem(self) -> str | None:
+        """Return why these intrinsics describe no camera (`pinhole_problem`), or None."""
+        return pinhole_problem(self.fx, self.fy, self.cx, self.cy, self.width, self.height)
+
+
+def pinhole_problem(
+    fx: float, fy: float, cx: float, cy: float, width: int | None = None, height: int | None = None
+) -> str | None:
+    """Return why fx, fy, cx, cy describe no pinhole camera, or None: every value finite, focal
+    lengths positive and, when the image size is given, the principal point within the image
+    (pixel corners: -0.5 to W - 0.5)."""
+    if not all(math.isfinite(v) for v in (fx, fy, cx, cy)):
+        return "fx, fy, cx and cy must be finite numbers"
+    if fx <= 0 or fy <= 0:
+        return f"focal lengths must be positive pixels, got fx {fx:g}, fy {fy:g}"
+    if width is None or height is None:
+        return None
+    if width < 1 or height < 1:
+        return f"the image size must be positive, got {width}x{height}"
+    if not (-0.5 <= cx <= width - 0.5 and -0.5 <= cy <= height - 0.5):
+        return f"the principal point ({cx:g}, {cy:g}) lies outside the {width}x{height} image"
+    return None
 
 
 @dataclass(frozen=True)

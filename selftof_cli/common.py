@@ -1,4 +1,4 @@
-"""Helpers the commands share: progress bars and output-path checks."""
+"""Helpers the commands share: progress bars."""
 
 from __future__ import annotations
 
@@ -6,15 +6,13 @@ import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from pathlib import Path
 from typing import Any
 
 import click
 
-from selftof.errors import UsageError
 from selftof.types import ProgressCallback
 
-__all__ = ["check_output_path", "progress_bar"]
+__all__ = ["progress_bar"]
 
 
 @contextmanager
@@ -61,13 +59,3 @@ def progress_bar(label: str, unit: str = "it") -> Iterator[ProgressCallback]:
             click.echo("", err=True)
         raise
     draw(final=True)
-
-
-def check_output_path(path: Path, force: bool, inputs: tuple[Path, ...] = ()) -> None:
-    """Refuse to write over an input, or over an existing output without `--force`."""
-    resolved = path.resolve()
-    for inp in inputs:
-        if inp.resolve() == resolved:
-            raise UsageError(f"output {path} is one of the inputs; refusing to overwrite it")
-    if path.exists() and not force:
-        raise UsageError(f"{path} already exists; pass --force to replace it")

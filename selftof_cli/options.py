@@ -7,6 +7,7 @@ One place for what the topic, layout and ToF options mean, so every command read
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -23,14 +24,18 @@ __all__ = [
     "layout_config",
     "layout_options",
     "lazy_progress",
+    "max_range_option",
     "parse_floats",
     "parse_intrinsics",
-    "parse_ints",
-    "parse_size",
+    "parse_valid_status",
+    "sync_tolerance_option",
     "tof_config",
     "topic_options",
     "valid_status_option",
 ]
+
+MAX_STATUS = 255
+"""ST target statuses are one byte."""
 
 
 def topic_options(func: Any) -> Any:
@@ -81,8 +86,32 @@ def valid_status_option(func: Any) -> Any:
         "--valid-status",
         default="5,9",
         show_default=True,
-        help="ST target statuses that count as a valid zone (comma separated).",
+        help="ST target statuses that count as a valid zone (comma separated, 0-255).",
     )(func)
+
+
+def max_range_option(func: Any = None, *, log_only: bool = False) -> Any:
+    """Add --max-range (zones farther than this are invalid); `log_only` says so in its help."""
+    text = "Farther zones are invalid (m, > 0)."
+    option = click.option(
+        "--max-range",
+        type=click.FloatRange(0.0, min_open=True),
+        default=4.0,
+        show_default=True,
+        help=f"Log only: {text[0].lower()}{text[1:]}" if log_only else text,
+    )
+    return option if func is None else option(func)
+
+
+def sync_tolerance_option(func: Any = None, *, log_only: bool = False) -> Any:
+    """Add --sync-tolerance-s (the largest camera-ToF stamp difference of a pair)."""
+    text = "Largest camera-ToF stamp difference of a pair, > 0 s [default: half the ToF period]."
+    option = click.option(
+        "--sync-tolerance-s",
+        type=click.FloatRange(0.0, min_open=True),
+        help=f"Log only: {text[0].lower()}{text[1:]}" if log_only else text,
+    )
+    return option if func is None else option(func)
 
 
 @contextlib.contextmanager
@@ -101,14 +130,20 @@ def lazy_progress(label: str, unit: str) -> Iterator[ProgressCallback]:
         yield progress
 
 
-def parse_ints(text: str, option: str) -> tuple[int, ...]:
-    """Parse "5,9" into (5, 9), or raise a UsageError naming the option."""
+def parse_valid_status(text: str) -> tuple[int, ...]:
+    """Parse --valid-status "5,9" into (5, 9): at least one status, each 0-255."""
     from selftof.errors import UsageError
 
     try:
-        return tuple(int(v) for v in text.split(",") if v.strip())
+        values = tuple(int(v) for v in text.split(",") if v.strip())
     except ValueError:
-        raise UsageError(f"{option} takes comma-separated integers, got {text!r}") from None
+        values = ()
+    if not values or not all(0 <= v <= MAX_STATUS for v in values):
+        raise UsageError(
+            f"--valid-status takes comma-separated statuses 0-{MAX_STATUS} (ST's: 5,9), "
+            f"got {text!r}"
+        )
+    return values
 
 
 def parse_floats(text: str, option: str, counts: tuple[int, ...]) -> tuple[float, ...]:
@@ -119,31 +154,26 @@ def parse_floats(text: str, option: str, counts: tuple[int, ...]) -> tuple[float
         values = tuple(float(v) for v in text.split(","))
     except ValueError:
         raise UsageError(f"{option} takes comma-separated numbers, got {text!r}") from None
+    if not all(math.isfinite(v) for v in values):
+        raise UsageError(f"{option} takes finite numbers, got {text!r}")
     if len(values) not in counts:
         need = " or ".join(map(str, counts))
         raise UsageError(f"{option} takes {need} numbers, got {text!r}")
     return values
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """Parse --size: N (square) or WxH; return (width, height)."""
-    from selftof.errors import UsageError
-
-    parts = text.lower().split("x")
-    try:
-        values = [int(p) for p in parts]
-    except ValueError:
-        values = []
-    if len(values) not in (1, 2) or min(values) <= 0:
-        raise UsageError(f"--size takes N or WxH (pixels), got {text!r}")
-    return (values[0], values[0]) if len(values) == 1 else (values[0], values[1])
-
-
 def parse_intrinsics(text: str | None) -> tuple[float, float, float, float] | None:
-    """Parse --intrinsics fx,fy,cx,cy (None when not given)."""
+    """Parse --intrinsics fx,fy,cx,cy (None when not given): they must describe a camera (the
+    principal point is checked against the image once its size is known)."""
+    from selftof.errors import UsageError
+    from selftof.types import pinhole_problem
+
     if text is None:
         return None
     fx, fy, cx, cy = parse_floats(text, "--intrinsics", (4,))
+    problem = pinhole_problem(fx, fy, cx, cy)
+    if problem is not None:
+        raise UsageError(f"--intrinsics {text}: {problem}")
     return (fx, fy, cx, cy)
 
 
@@ -166,9 +196,12 @@ def layout_config(
     if layout in ("fov", "full"):
         kind, boxes = layout, None
     else:
+        from selftof.data.layout import load_zone_boxes
+
         kind, boxes = "boxes", layout
         if not Path(layout).is_file():
             raise UsageError(f"--layout {layout}: not fov, full or a zone-box file")
+        load_zone_boxes(layout)  # a malformed file is refused before any log is read
     extra: dict[str, int] = {}
     if size is not None:
         extra = {"width": size[0], "height": size[1]}
@@ -187,4 +220,4 @@ def tof_config(valid_status: str, max_range: float) -> ToFConfig:
     """Build the ToF zone validity settings from --valid-status and --max-range."""
     from selftof.data.config import ToFConfig
 
-    return ToFConfig(valid_status=parse_ints(valid_status, "--valid-status"), max_range_m=max_range)
+    return ToFConfig(valid_status=parse_valid_status(valid_status), max_range_m=max_range)

@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from selftof.config import check_frame_memory
+from selftof.errors import UsageError
 from selftof.io.detect import TopicChoice
 from selftof.types import DEFAULT_VALID_STATUS
 
@@ -34,6 +36,17 @@ class LayoutConfig:
     """Model input width in pixels (SelfToF: 256)."""
     height: int = 256
     """Model input height in pixels (SelfToF: 256)."""
+
+    def __post_init__(self) -> None:
+        """Refuse a model input size that is empty or whose frames cannot fit in memory."""
+        if self.width < 1 or self.height < 1:
+            raise UsageError(f"--size must be at least 1x1 pixels, got {self.width}x{self.height}")
+        check_frame_memory(self.width, self.height, MODEL_INPUT_BYTES_PER_PIXEL, "--size")
+
+
+MODEL_INPUT_BYTES_PER_PIXEL = 16
+"""Memory a frame at the model input holds per pixel while it is made and stored (RGB bytes,
+float ground truth, resampling buffers)."""
 
 
 # VL53L5CX: 45 x 45 degrees field of view (logs-and-sensors.md).

@@ -28,7 +28,7 @@ from selftof._version import __version__
 from selftof.config import to_dict
 from selftof.data.config import IngestConfig
 from selftof.data.layout import ZoneLayout, ZoneRegion, make_layout
-from selftof.data.store import DatasetWriter, GrowingArray, check_replaceable
+from selftof.data.store import DATASET_OUTPUT, DatasetWriter, GrowingArray
 from selftof.data.sync import median_period_ns, pair_nearest
 from selftof.data.triplets import motion, select_triplets, split_by_time
 from selftof.errors import InputError, UsageError
@@ -43,6 +43,7 @@ from selftof.io.decode import (
 )
 from selftof.io.detect import Detection, detect_topics
 from selftof.io.errors import DecodeError
+from selftof.io.outputs import check_output
 from selftof.io.reader import LogMessage, LogReader, open_log
 from selftof.types import Intrinsics, ProgressCallback, ToFFrame
 
@@ -211,6 +212,9 @@ def plan_log(path: Path, reader: LogReader, cfg: IngestConfig) -> LogPlan:
     if cfg.intrinsics is not None:
         fx, fy, cx, cy = cfg.intrinsics
         k = Intrinsics(fx, fy, cx, cy, width, height)
+        problem = k.problem()
+        if problem is not None:
+            raise UsageError(f"--intrinsics {fx:g},{fy:g},{cx:g},{cy:g}: {problem}")
     else:
         info_topic = detection.topic("camera_info")
         info_look = detection.look(info_topic)
@@ -221,6 +225,12 @@ def plan_log(path: Path, reader: LogReader, cfg: IngestConfig) -> LogPlan:
                 f"or --camera-info-topic; topics: {detection.listing()}"
             )
         k = _fit_intrinsics(decode_intrinsics(first_info), width, height, str(path))
+        problem = k.problem()
+        if problem is not None:
+            raise InputError(
+                f"{path}: the camera info on {info_topic} describes no camera ({problem}); "
+                "pass --intrinsics fx,fy,cx,cy"
+            )
         if has_distortion(first_info):
             log.warning(
                 "%s: %s has non-zero distortion; images are used as they are (pinhole)",
@@ -432,15 +442,6 @@ def _sync_log(
     }
 
 
-def _check_paths(paths: Sequence[Path], out_dir: Path) -> None:
-    """Refuse an output that is, holds, or lies inside an input."""
-    out = out_dir.resolve()
-    for path in paths:
-        p = path.resolve()
-        if out == p or p in out.parents or out in p.parents:
-            raise UsageError(f"output {out_dir} overlaps the input {path}; choose another folder")
-
-
 def _layout_record(plan: LogPlan) -> dict[str, Any]:
     layout = plan.layout
     r = layout.region
@@ -461,16 +462,16 @@ def ingest_logs(
 ) -> IngestSummary:
     """Read logs and write one dataset folder; return what was read, kept and dropped.
 
-    Refuses an existing `out_dir` unless `force` (and then only a dataset or an empty folder);
-    the dataset appears only complete, never half-written.
+    The output rule of `selftof.io.outputs` applies: never over or inside an input; an existing
+    `out_dir` is replaced only with `force` and only when it is a dataset (`DATASET_OUTPUT`); an
+    empty folder is used as it is. The dataset appears only complete, never half-written.
     """
     cfg = cfg or IngestConfig()
     if not paths:
         raise UsageError("no logs to ingest")
     log_paths = [Path(p) for p in paths]
-    out = Path(out_dir)
-    _check_paths(log_paths, out)
-    check_replaceable(out, force)
+    inputs = (*log_paths, cfg.layout.boxes_path)
+    out = check_output(out_dir, DATASET_OUTPUT, inputs=inputs, force=force)
     size = (cfg.layout.height, cfg.layout.width)
     with contextlib.ExitStack() as stack:
         plans = []
@@ -491,7 +492,7 @@ def ingest_logs(
             if progress is not None:
                 progress(done, total)
 
-        writer = stack.enter_context(DatasetWriter(out, force))
+        writer = stack.enter_context(DatasetWriter(out, force, inputs))
         images = writer.growing("images", (*size, 3), np.uint8)
         any_gt = any(p.detection.topic("gt") for p in plans)
         gt_array = writer.growing("gt_depth_m", size, np.float32) if any_gt else None

@@ -67,12 +67,23 @@ def load_zone_boxes(path: str | Path) -> npt.NDArray[np.float64]:
     coordinates, y1 and x1 exclusive (DELTAR's `fr` convention). Returns (R, C, 4).
     """
     path = Path(path)
+    form = '{"rows": R, "cols": C, "boxes": [[y0, x0, y1, x1], ...]}'
     try:
         data = json.loads(path.read_text())
+    except OSError as err:
+        raise InputError(f"cannot read zone boxes from {path}: {err.strerror or err}") from err
+    except ValueError as err:
+        raise InputError(f"{path} is not JSON ({err}); a zone-box file is {form}") from err
+    missing = [k for k in ("rows", "cols", "boxes") if not isinstance(data, dict) or k not in data]
+    if missing:
+        raise InputError(f"{path}: a zone-box file is {form}; this one has no {', '.join(missing)}")
+    try:
         rows, cols = int(data["rows"]), int(data["cols"])
         boxes = np.asarray(data["boxes"], dtype=np.float64)
-    except (OSError, ValueError, KeyError, TypeError) as err:
-        raise InputError(f"cannot read zone boxes from {path}: {err}") from err
+    except (ValueError, TypeError, OverflowError) as err:
+        raise InputError(f"{path}: rows and cols must be integers, boxes numbers: {form}") from err
+    if not np.isfinite(boxes).all():
+        raise InputError(f"{path}: the boxes must be finite numbers")
     if rows <= 0 or cols <= 0 or boxes.shape != (rows * cols, 4):
         raise InputError(
             f"{path}: expected {rows}x{cols} = {rows * cols} boxes of [y0, x0, y1, x1], "

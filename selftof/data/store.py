@@ -20,17 +20,18 @@ triplets, G ground-truth frames, H x W model input, R x C zones:
 | `split.npy` | (M,) uint8 | 0 train, 1 validation |
 | `manifest.json` | | format, version, sources with hashes, topics, layout, counts |
 
-Everything is written into `<name>.partial-<random>` beside the output; `manifest.json` is written
-last, and the folder is renamed into place only then, so an interrupted ingest leaves nothing that
-looks like a dataset. Readers refuse a folder without a manifest of this format and version.
+Everything is written into a hidden `.<name>.<random>.partial` folder beside the output
+(`selftof.io.outputs.staged_output`); `manifest.json` is written last, and the folder is renamed
+into place only then, so an interrupted ingest leaves nothing that looks like a dataset. Readers
+refuse a folder without a manifest of this format and version.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
-import shutil
-import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any, BinaryIO
@@ -38,15 +39,16 @@ from typing import Any, BinaryIO
 import numpy as np
 import numpy.typing as npt
 
-from selftof.errors import DatasetError, UsageError
+from selftof.errors import DatasetError
+from selftof.io.outputs import OutputKind, atomic_write, folder_recogniser, staged_output
 
 __all__ = [
+    "DATASET_OUTPUT",
     "FORMAT",
     "FORMAT_VERSION",
     "MANIFEST",
     "DatasetWriter",
     "GrowingArray",
-    "check_replaceable",
     "read_manifest",
 ]
 
@@ -119,9 +121,7 @@ class GrowingArray:
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
     """Write JSON atomically (temporary file beside it, then rename)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
-    os.replace(tmp, path)
+    atomic_write(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
 
 
 def read_manifest(root: str | os.PathLike[str]) -> dict[str, Any]:
@@ -149,27 +149,45 @@ def read_manifest(root: str | os.PathLike[str]) -> dict[str, Any]:
     return manifest
 
 
-def check_replaceable(out_dir: Path, force: bool) -> None:
-    """Refuse an output that exists, unless `force` and it is a dataset or an empty folder."""
-    if not out_dir.exists():
-        if not out_dir.parent.is_dir():
-            raise UsageError(f"folder {out_dir.parent} does not exist")
-        return
-    if not force:
-        raise UsageError(f"{out_dir} already exists; pass --force to replace it")
-    if not out_dir.is_dir():
-        raise UsageError(f"{out_dir} is a file, not a dataset; refusing to replace it")
-    if any(out_dir.iterdir()) and not (out_dir / MANIFEST).is_file():
-        raise UsageError(f"{out_dir} is a folder with other content; refusing to replace it")
+def _is_dataset(folder: Path) -> bool:
+    """Return whether a folder's manifest says it is a selftof dataset (any version)."""
+    try:
+        manifest = json.loads((folder / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(manifest, dict) and manifest.get("format") == FORMAT
+
+
+DATASET_OUTPUT = OutputKind(
+    "a dataset",
+    "selftof ingest",
+    folder=True,
+    recognise=folder_recogniser(
+        _is_dataset, (MANIFEST, "*.npy"), f"no {MANIFEST} of a selftof dataset"
+    ),
+)
+"""A dataset folder, for `selftof.io.outputs`: `--force` replaces only a folder holding a
+dataset's manifest and arrays, nothing else."""
 
 
 class DatasetWriter:
-    """Write a dataset folder atomically; use as `with DatasetWriter(out, force) as w: ...`."""
+    """Write a dataset folder atomically; use as `with DatasetWriter(out, force) as w: ...`.
 
-    def __init__(self, out_dir: str | os.PathLike[str], force: bool = False) -> None:
+    The output rule of `selftof.io.outputs` applies (`DATASET_OUTPUT`, with `inputs`); the folder
+    is built beside `out_dir` and moved into place by `commit`, else removed.
+    """
+
+    def __init__(
+        self,
+        out_dir: str | os.PathLike[str],
+        force: bool = False,
+        inputs: Sequence[str | os.PathLike[str] | None] = (),
+    ) -> None:
         self.out_dir = Path(out_dir)
         self.force = force
+        self.inputs = tuple(inputs)
         self._tmp: Path | None = None
+        self._stage: contextlib.ExitStack | None = None
         self._growing: list[GrowingArray] = []
         self._committed = False
 
@@ -181,10 +199,16 @@ class DatasetWriter:
         return self._tmp
 
     def __enter__(self) -> DatasetWriter:
-        check_replaceable(self.out_dir, self.force)
-        self._tmp = Path(
-            tempfile.mkdtemp(dir=self.out_dir.parent, prefix=f"{self.out_dir.name}.partial-")
+        stage = contextlib.ExitStack()
+        target = stage.enter_context(
+            staged_output(self.out_dir, DATASET_OUTPUT, inputs=self.inputs, force=self.force)
         )
+        try:
+            target.mkdir()
+        except BaseException as err:
+            if not stage.__exit__(type(err), err, err.__traceback__):
+                raise
+        self._stage, self._tmp = stage, target
         return self
 
     def __exit__(
@@ -194,7 +218,7 @@ class DatasetWriter:
         tb: TracebackType | None,
     ) -> None:
         if not self._committed:
-            self._discard()
+            self._discard(exc_type, exc, tb)
 
     def growing(self, name: str, row_shape: tuple[int, ...], dtype: npt.DTypeLike) -> GrowingArray:
         """Return a new growing array `<name>.npy`."""
@@ -218,22 +242,21 @@ class DatasetWriter:
             del view
         full = {"format": FORMAT, "version": FORMAT_VERSION, **manifest, "arrays": arrays}
         _write_json(folder / MANIFEST, full)
-        old = None
-        if self.out_dir.exists():
-            check_replaceable(self.out_dir, self.force)
-            old = Path(
-                tempfile.mkdtemp(dir=self.out_dir.parent, prefix=f"{self.out_dir.name}.old-")
-            )
-            os.replace(self.out_dir, old / "dataset")
-        os.replace(folder, self.out_dir)
-        self._committed = True
+        stage, self._stage = self._stage, None
         self._tmp = None
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        assert stage is not None
+        stage.close()  # moves the finished folder into place
+        self._committed = True
 
-    def _discard(self) -> None:
+    def _discard(
+        self,
+        exc_type: type[BaseException] | None = None,
+        exc: BaseException | None = None,
+        tb: TracebackType | None = None,
+    ) -> None:
         for array in self._growing:
             array.abandon()
-        if self._tmp is not None:
-            shutil.rmtree(self._tmp, ignore_errors=True)
-            self._tmp = None
+        stage, self._stage = self._stage, None
+        self._tmp = None
+        if stage is not None:
+            stage.__exit__(exc_type or RuntimeError, exc or RuntimeError("discarded"), tb)

@@ -39,7 +39,7 @@ from typing import Any, Literal
 import numpy as np
 
 from selftof._version import __version__
-from selftof.config import to_dict
+from selftof.config import check_frame_memory, parse_size, to_dict
 from selftof.data.config import IngestConfig
 from selftof.data.ingest import plan_log, try_decode_tof
 from selftof.data.layout import ZoneLayout
@@ -62,12 +62,28 @@ from selftof.inference.pipeline import (
 from selftof.io.decode import message_stamp_ns
 from selftof.io.detect import NONE
 from selftof.io.errors import DecodeError
+from selftof.io.outputs import check_output
 from selftof.io.passthrough import PassthroughReader
 from selftof.io.reader import LogMessage, LogReader, open_log
-from selftof.io.writer import LogWriter
+from selftof.io.writer import LogWriter, log_output
 from selftof.types import Intrinsics, ProgressCallback
 
-__all__ = ["METHODS", "EnhanceConfig", "EnhanceSummary", "enhance_log", "parse_output_size"]
+__all__ = [
+    "ENHANCE_PRODUCER",
+    "METHODS",
+    "EnhanceConfig",
+    "EnhanceSummary",
+    "enhance_log",
+    "parse_output_size",
+]
+
+ENHANCE_PRODUCER = "selftof.enhance"
+"""The metadata record an enhanced log carries (provenance), which marks it as enhance's own."""
+ENHANCED_LOG = log_output("mcap", ENHANCE_PRODUCER, "selftof enhance")
+"""What `enhance_log` writes, for `selftof.io.outputs`: `force` replaces only an enhanced log."""
+OUTPUT_BYTES_PER_PIXEL = 32
+"""Memory held per depth pixel of a frame in flight (depth, its message, resampling buffers),
+so an output size that cannot fit is refused before any work."""
 
 log = logging.getLogger(__name__)
 
@@ -139,7 +155,9 @@ class EnhanceConfig:
             raise UsageError(f"unknown device {self.device!r}; choose auto, cpu, cuda or cuda:N")
         if self.precision not in ("auto", "fp32", "bf16"):
             raise UsageError(f"unknown precision {self.precision!r}; choose auto, fp32 or bf16")
-        parse_output_size(self.output_size)
+        size = parse_output_size(self.output_size)
+        if isinstance(size, tuple):
+            check_frame_memory(*size, OUTPUT_BYTES_PER_PIXEL, "--output-size", self.batch_size)
 
     @property
     def info_topic(self) -> str:
@@ -159,17 +177,16 @@ def _sibling(topic: str, name: str) -> str:
 
 
 def parse_output_size(text: str) -> str | tuple[int, int]:
-    """Return "model", "native" or (width, height) from an output-size setting."""
+    """Return "model", "native" or (width, height) from an output-size setting (`WxH` or `N`,
+    `selftof.config.parse_size`'s grammar)."""
     if text in ("model", "native"):
         return text
-    parts = text.lower().split("x")
     try:
-        width, height = (int(p) for p in parts)
-    except ValueError:
-        raise UsageError(f"output size must be model, native or WxH, got {text!r}") from None
-    if width < 1 or height < 1:
-        raise UsageError(f"output size must be positive, got {text!r}")
-    return width, height
+        return parse_size(text, "--output-size")
+    except UsageError:
+        raise UsageError(
+            f"--output-size takes model, native, N or WxH (pixels, width first), got {text!r}"
+        ) from None
 
 
 @dataclass(frozen=True)
@@ -301,17 +318,6 @@ def _output_layout(layout: ZoneLayout, size: str | tuple[int, int]) -> ZoneLayou
         assert isinstance(size, tuple)
         width, height = size
     return replace(layout, width=width, height=height)
-
-
-def _check_paths(log_path: Path, out: Path, force: bool) -> None:
-    """Refuse to write over the input, inside an input folder, or over a file without force."""
-    source, target = log_path.resolve(), out.resolve()
-    if source == target or source in target.parents:
-        raise UsageError(f"output {out} would overwrite or go inside the input {log_path}")
-    if out.exists() and not force:
-        raise UsageError(f"{out} already exists; pass --force to replace it")
-    if out.is_dir():
-        raise UsageError(f"{out} is a folder; name an .mcap file")
 
 
 # -- the run ---------------------------------------------------------------------------------
@@ -564,14 +570,21 @@ def enhance_log(
 ) -> EnhanceSummary:
     """Write `out_path`: the log at `log_path` with dense metric depth added (see the module).
 
-    Never writes over the input; refuses an existing output unless `force`; writes atomically.
+    The output rule of `selftof.io.outputs` applies (`ENHANCED_LOG`): never over or inside an
+    input (the log, the model, the zone-box file); an existing output is replaced only with
+    `force` and only if `enhance_log` wrote it; written atomically.
     `progress(done, total)` counts camera frames; `announce(line)` is told which model runs
     (`LoadedModel.describe`) once it is loaded, before any frame is read.
     """
     start = time.monotonic()
     cfg = cfg or EnhanceConfig()
     log_path, out = Path(log_path), Path(out_path)
-    _check_paths(log_path, out, force)
+    inputs = (
+        log_path,
+        cfg.model if cfg.method == "selftof" else None,
+        cfg.ingest.layout.boxes_path,
+    )
+    check_output(out, ENHANCED_LOG, inputs=inputs, force=force)
     new_topics = [cfg.depth_topic, cfg.info_topic] + ([cfg.cloud_topic] if cfg.points else [])
     if len(set(new_topics)) != len(new_topics):
         raise UsageError(f"the depth, camera info and points topics must differ: {new_topics}")
@@ -586,13 +599,20 @@ def enhance_log(
         plan = _plan_log(log_path, reader, cfg, announce)
         with (
             PassthroughReader(log_path) as source,
-            LogWriter(out, "mcap", overwrite=force, compression=cfg.compression) as writer,
+            LogWriter(
+                out,
+                "mcap",
+                overwrite=force,
+                compression=cfg.compression,
+                producer=ENHANCE_PRODUCER,
+                command="selftof enhance",
+            ) as writer,
         ):
             counts = _run(plan, cfg, source, writer, progress)
             salvage = "; ".join(s.describe() for s in source.salvaged) or None
             if salvage:
                 log.warning("%s", salvage)
-            writer.add_metadata("selftof.enhance", _provenance(cfg, plan, counts))
+            writer.add_metadata(ENHANCE_PRODUCER, _provenance(cfg, plan, counts))
             byte_exact = source.byte_exact
     estimation = plan.estimation
     return EnhanceSummary(

@@ -14,9 +14,10 @@ as `selftof ingest`), so a log and its ingested dataset evaluate alike. The resu
   `metrics.json`, which otherwise says there why no pose errors were computed.
 
 The folder is written under a temporary name beside its destination and renamed into place when
-complete; an existing one is replaced only with `force`, and only if it is an evaluation folder
-(it holds `metrics.json`) or empty. Nothing in `metrics.json` depends on the time or machine, so
-the same inputs and settings give the same file byte for byte.
+complete (`selftof.io.outputs.staged_output`); an existing one is replaced only with `force`, and
+only if it is an evaluation folder (`EVALUATION_OUTPUT`: a selftof `metrics.json` and nothing
+but what this writes); an empty folder is used as it is. Nothing in `metrics.json` depends on
+the time or machine, so the same inputs and settings give the same file byte for byte.
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ import dataclasses
 import json
 import os
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -50,12 +50,25 @@ from selftof.inference.evaluate import (
     Evaluation,
     evaluate_frames,
 )
+from selftof.io.outputs import (
+    OutputKind,
+    atomic_write,
+    check_output,
+    folder_recogniser,
+    staged_output,
+)
 from selftof.types import ProgressCallback
 
 if TYPE_CHECKING:  # torch loads only when a model is evaluated
     from selftof.models.loading import LoadedModel
 
-__all__ = ["EVAL_FORMAT", "EvaluateSummary", "default_output", "run_evaluation"]
+__all__ = [
+    "EVALUATION_OUTPUT",
+    "EVAL_FORMAT",
+    "EvaluateSummary",
+    "default_output",
+    "run_evaluation",
+]
 
 EVAL_FORMAT = "selftof-evaluation"
 EVAL_VERSION = 1
@@ -92,21 +105,26 @@ def default_output(source: str | os.PathLike[str]) -> Path:
     return path.with_name(path.name + ".eval")
 
 
-def _check_output(out: Path, source: Path, force: bool) -> None:
-    """Refuse an output that overlaps the input, or exists without `force`, or is not ours."""
-    o, s = out.resolve(), source.resolve()
-    if o == s or s in o.parents or o in s.parents:
-        raise UsageError(f"output {out} overlaps the input {source}; choose another folder")
-    if not out.parent.is_dir():
-        raise UsageError(f"folder {out.parent} does not exist")
-    if not out.exists():
-        return
-    if not force:
-        raise UsageError(f"{out} already exists; pass --force to replace it")
-    if not out.is_dir():
-        raise UsageError(f"{out} is a file, not an evaluation folder; refusing to replace it")
-    if any(out.iterdir()) and not (out / METRICS_JSON).is_file():
-        raise UsageError(f"{out} is a folder with other content; refusing to replace it")
+def _is_evaluation(folder: Path) -> bool:
+    """Return whether a folder's metrics.json says it is an evaluation folder."""
+    try:
+        data = json.loads((folder / METRICS_JSON).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and data.get("format") == EVAL_FORMAT
+
+
+EVALUATION_OUTPUT = OutputKind(
+    "an evaluation folder",
+    "selftof evaluate",
+    folder=True,
+    recognise=folder_recogniser(
+        _is_evaluation,
+        (METRICS_JSON, METRICS_CSV, POSE_CSV, f"{FIGURES}/"),
+        f"no {METRICS_JSON} of a selftof evaluation",
+    ),
+)
+"""What `run_evaluation` writes, for `selftof.io.outputs`."""
 
 
 def _check_methods(cfg: EvaluateConfig, model: str | os.PathLike[str] | None) -> None:
@@ -121,15 +139,7 @@ def _check_methods(cfg: EvaluateConfig, model: str | os.PathLike[str] | None) ->
 
 def _write_text(path: Path, text: str) -> Path:
     """Write text atomically (temporary file beside it, then rename)."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as stream:
-            stream.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, text)
 
 
 def _results_json(
@@ -250,12 +260,14 @@ def run_evaluation(
         raise InputError(f"{src} does not exist")
     _check_methods(cfg, model)
     out = Path(out_dir) if out_dir is not None else default_output(src)
-    _check_output(out, src, force)
+    boxes = ingest.layout.boxes_path if ingest is not None else None
+    inputs = (src, model, boxes)
+    check_output(out, EVALUATION_OUTPUT, inputs=inputs, force=force)
     is_dataset = src.is_dir() and (src / MANIFEST).is_file()
     info: dict[str, Any] = {"input": {"path": str(src), "kind": "dataset"}, "model": None}
     loaded = _load_model(model, device, info) if model is not None else None
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f"{out.name}.partial-"))
-    try:
+    with staged_output(out, EVALUATION_OUTPUT, inputs=inputs, force=force) as tmp:
+        tmp.mkdir()
         root = src
         if not is_dataset:
             ingest_cfg = ingest or IngestConfig()
@@ -305,10 +317,6 @@ def run_evaluation(
         if pose_rows:
             files.append(_write_text(tmp / POSE_CSV, pose_rows_to_csv(pose_rows)))
         files += _figures(evaluation, cfg, tmp / FIGURES, src.name)
-        _commit(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     title = (
         f"{src}: {evaluation.frames} frames with ground truth (split {cfg.split}), "
         f"{frames.image_size[1]}x{frames.image_size[0]} px, {frames.grid[0]}x{frames.grid[1]} "
@@ -395,14 +403,3 @@ def _model_method(loaded: LoadedModel, frames: GroundTruthFrames) -> DepthMethod
     from selftof.inference.evaluate_model import ModelMethod
 
     return ModelMethod(loaded, frames.grid)
-
-
-def _commit(tmp: Path, out: Path) -> None:
-    """Move the finished folder into place, replacing an old evaluation folder."""
-    old = None
-    if out.exists():
-        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f"{out.name}.old-"))
-        os.replace(out, old / "previous")
-    os.replace(tmp, out)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)

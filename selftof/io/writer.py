@@ -15,9 +15,7 @@ channels added.
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
+import contextlib
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -28,8 +26,9 @@ import numpy as np
 import numpy.typing as npt
 
 from selftof._version import __version__
-from selftof.errors import InputError, UsageError
+from selftof.errors import UsageError
 from selftof.io.msgdefs import TOF_ZONES_MSG, TOF_ZONES_TYPE, typestore
+from selftof.io.outputs import OutputKind, folder_recogniser, staged_output
 from selftof.types import Intrinsics
 
 __all__ = [
@@ -40,6 +39,7 @@ __all__ = [
     "compressed_image_msg",
     "header_msg",
     "image_msg",
+    "log_output",
     "pose_stamped_msg",
     "ros1_typestore",
 ]
@@ -48,6 +48,8 @@ LogFormat = Literal["mcap", "sqlite3", "ros1"]
 LOG_FORMATS: tuple[str, ...] = get_args(LogFormat)
 
 _NS_PER_S = 1_000_000_000
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+_BAG_MAGIC = b"#ROSBAG V2.0"
 # MCAP chunks of a few camera frames keep seeking cheap and compression effective.
 _MCAP_CHUNK_BYTES = 4 * 1024 * 1024
 
@@ -69,12 +71,106 @@ class _Topic:
     sequence: int = 0
 
 
+def _mcap_marks(path: Path) -> list[str] | None:
+    """Return the names of an MCAP file's metadata records in order, None if it is no MCAP with
+    a summary."""
+    from mcap.reader import SeekingReader
+
+    try:
+        with path.open("rb") as f:
+            if f.read(len(_MCAP_MAGIC)) != _MCAP_MAGIC:
+                return None
+            f.seek(0)
+            summary = SeekingReader(f).get_summary()
+    except Exception:  # a cut or foreign file fails in many ways: it is not ours
+        return None
+    if summary is None:
+        return None
+    return [index.name for index in summary.metadata_indexes]
+
+
+def _ros1_callerid(producer: str) -> str:
+    return "/" + producer.replace(".", "_")
+
+
+def _ros1_marks(path: Path) -> list[str] | None:
+    """Return the caller ids of a ROS 1 bag's connections, None if it is no readable bag."""
+    try:
+        with path.open("rb") as f:
+            if f.read(len(_BAG_MAGIC)) != _BAG_MAGIC:
+                return None
+        from rosbags.rosbag1 import Reader
+
+        with Reader(path) as reader:
+            return [str(getattr(c.ext, "callerid", "") or "") for c in reader.connections]
+    except Exception:  # rosbags raises its own errors for a damaged or foreign bag
+        return None
+
+
+def _sqlite3_marks(path: Path) -> list[str] | None:
+    """Return a rosbag2 folder's `custom_data` producer, None if it has no metadata."""
+    meta = path / "metadata.yaml"
+    try:
+        from ruamel.yaml import YAML
+
+        info = YAML(typ="safe").load(meta.read_text())["rosbag2_bagfile_information"]
+        custom = info.get("custom_data") or {}
+    except Exception:  # no file, yaml errors, missing keys: not a bag selftof wrote
+        return None
+    return [str(custom[_PRODUCER_KEY])] if _PRODUCER_KEY in custom else []
+
+
+_PRODUCER_KEY = "selftof.producer"
+_SUFFIX = {"mcap": ".mcap", "ros1": ".bag", "sqlite3": None}
+_FORMAT_WHAT = {"mcap": "an MCAP log", "ros1": "a ROS 1 bag", "sqlite3": "a ROS 2 sqlite3 bag"}
+
+
+def log_output(fmt: str, producer: str | None = None, command: str = "selftof") -> OutputKind:
+    """Return what a log output of format `fmt` is, for `selftof.io.outputs`.
+
+    With a `producer` ("selftof.sim", "selftof.enhance"), an existing log is that command's own
+    only when it carries the producer's mark: for MCAP the last `selftof.*` metadata record is
+    named `producer` (the caller adds it), for ROS 1 bags the connections' caller id, for sqlite3
+    bags the metadata's custom data (both written by `LogWriter`). Without one, any log of the
+    format counts (the library's own use).
+    """
+    if fmt not in LOG_FORMATS:
+        raise UsageError(f"unknown log format {fmt!r}; choose one of {', '.join(LOG_FORMATS)}")
+    what = _FORMAT_WHAT[fmt]
+
+    def marked(marks: list[str] | None) -> str | None:
+        if marks is None:
+            return f"is not {what}"
+        if producer is None:
+            return None
+        if fmt == "mcap":
+            ours = [m for m in marks if m.startswith("selftof.")]
+            if ours and ours[-1] == producer:
+                return None
+            return f"is {what} written by {ours[-1]}" if ours else f"is {what} of another program"
+        wanted = _ros1_callerid(producer) if fmt == "ros1" else producer
+        return None if wanted in marks else f"is {what} of another program"
+
+    def recognise(path: Path) -> str | None:
+        if fmt == "sqlite3":
+            inner = folder_recogniser(lambda p: True, ("metadata.yaml", "*.db3"), "")(path)
+            return inner if inner is not None else marked(_sqlite3_marks(path))
+        if path.is_dir():
+            return "is a folder"
+        return marked(_mcap_marks(path) if fmt == "mcap" else _ros1_marks(path))
+
+    return OutputKind(what, command, fmt == "sqlite3", recognise, suffix=_SUFFIX[fmt])
+
+
 class LogWriter:
     """Write one log atomically; use as `with LogWriter(path, "mcap") as log: log.write(...)`.
 
     `fmt` is "mcap" (a `.mcap` file), "sqlite3" (a ROS 2 bag folder) or "ros1" (a `.bag` file).
-    An existing `path` is refused unless `overwrite`; it is replaced only on a clean exit.
-    `library` is recorded in the MCAP header; it holds no time, so equal content gives equal bytes.
+    The output rule of `selftof.io.outputs` applies (`log_output(fmt, producer)`): an existing
+    `path` is replaced only with `overwrite`, only if it is such a log, and only on a clean exit.
+    `producer` marks the log as that command's (ROS 1 and sqlite3 bags; MCAP callers add a
+    metadata record of that name). `library` is recorded in the MCAP header; it holds no time,
+    so equal content gives equal bytes.
     """
 
     def __init__(
@@ -85,16 +181,18 @@ class LogWriter:
         overwrite: bool = False,
         library: str = f"selftof {__version__}",
         compression: Literal["zstd", "lz4", "none"] = "zstd",
+        producer: str | None = None,
+        command: str = "selftof",
     ) -> None:
-        if fmt not in LOG_FORMATS:
-            raise UsageError(f"unknown log format {fmt!r}; choose one of {', '.join(LOG_FORMATS)}")
+        self.kind = log_output(fmt, producer, command)
         self.path = Path(path)
         self.fmt = cast(LogFormat, fmt)
         self.overwrite = overwrite
         self.library = library
         self.compression = compression
+        self.producer = producer
         self._topics: dict[str, _Topic] = {}
-        self._tmp_dir: Path | None = None
+        self._stage: contextlib.ExitStack | None = None
         self._stream: BinaryIO | None = None
         self._mcap: Any = None
         self._bag: Any = None
@@ -103,15 +201,9 @@ class LogWriter:
     # -- context manager -----------------------------------------------------------------------
 
     def __enter__(self) -> LogWriter:
-        if self.path.exists() and not self.overwrite:
-            raise UsageError(f"{self.path} already exists; refusing to overwrite it")
-        parent = self.path.parent
-        if not parent.is_dir():
-            raise InputError(f"folder {parent} does not exist")
-        self._tmp_dir = Path(
-            tempfile.mkdtemp(dir=parent, prefix=f".{self.path.name}.", suffix=".partial")
-        )
-        target = self._tmp_dir / self.path.name
+        stage = contextlib.ExitStack()
+        target = stage.enter_context(staged_output(self.path, self.kind, force=self.overwrite))
+        self._stage = stage
         try:
             if self.fmt == "mcap":
                 self._open_mcap(target)
@@ -119,6 +211,8 @@ class LogWriter:
                 from rosbags.rosbag2 import Writer as Rosbag2Writer
 
                 self._bag = Rosbag2Writer(target, version=Rosbag2Writer.VERSION_LATEST)
+                if self.producer is not None:
+                    self._bag.set_custom_data(_PRODUCER_KEY, self.producer)
                 self._bag.open()
             else:
                 from rosbags.rosbag1 import Writer as Rosbag1Writer
@@ -128,9 +222,11 @@ class LogWriter:
                     # ROS 1 bags offer bz2 and lz4 chunks; lz4 is the fast one.
                     self._bag.set_compression(Rosbag1Writer.CompressionFormat.LZ4)
                 self._bag.open()
-        except BaseException:
+        except BaseException as err:
             self._discard()
-            raise
+            self._stage = None
+            if not stage.__exit__(type(err), err, err.__traceback__):
+                raise
         return self
 
     def __exit__(
@@ -139,15 +235,21 @@ class LogWriter:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
+        stage, self._stage = self._stage, None
+        if stage is None:
+            return
         if exc_type is not None:
             self._discard()
+            stage.__exit__(exc_type, exc, tb)
             return
         try:
             self._close()
-            self._move_into_place()
-        except BaseException:
+        except BaseException as err:
             self._discard()
-            raise
+            if not stage.__exit__(type(err), err, err.__traceback__):
+                raise
+            return
+        stage.close()  # moves the finished log into place
 
     def _open_mcap(self, target: Path) -> None:
         from mcap.writer import CompressionType, Writer
@@ -175,27 +277,12 @@ class LogWriter:
             bag.close()
 
     def _discard(self) -> None:
-        """Drop everything written so far; the output path is left as it was."""
+        """Drop everything written so far (the stage removes it); the output is left as it was."""
         if self._stream is not None:
             self._stream.close()
             self._stream = None
         self._mcap = None
         self._bag = None  # an unclosed rosbags writer holds nothing we need to flush
-        if self._tmp_dir is not None:
-            shutil.rmtree(self._tmp_dir, ignore_errors=True)
-            self._tmp_dir = None
-
-    def _move_into_place(self) -> None:
-        assert self._tmp_dir is not None
-        source = self._tmp_dir / self.path.name
-        old = self._tmp_dir / ".replaced"
-        if self.path.exists() and (self.path.is_dir() or source.is_dir()):
-            # os.replace cannot put a folder over a file or anything over a non-empty folder:
-            # move the old output aside; it is deleted with the temporary folder.
-            os.replace(self.path, old)
-        os.replace(source, self.path)
-        shutil.rmtree(self._tmp_dir, ignore_errors=True)
-        self._tmp_dir = None
 
     # -- typed messages ------------------------------------------------------------------------
 
@@ -247,7 +334,8 @@ class LogWriter:
 
             text, _ = store.generate_msgdef(msgtype, ros_version=1)
             ros1.register(get_types_from_msg(text.split("\n" + "=" * 80)[0], msgtype))
-        return self._bag.add_connection(topic, msgtype, typestore=ros1)
+        callerid = _ros1_callerid(self.producer) if self.producer is not None else None
+        return self._bag.add_connection(topic, msgtype, typestore=ros1, callerid=callerid)
 
     # -- raw MCAP records ----------------------------------------------------------------------
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from selftof.config import check_frame_memory
 from selftof.errors import UsageError
 from selftof.geometry.tof_histogram import DELTAR_BIN_M, DELTAR_MAX_RANGE_M, DELTAR_MIN_COUNT
 from selftof.types import Intrinsics
@@ -22,6 +23,10 @@ __all__ = [
     "ToFConfig",
     "sim_preset",
 ]
+
+RENDER_BYTES_PER_PIXEL = 320
+"""Memory one rendering process holds per camera pixel (measured: 1280x960 took 285 MB more than
+640x480), so an image size that cannot fit is refused before any work."""
 
 Range = tuple[float, float]
 
@@ -265,6 +270,7 @@ class SimConfig:
         """Raise UsageError for values the simulator cannot honour."""
         cam, tof = self.camera, self.tof
         checks = [
+            (self.seed >= 0, "the seed must not be negative"),
             (self.frames >= 1, "frames must be at least 1"),
             (cam.width >= 8 and cam.height >= 8, "the image must be at least 8x8 pixels"),
             (cam.fx > 0 and cam.fy > 0, "focal lengths must be positive"),
@@ -292,6 +298,7 @@ class SimConfig:
         for ok, message in checks:
             if not ok:
                 raise UsageError(message)
+        check_frame_memory(cam.width, cam.height, RENDER_BYTES_PER_PIXEL, "the camera image")
 
 
 SIM_PRESETS: tuple[str, ...] = ("default", "simple")

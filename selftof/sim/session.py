@@ -33,12 +33,14 @@ from selftof._version import __version__
 from selftof.config import to_dict
 from selftof.geometry.tof_histogram import zone_peak_stats
 from selftof.io.msgdefs import TOF_ZONES_TYPE, typestore
+from selftof.io.outputs import check_output
 from selftof.io.writer import (
     LogWriter,
     camera_info_msg,
     compressed_image_msg,
     header_msg,
     image_msg,
+    log_output,
     pose_stamped_msg,
 )
 from selftof.sim.config import SimConfig
@@ -49,6 +51,7 @@ from selftof.types import Intrinsics, ProgressCallback, ToFFrame
 
 __all__ = [
     "CAMERA_FRAME_ID",
+    "SIM_PRODUCER",
     "TOF_FRAME_ID",
     "TOPICS",
     "SimCameraFrame",
@@ -59,6 +62,8 @@ __all__ = [
     "tof_image_intrinsics",
 ]
 
+SIM_PRODUCER = "selftof.sim"
+"""The mark of a simulated log: its MCAP metadata record (with the config), a bag's producer."""
 CAMERA_FRAME_ID = "camera_color_optical_frame"
 TOF_FRAME_ID = "tof_optical_frame"
 WORLD_FRAME_ID = "world"
@@ -665,8 +670,13 @@ def simulate_session(
 ) -> SimSummary:
     """Render a whole session and write it as a log at `out_path` (atomically).
 
-    `workers` processes render the camera frames (the file is the same for any number).
+    `workers` processes render the camera frames (the file is the same for any number). The
+    output rule of `selftof.io.outputs` applies: `overwrite` replaces only a log of this format
+    that `simulate_session` wrote.
     """
+    check_output(
+        out_path, log_output(cfg.log_format, SIM_PRODUCER, "selftof simulate"), force=overwrite
+    )
     session = SimSession(cfg)
     events = session.events()
     counts: dict[str, int] = {}
@@ -675,7 +685,13 @@ def simulate_session(
     tof_info = tof_image_intrinsics(cfg.tof.grid, cfg.tof.fov_deg)
 
     with (
-        LogWriter(out_path, cfg.log_format, overwrite=overwrite) as log,
+        LogWriter(
+            out_path,
+            cfg.log_format,
+            overwrite=overwrite,
+            producer=SIM_PRODUCER,
+            command="selftof simulate",
+        ) as log,
         _torch_single_thread(),
         closing(session.camera_frames(workers)) as camera_frames,
     ):
@@ -687,7 +703,7 @@ def simulate_session(
 
         if cfg.log_format == "mcap":
             log.add_metadata(
-                "selftof.sim",
+                SIM_PRODUCER,
                 {"version": __version__, "seed": str(cfg.seed), "config": json.dumps(to_dict(cfg))},
             )
         first = session.camera_stamps_ns[0]

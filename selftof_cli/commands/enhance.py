@@ -11,8 +11,9 @@ from selftof_cli.options import (
     layout_config,
     layout_options,
     lazy_progress,
+    max_range_option,
     parse_intrinsics,
-    parse_size,
+    sync_tolerance_option,
     tof_config,
     valid_status_option,
 )
@@ -34,7 +35,8 @@ model's resolution, or --output-size native (the zones' region at the camera's r
 WxH.
 
 The input is never modified; OUT is written to a temporary file and renamed when complete,
-and an existing OUT is replaced only with --force. Details: docs/enhance.md.
+and an existing OUT is replaced only with --force and only if selftof enhance wrote it (never
+the input, nor any other file). Details: docs/enhance.md, docs/safety.md.
 
 Example:
 
@@ -88,13 +90,20 @@ def _topic_options(func: Any) -> Any:
     "--output-size",
     default="model",
     show_default=True,
-    help="Depth resolution: model, native (the zone region at camera resolution) or WxH.",
+    help="Depth resolution: model, native (the zone region at camera resolution), N or WxH "
+    "(width first).",
 )
 @click.option("--points", is_flag=True, help="Also write a PointCloud2 (x, y, z, rgb).")
 @click.option(
-    "--points-stride", type=int, default=2, show_default=True, help="Every N-th pixel as a point."
+    "--points-stride",
+    type=click.IntRange(1),
+    default=2,
+    show_default=True,
+    help="Every N-th pixel as a point.",
 )
-@click.option("--batch-size", type=int, default=8, show_default=True, help="Frames per batch.")
+@click.option(
+    "--batch-size", type=click.IntRange(1), default=8, show_default=True, help="Frames per batch."
+)
 @click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda or cuda:N.")
 @click.option(
     "--precision",
@@ -103,21 +112,18 @@ def _topic_options(func: Any) -> Any:
     show_default=True,
     help="auto: bf16 where the hardware runs it fast (AMX CPUs, GPUs).",
 )
-@click.option("--threads", type=int, help="CPU threads for the network [default: torch's].")
+@click.option(
+    "--threads", type=click.IntRange(1), help="CPU threads for the network [default: torch's]."
+)
 @_topic_options
 @layout_options
 @click.option(
-    "--size", help="Working size of the baselines: N or WxH [default: 256; a model: its own]."
+    "--size",
+    help="Working size of the baselines: N or WxH, width first [default: 256; a model: its own].",
 )
 @valid_status_option
-@click.option(
-    "--max-range", type=float, default=4.0, show_default=True, help="Farther zones are invalid (m)."
-)
-@click.option(
-    "--sync-tolerance-s",
-    type=float,
-    help="Largest camera-ToF stamp difference of a pair [default: half the ToF period].",
-)
+@max_range_option
+@sync_tolerance_option
 @click.option(
     "--compression",
     type=click.Choice(["zstd", "lz4", "none"]),
@@ -125,7 +131,11 @@ def _topic_options(func: Any) -> Any:
     show_default=True,
     help="Chunk compression of OUT.",
 )
-@click.option("--force", is_flag=True, help="Replace an existing OUT.")
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Replace OUT if it is a log selftof enhance wrote (never another file).",
+)
 def command(
     log: Path,
     output: Path,
@@ -157,6 +167,7 @@ def command(
     compression: str,
     force: bool,
 ) -> None:
+    from selftof.config import parse_size
     from selftof.data.config import IngestConfig, SyncConfig
     from selftof.errors import UsageError
     from selftof.inference.enhance import EnhanceConfig, enhance_log

@@ -12,10 +12,10 @@ from selftof_cli.options import (
     layout_config,
     layout_options,
     lazy_progress,
+    max_range_option,
     parse_floats,
     parse_intrinsics,
-    parse_ints,
-    parse_size,
+    sync_tolerance_option,
     tof_config,
     topic_options,
     valid_status_option,
@@ -66,17 +66,21 @@ def _methods(text: str | None, has_model: bool) -> tuple[str, ...]:
 
 
 def _rates(text: str) -> tuple[float, ...]:
-    """Parse --drop-rate: comma-separated fractions."""
+    """Parse --drop-rate: comma-separated fractions (EvaluateConfig checks their range)."""
     from selftof.errors import UsageError
 
     try:
-        return tuple(float(v) for v in text.split(",") if v.strip())
+        rates = tuple(float(v) for v in text.split(",") if v.strip())
     except ValueError:
-        raise UsageError(f"--drop-rate takes comma-separated fractions, got {text!r}") from None
+        rates = ()
+    if not rates:
+        raise UsageError(f"--drop-rate takes comma-separated fractions, got {text!r}")
+    return rates
 
 
 def _ingest_config(options: dict[str, Any]) -> Any:
     """Build the IngestConfig of a log from the ingest options (defaults as `selftof ingest`)."""
+    from selftof.config import parse_size
     from selftof.data.config import IngestConfig, SyncConfig
     from selftof.io.detect import TopicChoice
 
@@ -128,6 +132,18 @@ _INGEST_DEFAULTS: dict[str, Any] = {
 }
 
 
+_SWEEP = tuple(range(1, 33))
+"""How many values --guided-radius and --guided-eps take (a sweep of up to 32 each)."""
+
+
+def _whole(value: float) -> int:
+    from selftof.errors import UsageError
+
+    if not math.isfinite(value) or value != int(value):
+        raise UsageError(f"--guided-radius takes whole pixels or auto, got {value:g}")
+    return int(value)
+
+
 @click.command("evaluate", help=HELP)
 @click.argument("source", type=click.Path(exists=True, path_type=Path))
 @click.option(
@@ -147,7 +163,9 @@ _INGEST_DEFAULTS: dict[str, Any] = {
     show_default=True,
     help="Zone drop rates to evaluate at, comma-separated (the paper: 0,0.2,0.4).",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the drop masks.")
+@click.option(
+    "--seed", type=click.IntRange(0), default=0, show_default=True, help="Seed of the drop masks."
+)
 @click.option(
     "--split",
     type=click.Choice(["all", "train", "val"]),
@@ -155,10 +173,10 @@ _INGEST_DEFAULTS: dict[str, Any] = {
     show_default=True,
     help="Frames of a dataset to score (split by time, as ingest splits triplets).",
 )
-@click.option("--max-frames", type=int, help="Score at most N frames, evenly spaced.")
+@click.option("--max-frames", type=click.IntRange(1), help="Score at most N frames, evenly spaced.")
 @click.option(
     "--figure-frames",
-    type=int,
+    type=click.IntRange(0),
     default=3,
     show_default=True,
     help="Frames drawn as error maps (0: none).",
@@ -178,26 +196,41 @@ _INGEST_DEFAULTS: dict[str, Any] = {
     "comma-separated, sweep it (each radius x eps is then its own row).",
 )
 @click.option(
-    "--min-depth", type=float, default=0.01, show_default=True, help="Ground truth range low (m)."
+    "--min-depth",
+    type=click.FloatRange(0.0, min_open=True),
+    default=0.01,
+    show_default=True,
+    help="Ground truth range low (m).",
 )
 @click.option(
-    "--max-depth", type=float, default=10.0, show_default=True, help="Ground truth range high (m)."
+    "--max-depth",
+    type=click.FloatRange(0.0, min_open=True),
+    default=10.0,
+    show_default=True,
+    help="Ground truth range high (m).",
 )
-@click.option("--batch-size", type=int, default=8, show_default=True, help="Frames per forward.")
+@click.option(
+    "--batch-size", type=click.IntRange(1), default=8, show_default=True, help="Frames per forward."
+)
 @click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda, cuda:1, ...")
 @click.option("-o", "--output", type=click.Path(path_type=Path), help="Results folder.")
-@click.option("--force", is_flag=True, help="Replace an existing results folder.")
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Replace OUT_DIR if it is a results folder selftof evaluate wrote (never another).",
+)
 @topic_options
 @click.option(
     "--pose-topic", help="Log only: ground-truth camera pose topic (PoseStamped); 'none' to skip."
 )
 @layout_options
-@click.option("--size", help="Log only: evaluation size N or WxH [default: the model's, or 256].")
-@valid_status_option
 @click.option(
-    "--max-range", type=float, default=4.0, show_default=True, help="Log only: zones beyond (m)."
+    "--size",
+    help="Log only: evaluation size N or WxH, width first [default: the model's, or 256].",
 )
-@click.option("--sync-tolerance-s", type=float, help="Log only: camera-ToF pairing tolerance.")
+@valid_status_option
+@max_range_option(log_only=True)
+@sync_tolerance_option(log_only=True)
 def command(
     source: Path,
     model: str | None,
@@ -229,9 +262,9 @@ def command(
     radii: list[int | None] = (
         [None]
         if guided_radius.strip() == "auto"
-        else [int(v) for v in parse_ints(guided_radius, "--guided-radius")]
+        else [_whole(v) for v in parse_floats(guided_radius, "--guided-radius", _SWEEP)]
     )
-    eps_values = list(parse_floats(guided_eps, "--guided-eps", tuple(range(1, 33))))
+    eps_values = list(parse_floats(guided_eps, "--guided-eps", _SWEEP))
     if any(r is not None and r < 1 for r in radii) or not all(
         math.isfinite(e) and e > 0 for e in eps_values
     ):

@@ -10,8 +10,9 @@ from selftof_cli.options import (
     layout_config,
     layout_options,
     lazy_progress,
+    max_range_option,
     parse_intrinsics,
-    parse_size,
+    sync_tolerance_option,
     tof_config,
     topic_options,
     valid_status_option,
@@ -49,39 +50,48 @@ Example:
     "--pose-topic", help="Ground-truth camera pose topic (PoseStamped); 'none' to leave it out."
 )
 @layout_options
-@click.option("--size", default="256", show_default=True, help="Model input: N or WxH pixels.")
-@click.option("--stride", type=int, default=5, show_default=True, help="A target every N frames.")
+@click.option(
+    "--size",
+    default="256",
+    show_default=True,
+    help="Model input: N or WxH pixels, width first (multiples of the zone grid).",
+)
+@click.option(
+    "--stride",
+    type=click.IntRange(1),
+    default=5,
+    show_default=True,
+    help="A target every N frames.",
+)
 @click.option(
     "--offset-s",
-    type=float,
+    type=click.FloatRange(0.0, min_open=True),
     default=1.0 / 3.0,
     show_default="0.333",
     help="Source frames this many seconds before and after the target.",
 )
 @valid_status_option
-@click.option(
-    "--max-range", type=float, default=4.0, show_default=True, help="Farther zones are invalid (m)."
-)
-@click.option(
-    "--sync-tolerance-s",
-    type=float,
-    help="Largest camera-ToF stamp difference of a pair [default: half the ToF period].",
-)
+@max_range_option
+@sync_tolerance_option
 @click.option(
     "--min-motion",
-    type=float,
+    type=click.FloatRange(0.0, 1.0),
     default=0.01,
     show_default=True,
     help="Drop triplets whose frames differ less (mean absolute grey difference, 0-1).",
 )
 @click.option(
     "--val-fraction",
-    type=float,
+    type=click.FloatRange(0.0, 1.0, max_open=True),
     default=0.1,
     show_default=True,
-    help="Part of each log (its end) kept for validation.",
+    help="Part of each log (its end) kept for validation, 0 to below 1.",
 )
-@click.option("--force", is_flag=True, help="Replace an existing dataset folder.")
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Replace OUTPUT if it is a dataset selftof ingest wrote (never another folder).",
+)
 def command(
     logs: tuple[Path, ...],
     output: Path,
@@ -107,17 +117,15 @@ def command(
     val_fraction: float,
     force: bool,
 ) -> None:
+    from selftof.config import parse_size
     from selftof.data.config import IngestConfig, SyncConfig, TripletConfig
     from selftof.data.ingest import ingest_logs
-    from selftof.errors import UsageError
     from selftof.io.detect import TopicChoice
 
     k = parse_intrinsics(intrinsics)
     layout_cfg = layout_config(
         layout, tof_fov, transpose_zones, flip_zones_x, flip_zones_y, parse_size(size)
     )
-    if stride < 1 or offset_s <= 0 or not 0.0 <= val_fraction < 1.0:
-        raise UsageError("--stride must be >= 1, --offset-s > 0 and --val-fraction in [0, 1)")
     cfg = IngestConfig(
         topics=TopicChoice(
             camera_topic, camera_info_topic, tof_topic, tof_info_topic, gt_topic, pose_topic

@@ -6,7 +6,12 @@ from pathlib import Path
 
 import click
 
-from selftof_cli.options import lazy_progress, parse_ints, topic_options, valid_status_option
+from selftof_cli.options import (
+    lazy_progress,
+    parse_valid_status,
+    topic_options,
+    valid_status_option,
+)
 
 HELP = """\
 Describe a log: every topic (schema, count, rate), which topics were detected as camera, camera
@@ -43,7 +48,7 @@ def command(
     from selftof.io.detect import TopicChoice
 
     choice = TopicChoice(camera_topic, camera_info_topic, tof_topic, tof_info_topic, gt_topic)
-    tof = ToFConfig(valid_status=parse_ints(valid_status, "--valid-status"))
+    tof = ToFConfig(valid_status=parse_valid_status(valid_status))
     with lazy_progress(f"reading {log.name}", unit="msg") as progress:
         report = inspect_log(log, choice, tof, progress)
     click.echo(report.to_text())

@@ -50,7 +50,8 @@ _BASE_WIDTH = 640  # the default focal length is 525 px at this width (NYU / Kin
     "--output",
     type=click.Path(path_type=Path),
     required=True,
-    help="Log to write: a .mcap or .bag file, or a bag folder for --format sqlite3.",
+    help="Log to write: a .mcap file (--format mcap), a .bag file (ros1) or a bag folder "
+    "(sqlite3).",
 )
 @click.option(
     "--scene",
@@ -59,14 +60,36 @@ _BASE_WIDTH = 640  # the default focal length is 525 px at this width (NYU / Kin
     show_default=True,
     help="Scene preset: realistic rooms and sensors, or the clean rooms of selftof 0.1.",
 )
-@click.option("--seed", default=0, show_default=True, help="Seed of the room, path and noise.")
 @click.option(
-    "--frames", default=300, show_default=True, help="Camera frames (30 Hz: 300 is 10 s)."
+    "--seed",
+    type=click.IntRange(0),
+    default=0,
+    show_default=True,
+    help="Seed of the room, path and noise.",
 )
-@click.option("--width", default=640, show_default=True, help="Image width in pixels.")
-@click.option("--height", default=480, show_default=True, help="Image height in pixels.")
-@click.option("--fx", type=float, help="Focal length in pixels.  [default: 525 scaled to --width]")
-@click.option("--fy", type=float, help="Vertical focal length in pixels.  [default: --fx]")
+@click.option(
+    "--frames",
+    type=click.IntRange(1),
+    default=300,
+    show_default=True,
+    help="Camera frames (30 Hz: 300 is 10 s).",
+)
+@click.option(
+    "--width", type=click.IntRange(8), default=640, show_default=True, help="Image width (px)."
+)
+@click.option(
+    "--height", type=click.IntRange(8), default=480, show_default=True, help="Image height (px)."
+)
+@click.option(
+    "--fx",
+    type=click.FloatRange(0, min_open=True),
+    help="Focal length in pixels.  [default: 525 scaled to --width]",
+)
+@click.option(
+    "--fy",
+    type=click.FloatRange(0, min_open=True),
+    help="Vertical focal length in pixels.  [default: --fx]",
+)
 @click.option(
     "--tof-grid",
     type=click.Choice(["8", "4"]),
@@ -123,7 +146,11 @@ _BASE_WIDTH = 640  # the default focal length is 525 px at this width (NYU / Kin
     metavar="KEY=VALUE",
     help="Override any SimConfig field, e.g. scene.room_size_m=3,5 or tof.rate_hz=10.",
 )
-@click.option("--force", is_flag=True, help="Replace OUTPUT if it exists.")
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Replace OUTPUT if it is a log selftof simulate wrote (never another file or folder).",
+)
 def command(
     output: Path,
     scene: str,
@@ -147,9 +174,8 @@ def command(
 
     from selftof.config import apply_overrides
     from selftof.sim import sim_preset, simulate_session
-    from selftof_cli.common import check_output_path, progress_bar
+    from selftof_cli.common import progress_bar
 
-    check_output_path(output, force)
     focal = fx if fx is not None else 525.0 * width / _BASE_WIDTH
     base = sim_preset(scene, seed=seed, frames=frames)
     tof = dataclasses.replace(base.tof, grid=int(tof_grid), drop_rate=drop_rate)

@@ -82,11 +82,13 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
     for extra, message in (
         (["--set", "tof.nope=1"], "unknown config key"),
         (["--set", "tof.grid=6"], "4 or 8"),
-        (["--frames", "0"], "frames must be at least 1"),
+        (["--frames", "0"], "--frames"),
+        (["--set", "frames=0"], "frames must be at least 1"),
     ):
         result = runner.invoke(cli, ["simulate", "-o", str(tmp_path / "x.mcap"), *SMALL, *extra])
         assert result.exit_code == 2, (extra, result.output)
-        assert message in result.output
+        (line,) = result.output.strip().splitlines()
+        assert line.startswith("error: ") and message in line
         assert "Traceback" not in result.output
     assert not (tmp_path / "x.mcap").exists()
 

@@ -204,7 +204,7 @@ def test_existing_output_needs_force_and_must_be_a_dataset(tmp_path: Path) -> No
     with pytest.raises(UsageError, match="other content"):
         ingest_logs([log], other, CFG, force=True)
     assert (other / "notes.txt").read_text() == "keep me"
-    with pytest.raises(UsageError, match="overlaps the input"):
+    with pytest.raises(UsageError, match="lies inside the input"):
         ingest_logs([tmp_path], tmp_path / "inside", CFG)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "mine", "z.mcap"]
 

@@ -403,7 +403,7 @@ def test_input_is_untouched_and_outputs_are_not_overwritten(planar: Path, tmp_pa
     with pytest.raises(UsageError, match="already exists"):
         enhance_log(planar, out, _small("nearest"))
     assert _sha256(out) == first
-    with pytest.raises(UsageError, match="overwrite"):
+    with pytest.raises(UsageError, match="is the input"):
         enhance_log(planar, planar, _small(), force=True)
     enhance_log(planar, out, _small("nearest"), force=True)
     assert _sha256(out) != first and _sha256(planar) == digest
@@ -420,9 +420,15 @@ def test_an_interrupted_run_leaves_no_output(planar: Path, tmp_path: Path) -> No
         enhance_log(planar, out, _small(batch_size=2), progress=interrupt)
     assert list(tmp_path.iterdir()) == []
     # Over an existing output, an interrupted --force run keeps the old file.
-    out.write_bytes(b"old")
+    enhance_log(planar, out, _small("nearest"))
+    old = _sha256(out)
     with pytest.raises(KeyboardInterrupt):
         enhance_log(planar, out, _small(batch_size=2), progress=interrupt, force=True)
+    assert _sha256(out) == old and sorted(tmp_path.iterdir()) == [out]
+    # A file enhance did not write is not replaced, --force or not.
+    out.write_bytes(b"old")
+    with pytest.raises(UsageError, match="is not an MCAP log"):
+        enhance_log(planar, out, _small(batch_size=2), force=True)
     assert out.read_bytes() == b"old" and sorted(tmp_path.iterdir()) == [out]
 
 
@@ -488,7 +494,7 @@ def test_a_log_without_tof_is_an_input_error(tmp_path: Path) -> None:
 def test_config_is_checked() -> None:
     with pytest.raises(UsageError, match="unknown method"):
         EnhanceConfig(method="magic")
-    with pytest.raises(UsageError, match="output size"):
+    with pytest.raises(UsageError, match="--output-size"):
         EnhanceConfig(output_size="big")
     assert EnhanceConfig(depth_topic="/a/depth").info_topic == "/a/camera_info"
     assert EnhanceConfig(depth_topic="depth").cloud_topic == "points"

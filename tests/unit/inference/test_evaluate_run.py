@@ -149,7 +149,7 @@ def test_output_refusals(dataset: Path, tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="other content"):
         run_evaluation(dataset, cfg, out_dir=other, force=True)
     assert (other / "keep.jpg").read_bytes() == b"x"
-    with pytest.raises(UsageError, match="overlaps"):
+    with pytest.raises(UsageError, match="lies inside the input"):
         run_evaluation(dataset, cfg, out_dir=dataset / "eval")
     with pytest.raises(UsageError, match="--model"):
         run_evaluation(dataset, EvaluateConfig(methods=("selftof",)), out_dir=tmp_path / "m")

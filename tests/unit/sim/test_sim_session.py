@@ -252,12 +252,23 @@ def test_jpeg_and_tof_image_formats(tmp_path: Path) -> None:
 
 def test_existing_output_is_kept_unless_overwrite(tmp_path: Path) -> None:
     path = tmp_path / "a.mcap"
-    path.write_bytes(b"user data")
+    simulate_session(TINY, path)
+    before = path.read_bytes()
     with pytest.raises(UsageError, match="already exists"):
-        simulate_session(TINY, path)
+        simulate_session(dataclasses.replace(TINY, seed=TINY.seed + 1), path)
+    assert path.read_bytes() == before
+    simulate_session(dataclasses.replace(TINY, seed=TINY.seed + 1), path, overwrite=True)
+    assert path.read_bytes() != before and path.read_bytes()[:5] == b"\x89MCAP"
+
+
+def test_a_file_it_did_not_write_is_never_replaced(tmp_path: Path) -> None:
+    path = tmp_path / "a.mcap"
+    path.write_bytes(b"user data")
+    for overwrite in (False, True):
+        with pytest.raises(UsageError, match="is not an MCAP log"):
+            simulate_session(TINY, path, overwrite=overwrite)
     assert path.read_bytes() == b"user data"
-    simulate_session(TINY, path, overwrite=True)
-    assert path.read_bytes()[:5] == b"\x89MCAP"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.mcap"]
 
 
 def test_bad_config_is_a_usage_error(tmp_path: Path) -> None:
