@@ -138,7 +138,9 @@ def main(argv: list[str] | None = None) -> int:
     start = time.monotonic()
     if todo:
         ctx = mp.get_context("spawn")
-        with ctx.Pool(min(args.workers, len(todo))) as pool, timing.open("a") as out:
+        # A fresh worker every 16 rooms bounds what any leak can hold.
+        pool_ctx = ctx.Pool(min(args.workers, len(todo)), maxtasksperchild=16)
+        with pool_ctx as pool, timing.open("a") as out:
             for done, record in enumerate(pool.imap_unordered(_render, todo), 1):
                 out.write(json.dumps(record) + "\n")
                 out.flush()

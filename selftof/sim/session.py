@@ -14,7 +14,6 @@ and range that drops weak zones and sets the range noise, and ST's status codes.
 
 from __future__ import annotations
 
-import functools
 import json
 import math
 import multiprocessing as mp
@@ -351,11 +350,17 @@ class SimSession:
         out *= np.float32(1.0 / samples)
         return out
 
-    @functools.cache  # noqa: B019 - one grid per session, which lives as long as its frames
     def _pixel_grid(self) -> tuple[F32, F32]:
-        """Return (H, W) float32 column and row coordinates of the camera's pixels."""
-        rows, cols = np.mgrid[0 : self.intrinsics.height, 0 : self.intrinsics.width]
-        return cols.astype(np.float32), rows.astype(np.float32)
+        """Return (H, W) float32 column and row coordinates of the camera's pixels.
+
+        Made once per session and kept on it (a `functools.cache` on the method kept every
+        session alive for the life of the process: 12 GB after ~120 rooms in one worker)."""
+        grid: tuple[F32, F32] | None = getattr(self, "_grid_cache", None)
+        if grid is None:
+            rows, cols = np.mgrid[0 : self.intrinsics.height, 0 : self.intrinsics.width]
+            grid = (cols.astype(np.float32), rows.astype(np.float32))
+            self._grid_cache = grid
+        return grid
 
     def tof_pose(self, index: int, time_offset_s: float = 0.0) -> npt.NDArray[np.float64]:
         """Return (4, 4) world_T_tof at ToF stamp `index` (plus `time_offset_s`)."""

@@ -275,3 +275,22 @@ def test_bad_config_is_a_usage_error(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="grid"):
         simulate_session(dataclasses.replace(TINY, tof=ToFConfig(grid=6)), tmp_path / "x.mcap")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_rendered_session_is_freed_once_it_is_no_longer_used() -> None:
+    # A functools.cache on a SimSession method kept every session (scene, textures) alive for
+    # the life of the process: a corpus render grew to 12 GB in one worker and was OOM-killed.
+    import gc
+    import weakref
+
+    from selftof.sim.session import SimSession
+
+    cfg = sim_preset("default", seed=2, frames=3)  # motion blur on: it uses the pixel grid
+    cfg = dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, width=64, height=48))
+    session = SimSession(cfg)
+    frames = list(session.camera_frames(1))
+    assert len(frames) == 3
+    ref = weakref.ref(session)
+    del session, frames
+    gc.collect()
+    assert ref() is None
