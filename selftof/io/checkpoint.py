@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 from selftof._version import __version__
 from selftof.errors import CheckpointError
+from selftof.io.outputs import atomic_file
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -27,6 +27,8 @@ __all__ = [
 
 CHECKPOINT_FORMAT = "selftof-checkpoint"
 CHECKPOINT_FORMAT_VERSION = 1
+_ZIP_MAGIC = b"PK\x03\x04"
+"""The first bytes of what `torch.save` writes (a zip archive)."""
 
 
 def file_sha256(path: str | os.PathLike[str]) -> str:
@@ -39,7 +41,8 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
 
 
 def save_checkpoint(path: str | os.PathLike[str], payload: dict[str, Any]) -> Path:
-    """Write `payload` plus the format header to `path` atomically (temp file, fsync, rename)."""
+    """Write `payload` plus the format header to `path` atomically (temp file, fsync, rename),
+    with the user's umask mode."""
     import torch
 
     path = Path(path)
@@ -50,16 +53,8 @@ def save_checkpoint(path: str | os.PathLike[str], payload: dict[str, Any]) -> Pa
         "selftof_version": __version__,
         **payload,
     }
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(data, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_file(path, "wb", fsync=True) as f:
+        torch.save(data, f)
     return path
 
 
@@ -79,10 +74,23 @@ def load_checkpoint(
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
     try:
+        with path.open("rb") as f:
+            head = f.read(len(_ZIP_MAGIC))
+    except OSError as err:
+        raise CheckpointError(f"cannot read {path}: {err.strerror or err}") from err
+    if head != _ZIP_MAGIC:
+        # torch.save writes a zip archive; anything else (a log, a text file) is not ours, and
+        # torch's unpickler fails on it in arbitrary ways (KeyError, UnicodeDecodeError, ...).
+        raise CheckpointError(f"{path} is not a readable selftof checkpoint (not a torch file)")
+    try:
         data = torch.load(path, map_location=map_location, weights_only=True, mmap=mmap)
     except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, OSError) as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise CheckpointError(f"{path} is not a readable selftof checkpoint ({first})") from err
+    except Exception as err:  # a damaged archive fails in the unpickler in many ways
+        raise CheckpointError(
+            f"{path} is not a readable selftof checkpoint ({type(err).__name__})"
+        ) from err
     if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path} is not a selftof checkpoint")
     version = data.get("format_version")

@@ -106,19 +106,27 @@ def _resolved(path: str | os.PathLike[str]) -> Path:
     return Path(os.path.realpath(path))
 
 
-def _overlap(out: Path, inputs: Iterable[str | os.PathLike[str] | None]) -> None:
-    """Refuse an output that is, lies inside, or holds an input."""
+def _overlap(out: Path, inputs: Iterable[str | os.PathLike[str] | None], folder: bool) -> None:
+    """Refuse an output that is, lies inside, or (a folder output) holds an input."""
     target = _resolved(out)
     for given in inputs:
         if given is None or not os.path.lexists(given):
             continue
         source = _resolved(given)
-        if target == source:
-            raise UsageError(f"output {out} is the input {given}; choose another output")
-        if source in target.parents:
-            raise UsageError(f"output {out} lies inside the input {given}; choose another output")
-        if target in source.parents:
-            raise UsageError(f"output {out} holds the input {given}; choose another output")
+        where = (
+            "is"
+            if target == source
+            else "lies inside"
+            if source in target.parents
+            else "holds"
+            if folder and target in source.parents
+            else None
+        )
+        if where is not None:
+            raise UsageError(
+                f"output {out} {where} the input {given}; refusing to write there, also with "
+                "--force: choose another output"
+            )
 
 
 def _suffix(out: Path, kind: OutputKind) -> None:
@@ -185,18 +193,18 @@ def check_output(
 
 
 def _check(out: Path, kind: OutputKind, inputs: tuple[Any, ...], force: bool) -> None:
-    _overlap(out, inputs)
+    _overlap(out, inputs, kind.folder)
     if not out.name or out.name in (".", ".."):
         raise UsageError(f"output {out} is a folder's own name, not a name for {kind.what}")
-    _suffix(out, kind)
     if out.is_symlink():
         raise UsageError(f"{out} is a symbolic link; refusing to replace it, choose another output")
+    if out.is_dir() and not kind.folder:
+        raise UsageError(
+            f"{out} is a folder; name the {kind.suffix or 'output'} file to write, e.g. "
+            f"{out / ('out' + (kind.suffix or ''))}"
+        )
+    _suffix(out, kind)
     if out.exists():
-        if out.is_dir() and not kind.folder:
-            raise UsageError(
-                f"{out} is a folder; name the {kind.suffix or ''} file to write, e.g. "
-                f"{out / ('out' + (kind.suffix or ''))}"
-            )
         if out.is_dir() and not any(out.iterdir()):
             pass  # an empty folder: nothing to lose, used as it is
         else:

@@ -16,18 +16,19 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from selftof._version import __version__
 from selftof.errors import CheckpointError
+from selftof.io.outputs import OutputKind, atomic_write
 
 __all__ = [
     "DEFAULT_MODEL",
     "DEFAULT_MODEL_ENV",
     "MANIFEST_FILE",
+    "MANIFEST_OUTPUT",
     "PACKAGE_DEFAULT_DIR",
     "DefaultManifest",
     "check_default_sha256",
@@ -190,13 +191,25 @@ def _short(manifest: DefaultManifest) -> str:
 
 def write_manifest(directory: Path, manifest: DefaultManifest) -> Path:
     """Write `manifest.json` into `directory` atomically (temporary file, then rename)."""
-    path = directory / MANIFEST_FILE
-    fd, tmp = tempfile.mkstemp(prefix=f".{MANIFEST_FILE}.", suffix=".tmp", dir=directory)
+    return atomic_write(directory / MANIFEST_FILE, manifest.to_json())
+
+
+def _is_manifest(path: Path) -> str | None:
+    """Return None for a default-model manifest (of any version), else why it is not one."""
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(manifest.to_json())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return "is not a default-model manifest (not JSON)"
+    if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
+        return "is not a default-model manifest"
+    return None
+
+
+MANIFEST_OUTPUT = OutputKind(
+    "a default-model manifest",
+    "selftof export --manifest",
+    folder=False,
+    recognise=_is_manifest,
+    suffix=".json",
+)
+"""The manifest `selftof export --manifest` writes beside the model, for `selftof.io.outputs`."""

@@ -18,13 +18,21 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 
 from selftof.errors import CheckpointError, UsageError
-from selftof.io.checkpoint import file_sha256, save_checkpoint
-from selftof.models.bundled import SHA_SHOWN, DefaultManifest, write_manifest
+from selftof.io.checkpoint import file_sha256, load_checkpoint, save_checkpoint
+from selftof.io.outputs import OutputKind, check_output, staged_output
+from selftof.models.bundled import (
+    MANIFEST_FILE,
+    MANIFEST_OUTPUT,
+    SHA_SHOWN,
+    DefaultManifest,
+    is_default_name,
+    write_manifest,
+)
 from selftof.models.depth_net import build_depth_net
 from selftof.models.loading import (
     DEPTH_PREFIX,
@@ -36,6 +44,7 @@ from selftof.models.loading import (
 
 __all__ = [
     "EXPORT_KIND",
+    "EXPORT_OUTPUT",
     "ExportSummary",
     "Precision",
     "bundle_manifest",
@@ -83,16 +92,21 @@ class ExportSummary:
         return "\n".join(lines)
 
 
-def _check_output(out: Path, source: Path, force: bool) -> None:
-    """Refuse to write over the source, into a folder's place, or over a file without force."""
-    if out.exists() and out.resolve() == source.resolve():
-        raise UsageError(f"output {out} is the source checkpoint; choose another file")
-    if out.is_dir():
-        raise UsageError(f"{out} is a folder; name a .pt file")
-    if out.exists() and not force:
-        raise UsageError(f"{out} already exists; pass --force to replace it")
-    if not out.parent.is_dir():
-        raise UsageError(f"folder {out.parent} does not exist")
+def _is_export(path: Path) -> str | None:
+    """Return None for a file `selftof export` wrote (a checkpoint of kind `depth-model`)."""
+    try:
+        data = load_checkpoint(path, mmap=True)
+    except CheckpointError:
+        return "is not a selftof checkpoint"
+    if data.get("kind") != EXPORT_KIND:
+        return "is a selftof checkpoint but not an export (a training run's model or state)"
+    return None
+
+
+EXPORT_OUTPUT = OutputKind(
+    "an exported model", "selftof export", folder=False, recognise=_is_export, suffix=".pt"
+)
+"""What `export_depth_model` writes, for `selftof.io.outputs`: `force` replaces only an export."""
 
 
 def export_depth_model(
@@ -106,15 +120,21 @@ def export_depth_model(
     """Write the DepthNet of `source` (a run, a checkpoint or `default`) to `out` for inference.
 
     `precision` fp16 stores the learned parameters in half precision; a parameter that does not
-    fit fp16's range is refused (export in fp32 then). Written atomically; an existing `out` is
-    replaced only with `force`. `bundle` also writes the default-model manifest beside `out`
-    (`bundle_manifest`, with `description`).
+    fit fp16's range is refused (export in fp32 then). Written atomically under the output rule
+    of `selftof.io.outputs` (`EXPORT_OUTPUT`): never over the source; an existing `out` is
+    replaced only with `force` and only if it is an export. `bundle` also writes the
+    default-model manifest beside `out` (`bundle_manifest`, with `description`).
     """
     if precision not in ("fp16", "fp32"):
         raise UsageError(f"unknown precision {precision!r}; choose fp16 or fp32")
+    if "\n" in description:
+        raise UsageError("the description is one line")
     ckpt = read_depth_checkpoint(source)
     out = Path(out)
-    _check_output(out, ckpt.path, force)
+    inputs = (ckpt.path, None if is_default_name(source) else source)
+    check_output(out, EXPORT_OUTPUT, inputs=inputs, force=force)
+    if bundle:  # checked before anything is written
+        check_output(out.parent / MANIFEST_FILE, MANIFEST_OUTPUT, inputs=inputs, force=force)
     net = build_depth_net(ckpt.config)
     load_state(net, ckpt.depth_state, ckpt.path, "DepthNet")
     learned = {name for name, _ in net.named_parameters()}
@@ -140,18 +160,9 @@ def export_depth_model(
     earlier = data.get("provenance")
     if isinstance(earlier, dict):
         provenance["source_provenance"] = earlier
-    save_checkpoint(
-        out,
-        {
-            "kind": EXPORT_KIND,
-            "config": data["config"],
-            "model": state,
-            "step": int(data.get("step", 0)),
-            "epoch": int(data.get("epoch", 0)),
-            "provenance": provenance,
-        },
-    )
-    manifest = bundle_manifest(out, description) if bundle else None
+    with staged_output(out, EXPORT_OUTPUT, inputs=inputs, force=force) as target:
+        _save_export(target, data, state, provenance)
+    manifest = bundle_manifest(out, description, force=force) if bundle else None
     return ExportSummary(
         output=out,
         sha256=file_sha256(out),
@@ -167,16 +178,39 @@ def export_depth_model(
     )
 
 
+def _save_export(
+    path: Path, data: dict[str, Any], state: dict[str, torch.Tensor], provenance: dict[str, Any]
+) -> None:
+    """Write the export file itself."""
+    save_checkpoint(
+        path,
+        {
+            "kind": EXPORT_KIND,
+            "config": data["config"],
+            "model": state,
+            "step": int(data.get("step", 0)),
+            "epoch": int(data.get("epoch", 0)),
+            "provenance": provenance,
+        },
+    )
+
+
 def bundle_manifest(
-    model_file: str | os.PathLike[str], description: str = "", model_card: str = MODEL_CARD
+    model_file: str | os.PathLike[str],
+    description: str = "",
+    model_card: str = MODEL_CARD,
+    force: bool = False,
 ) -> Path:
     """Write the default-model manifest beside `model_file`, which it describes (loaded here to
     check it and read its variant, grid and input size); return the manifest's path.
 
-    The model file must lie in the folder it is bundled from (`selftof/models/default/`).
+    The model file must lie in the folder it is bundled from (`selftof/models/default/`). An
+    existing manifest is replaced only with `force` and only if it is a default-model manifest
+    (`MANIFEST_OUTPUT`).
     """
-    model = load_depth_model(model_file)
     file = Path(model_file)
+    check_output(file.parent / MANIFEST_FILE, MANIFEST_OUTPUT, inputs=(file,), force=force)
+    model = load_depth_model(model_file)
     height, width = model.input_size
     rows, cols = model.config.grid
     text = description or (

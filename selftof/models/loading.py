@@ -20,7 +20,7 @@ import torch
 from torch import nn
 
 from selftof.config import from_dict
-from selftof.errors import CheckpointError, SelftofError
+from selftof.errors import CheckpointError, SelftofError, UsageError
 from selftof.io.checkpoint import file_sha256, load_checkpoint
 from selftof.models.bundled import (
     DEFAULT_MODEL,
@@ -139,7 +139,11 @@ def _locate(name: ModelName) -> tuple[Path, DefaultManifest | None]:
                 return candidate, None
         raise CheckpointError(f"{path} holds neither {MODEL_FILE} nor {LAST_CHECKPOINT}")
     if not path.exists():
-        raise CheckpointError(f"checkpoint {path} does not exist")
+        # A name on the command line that is not there is a usage error, as click's are.
+        raise UsageError(
+            f"checkpoint {path} does not exist (give a run directory, a checkpoint or "
+            f"{DEFAULT_MODEL})"
+        )
     return path, None
 
 

@@ -13,11 +13,13 @@ stamp). It logs on two timelines, the log's own time (`log_time`) and the camera
   `selftof enhance` adds to a copy of the log.
 
 The recording goes to an `.rrd` file (written atomically: a hidden temporary file beside it,
-renamed when complete), to a spawned native viewer, or to a gRPC server with the web viewer.
+renamed when complete; the output rule of `selftof.io.outputs`, `RECORDING_OUTPUT`), to a
+spawned native viewer, or to a gRPC server with the web viewer.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
@@ -49,6 +51,7 @@ from selftof.io.decode import (
 )
 from selftof.io.detect import NONE, Role, TopicChoice, detect_topics
 from selftof.io.errors import DecodeError
+from selftof.io.outputs import OutputKind, check_output, staged_output
 from selftof.io.reader import LogMessage, LogReader, open_log
 from selftof.types import Intrinsics, ProgressCallback, ToFFrame
 from selftof.viz.config import ViewConfig
@@ -71,6 +74,7 @@ from selftof.viz.rerun_log import (
 __all__ = [
     "ENHANCED_DEPTH_TOPIC",
     "GT_POSE_TOPIC",
+    "RECORDING_OUTPUT",
     "ViewOutput",
     "ViewResult",
     "ViewTopics",
@@ -89,6 +93,9 @@ _JPEG_MAGIC = b"\xff\xd8"
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 # `rr.serve_web_viewer`'s port when given none.
 _RERUN_WEB_PORT = 9090
+_MAX_PORT = 65535
+# The first bytes of a Rerun recording (`.rrd`): how `--force` recognises one it may replace.
+_RRD_MAGIC = b"RRF"
 
 ViewMode = Literal["save", "spawn", "serve"]
 
@@ -300,18 +307,27 @@ def _check_display() -> None:
     )
 
 
-def _check_save_path(output: ViewOutput) -> Path:
-    """Return the `.rrd` path of a save, refusing to replace a file without `overwrite`."""
+def _is_recording(path: Path) -> str | None:
+    """Return None for a Rerun recording (its file magic), else why it is not one."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(len(_RRD_MAGIC))
+    except OSError as err:
+        return f"cannot be read ({err.strerror or err})"
+    return None if head == _RRD_MAGIC else "is not a Rerun recording"
+
+
+RECORDING_OUTPUT = OutputKind(
+    "a Rerun recording", "selftof view", folder=False, recognise=_is_recording, suffix=".rrd"
+)
+"""What `view_log` saves, for `selftof.io.outputs`: `--force` replaces only a recording."""
+
+
+def _save_path(output: ViewOutput) -> Path:
+    """Return the `.rrd` path of a save."""
     if output.path is None:
         raise UsageError("saving a recording needs an output path")
-    path = Path(output.path)
-    if path.is_dir():
-        raise UsageError(f"{path} is a folder; give the .rrd file to write")
-    if path.exists() and not output.overwrite:
-        raise UsageError(f"{path} already exists; pass --force to replace it")
-    if not path.parent.is_dir():
-        raise InputError(f"folder {path.parent} does not exist")
-    return path
+    return Path(output.path)
 
 
 @dataclass
@@ -535,9 +551,14 @@ class _Logger:
 
 
 def _open_recording(
-    output: ViewOutput, topics: ViewTopics, name: str, on_url: Callable[[str], None] | None
-) -> tuple[rr.RecordingStream, Path | None, str | None]:
-    """Start a recording on its sink; return it, the temporary `.rrd` path, the web URL."""
+    output: ViewOutput,
+    topics: ViewTopics,
+    name: str,
+    on_url: Callable[[str], None] | None,
+    save_to: Path | None,
+) -> tuple[rr.RecordingStream, str | None]:
+    """Start a recording on its sink (`save_to`, the staged `.rrd` file, for mode "save");
+    return it and the web URL."""
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=str(uuid.uuid4()))
     # The SDK stamps every row with the wall clock on a `log_time` timeline of its own; that
     # timeline is the log's time here.
@@ -547,12 +568,10 @@ def _open_recording(
         has_enhanced=topics.depth is not None,
         has_gt=topics.gt is not None,
     )
-    tmp: Path | None = None
     url: str | None = None
     if output.mode == "save":
-        path = _check_save_path(output)
-        tmp = path.parent / f".{path.name}.{uuid.uuid4().hex[:8]}.partial"
-        rec.save(tmp, default_blueprint=layout)
+        assert save_to is not None
+        rec.save(save_to, default_blueprint=layout)
     elif output.mode == "spawn":
         rr.spawn(executable_path=_viewer_executable(), default_blueprint=layout, recording=rec)
     elif output.mode == "serve":
@@ -565,7 +584,7 @@ def _open_recording(
     else:
         raise UsageError(f"unknown view output {output.mode!r}; choose save, spawn or serve")
     rec.send_recording_name(name)
-    return rec, tmp, url
+    return rec, url
 
 
 def view_log(
@@ -597,15 +616,28 @@ def view_log(
         raise UsageError(f"--end ({end_s} s) must come after --start ({start_s} s)")
     if output.mode == "spawn":
         _check_display()
+    if output.mode == "serve":
+        for option, port in (("--grpc-port", output.grpc_port), ("--web-port", output.web_port)):
+            if port is not None and not 1 <= port <= _MAX_PORT:
+                raise UsageError(f"{option} must be a port from 1 to {_MAX_PORT}, got {port}")
+    log_path = Path(path)
+    inputs = (log_path, cfg.layout.boxes_path)
     if output.mode == "save":
-        _check_save_path(output)
+        check_output(_save_path(output), RECORDING_OUTPUT, inputs=inputs, force=output.overwrite)
     start_ns = round((start_s or 0.0) * _NS_PER_S)
     end_ns = None if end_s is None else round(end_s * _NS_PER_S)
-    log_path = Path(path)
-    with open_log(log_path) as reader:
+    with contextlib.ExitStack() as stack:
+        reader = stack.enter_context(open_log(log_path))
         topics = find_view_topics(reader, choice, pose_topic, depth_topic)
         total = next((t.count for t in reader.topics() if t.name == topics.camera), None)
-        rec, tmp, url = _open_recording(output, topics, log_path.name, on_url)
+        save_to = None
+        if output.mode == "save":
+            save_to = stack.enter_context(
+                staged_output(
+                    _save_path(output), RECORDING_OUTPUT, inputs=inputs, force=output.overwrite
+                )
+            )
+        rec, url = _open_recording(output, topics, log_path.name, on_url, save_to)
         try:
             state = _Logger(rec, topics, cfg, stride)
             for info in (topics.camera_info, topics.depth_info, topics.tof_info):
@@ -617,22 +649,32 @@ def view_log(
             log_world_axes(rec, has_pose=topics.pose is not None)
             _stream(reader, state, start_ns, end_ns, total, progress)
             result = state.finish()
+            if result.camera_frames == 0:
+                raise InputError(_empty_range(log_path, start_s, end_s, state.camera_seen))
             rec.flush()
-            if tmp is not None:
+            if save_to is not None:
                 rec.disconnect()
-                os.replace(tmp, _check_save_path(output))
-                result.output = Path(output.path) if output.path else None
+                result.output = _save_path(output)
             else:
                 result.recording = rec
             result.url = url
         except BaseException:
             rec.disconnect()
-            if tmp is not None:
-                tmp.unlink(missing_ok=True)
             raise
-    if result.camera_frames == 0:
-        log.warning("no camera frame in the chosen time range")
     return result
+
+
+def _empty_range(
+    log_path: Path, start_s: float | None, end_s: float | None, camera_seen: int
+) -> str:
+    """Return why a playback holds no camera frame."""
+    if camera_seen == 0:
+        return f"{log_path}: no camera frame could be read; nothing to show"
+    chosen = f"from {start_s or 0:g} s" + (f" to {end_s:g} s" if end_s is not None else "")
+    return (
+        f"{log_path}: no camera frame {chosen} after the log's start ({camera_seen} frames come "
+        "before it): choose an earlier --start"
+    )
 
 
 def _stream(

@@ -15,12 +15,14 @@ kind and selftof version). `selftof enhance --model OUT`, `selftof evaluate --mo
 starts its PoseNet fresh, as a new run does.
 
 --half (the default) stores the learned weights in fp16, cast back to fp32 on load: a SelfToF*
-DepthNet takes 37.5 MB. --fp32 keeps them as they are. OUT is written atomically and
-replaced only with --force.
+DepthNet takes 37.5 MB. --fp32 keeps them as they are. OUT is a .pt file, written atomically;
+an existing OUT is replaced only with --force and only if selftof export wrote it (never SOURCE,
+a training run's file or any other file).
 
 --manifest also writes manifest.json beside OUT (name, file, sha256, size, variant, zones,
 input size, --description): how a model is bundled as selftof's default, in
-selftof/models/default/. Details: docs/default-model.md.
+selftof/models/default/. An existing manifest.json is replaced only with --force and only if it
+is a default-model manifest. Details: docs/default-model.md, docs/safety.md.
 
 Example:
 
@@ -43,7 +45,11 @@ Example:
 )
 @click.option("--manifest", is_flag=True, help="Also write the default-model manifest beside OUT.")
 @click.option("--description", default="", help="One line for the manifest [default: generated].")
-@click.option("--force", is_flag=True, help="Replace an existing OUT.")
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Replace OUT (and manifest.json) if selftof export wrote them (never another file).",
+)
 def command(
     source: str, output: Path, half: bool, manifest: bool, description: str, force: bool
 ) -> None:

@@ -12,6 +12,7 @@ from selftof_cli.options import (
     layout_config,
     layout_options,
     lazy_progress,
+    max_range_option,
     parse_floats,
     parse_intrinsics,
     tof_config,
@@ -46,10 +47,28 @@ Example:
 )
 @click.option("--spawn", is_flag=True, help="Open the native viewer (the default).")
 @click.option("--serve", is_flag=True, help="Serve the web viewer and print its address.")
-@click.option("--force", is_flag=True, help="Replace an existing --save file.")
-@click.option("--stride", type=int, default=1, show_default=True, help="Every N-th camera frame.")
-@click.option("--start", type=float, help="Start this many seconds after the log begins.")
-@click.option("--end", type=float, help="Stop this many seconds after the log begins.")
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Replace the --save file if it is a Rerun recording (never the log or another file).",
+)
+@click.option(
+    "--stride",
+    type=click.IntRange(1),
+    default=1,
+    show_default=True,
+    help="Every N-th camera frame.",
+)
+@click.option(
+    "--start",
+    type=click.FloatRange(0.0),
+    help="Start this many seconds after the log begins (within the log).",
+)
+@click.option(
+    "--end",
+    type=click.FloatRange(0.0, min_open=True),
+    help="Stop this many seconds after the log begins.",
+)
 @topic_options
 @click.option("--pose-topic", help="Camera pose topic (PoseStamped); 'none' to leave it out.")
 @click.option(
@@ -60,9 +79,7 @@ Example:
 )
 @layout_options
 @valid_status_option
-@click.option(
-    "--max-range", type=float, default=4.0, show_default=True, help="Farther zones are invalid (m)."
-)
+@max_range_option
 @click.option(
     "--depth-range",
     default="0,4",
@@ -71,13 +88,17 @@ Example:
 )
 @click.option(
     "--max-points",
-    type=int,
+    type=click.IntRange(1),
     default=60_000,
     show_default=True,
     help="Most 3D points per frame (the depth is subsampled to fit).",
 )
-@click.option("--grpc-port", type=int, help="gRPC port for --serve [default: 9876].")
-@click.option("--web-port", type=int, help="Web viewer port for --serve [default: 9090].")
+@click.option(
+    "--grpc-port", type=click.IntRange(1, 65535), help="gRPC port for --serve [default: 9876]."
+)
+@click.option(
+    "--web-port", type=click.IntRange(1, 65535), help="Web viewer port for --serve [default: 9090]."
+)
 def command(
     log: Path,
     save: Path | None,
@@ -119,6 +140,8 @@ def command(
     mode: Literal["save", "spawn", "serve"] = (
         "save" if save is not None else "serve" if serve else "spawn"
     )
+    if (grpc_port is not None or web_port is not None) and not serve:
+        raise UsageError("--grpc-port and --web-port only apply to --serve")
     lo, hi = parse_floats(depth_range, "--depth-range", (2,))
     cfg = ViewConfig(
         depth_range_m=(lo, hi),

@@ -87,7 +87,7 @@ def test_without_model_the_bundled_default_is_used_and_named(
     [
         ([], "--model RUN_DIR_OR_CKPT"),
         (["--method", "nearest", "--model", "x"], "--model is for --method selftof"),
-        (["--method", "nearest", "--output-size", "huge"], "output size must be"),
+        (["--method", "nearest", "--output-size", "huge"], "--output-size takes"),
         (["--model", "nowhere"], "does not exist"),
         (["--method", "guided", "--device", "tpu"], "unknown device 'tpu'"),
     ],

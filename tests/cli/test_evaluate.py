@@ -101,5 +101,5 @@ def test_evaluate_the_bundled_default_model(
 def test_evaluate_names_a_missing_model(tiny_dataset: Path, tmp_path: Path) -> None:
     missing = tmp_path / "no-such-run"
     result = CliRunner().invoke(cli, ["evaluate", str(tiny_dataset), "--model", str(missing)])
-    assert result.exit_code == 1
+    assert result.exit_code == 2  # a path named on the command line that is not there
     assert "does not exist" in result.output and str(missing) in result.output

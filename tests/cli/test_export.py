@@ -50,9 +50,9 @@ def test_refusals_are_one_line(tmp_path: Path) -> None:
     taken.write_bytes(b"a user's file")
     runner = CliRunner()
     cases = [
-        (["export", str(tmp_path / "none.pt"), "-o", str(tmp_path / "o.pt")], 1, "does not exist"),
-        (["export", str(source), "-o", str(source), "--force"], 2, "is the source"),
-        (["export", str(source), "-o", str(taken)], 2, "already exists; pass --force"),
+        (["export", str(tmp_path / "none.pt"), "-o", str(tmp_path / "o.pt")], 2, "does not exist"),
+        (["export", str(source), "-o", str(source), "--force"], 2, "is the input"),
+        (["export", str(source), "-o", str(taken), "--force"], 2, "is not a selftof checkpoint"),
         (["export", str(source), "-o", str(tmp_path)], 2, "is a folder"),
         (["export", str(source), "-o", str(tmp_path / "o.pt"), "--description", "x"], 2,
          "--description is for --manifest"),

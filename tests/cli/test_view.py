@@ -134,14 +134,21 @@ def test_stride_and_time_range(enhanced: Path, tmp_path: Path) -> None:
 
 def test_refuses_to_overwrite_without_force(enhanced: Path, tmp_path: Path) -> None:
     out = tmp_path / "out.rrd"
-    out.write_bytes(b"mine")
-    result = CliRunner().invoke(cli, ["view", str(enhanced), "--save", str(out), "--end", "0.1"])
+    args = ["view", str(enhanced), "--save", str(out), "--end", "0.1"]
+    assert CliRunner().invoke(cli, args).exit_code == 0
+    first = out.read_bytes()
+    result = CliRunner().invoke(cli, args)
     assert result.exit_code == 2
     assert "--force" in result.output
+    assert out.read_bytes() == first
+    assert CliRunner().invoke(cli, [*args, "--stride", "2", "--force"]).exit_code == 0
+    assert out.read_bytes() != first
+    # A file that is no recording, and the log itself, are never replaced.
+    out.write_bytes(b"mine")
+    for save in (out, enhanced):
+        result = CliRunner().invoke(cli, ["view", str(enhanced), "--save", str(save), "--force"])
+        assert result.exit_code == 2 and "refus" in result.output.lower(), result.output
     assert out.read_bytes() == b"mine"
-    forced = ["view", str(enhanced), "--save", str(out), "--end", "0.1", "--force"]
-    assert CliRunner().invoke(cli, forced).exit_code == 0
-    assert out.read_bytes() != b"mine"
 
 
 def test_default_viewer_without_display_is_a_clear_error(enhanced: Path) -> None:

@@ -92,9 +92,13 @@ def test_export_refuses_to_overwrite(source: Path, tmp_path: Path) -> None:
     before = out.read_bytes()
     with pytest.raises(UsageError, match="--force"):
         export_depth_model(source, out)
-    with pytest.raises(UsageError, match="is the source"):
+    with pytest.raises(UsageError, match="is the input"):
         export_depth_model(out, out, force=True)
     assert out.read_bytes() == before
+    with pytest.raises(UsageError, match="not an export"):  # a training run's file, not an export
+        export_depth_model(out, source, force=True)
+    with pytest.raises(UsageError, match=r"\.pt file"):
+        export_depth_model(source, tmp_path / "m.mcap")
     with pytest.raises(UsageError, match="does not exist"):
         export_depth_model(source, tmp_path / "no" / "m.pt")
     assert export_depth_model(out, tmp_path / "again.pt").source_sha256 == file_sha256(out)

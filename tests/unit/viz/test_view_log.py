@@ -187,12 +187,26 @@ def test_enhanced_topics_are_not_taken_for_ground_truth(tmp_path: Path) -> None:
 def test_existing_recording_is_refused_then_replaced_with_overwrite(tmp_path: Path) -> None:
     log = write_session(tmp_path / "s.mcap", frames=2)
     out = tmp_path / "out.rrd"
-    out.write_bytes(b"keep me")
+    view_log(log, _save(tmp_path), stride=2)
+    first = out.read_bytes()
     with pytest.raises(UsageError, match="--force"):
         view_log(log, _save(tmp_path))
-    assert out.read_bytes() == b"keep me"
+    assert out.read_bytes() == first
     view_log(log, ViewOutput("save", out, overwrite=True))
-    assert out.read_bytes() != b"keep me"
+    assert out.read_bytes() != first
+
+
+def test_a_file_that_is_no_recording_is_never_replaced(tmp_path: Path) -> None:
+    log = write_session(tmp_path / "s.mcap", frames=2)
+    out = tmp_path / "out.rrd"
+    out.write_bytes(b"keep me")
+    for overwrite in (False, True):
+        with pytest.raises(UsageError, match="is not a Rerun recording"):
+            view_log(log, ViewOutput("save", out, overwrite=overwrite))
+    with pytest.raises(UsageError, match="is the input"):
+        view_log(log, ViewOutput("save", log, overwrite=True))
+    assert out.read_bytes() == b"keep me"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.rrd", "s.mcap"]
 
 
 def test_failure_midway_leaves_the_old_file_and_no_partial(
@@ -200,7 +214,8 @@ def test_failure_midway_leaves_the_old_file_and_no_partial(
 ) -> None:
     log = write_session(tmp_path / "s.mcap", frames=3)
     out = tmp_path / "out.rrd"
-    out.write_bytes(b"keep me")
+    view_log(log, ViewOutput("save", out), stride=3)
+    first = out.read_bytes()
 
     def broken(*args: object) -> None:
         raise InputError("broken ToF")
@@ -208,7 +223,7 @@ def test_failure_midway_leaves_the_old_file_and_no_partial(
     monkeypatch.setattr(view_module, "log_tof", broken)
     with pytest.raises(InputError, match="broken ToF"):
         view_log(log, ViewOutput("save", out, overwrite=True))
-    assert out.read_bytes() == b"keep me"
+    assert out.read_bytes() == first
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.rrd", "s.mcap"]
 
 
