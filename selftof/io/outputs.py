@@ -78,8 +78,8 @@ class OutputKind:
     """The suffix a file output must have (".mcap"); None: any."""
     make_parents: bool = False
     """Create missing parent folders (a training run's `runs/a`), else they must exist."""
-    replace_hint: str = "pass --force to replace it"
-    """What to do about an existing own output without `force` ({path} is filled in)."""
+    exists_message: str = "{path} already exists; pass --force to replace it"
+    """The refusal of an existing own output without `force` ({path} is filled in)."""
 
 
 def _umask() -> int:
@@ -216,8 +216,7 @@ def _check(out: Path, kind: OutputKind, inputs: tuple[Any, ...], force: bool) ->
                     f"refuses{also}: choose another output, or move it away yourself"
                 )
             if not force:
-                hint = kind.replace_hint.format(path=out)
-                raise UsageError(f"{out} already exists; {hint}")
+                raise UsageError(kind.exists_message.format(path=out))
     _parent(out, kind)
 
 

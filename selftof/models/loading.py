@@ -10,6 +10,7 @@ file starts its PoseNet fresh (`load_init_weights`).
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -22,6 +23,7 @@ from torch import nn
 from selftof.config import from_dict
 from selftof.errors import CheckpointError, SelftofError, UsageError
 from selftof.io.checkpoint import file_sha256, load_checkpoint
+from selftof.io.outputs import OutputKind, folder_recogniser
 from selftof.models.bundled import (
     DEFAULT_MODEL,
     SHA_SHOWN,
@@ -36,6 +38,7 @@ from selftof.models.pose_net import PoseNet
 
 __all__ = [
     "DEFAULT_MODEL",
+    "RUN_OUTPUT",
     "DepthCheckpoint",
     "InitReport",
     "LoadedModel",
@@ -47,12 +50,25 @@ __all__ = [
     "load_state",
     "read_depth_checkpoint",
     "resolve_model_file",
+    "run_is_usable",
 ]
 
 MODEL_FILE = "model.pt"
 """The final weights a training run writes into its run directory."""
 LAST_CHECKPOINT = Path("checkpoints") / "last.pt"
 """The training state a run keeps up to date (resumable)."""
+RUN_CONFIG = "config.json"
+"""The resolved config a training run writes first: what marks a folder as a run."""
+RUN_FILES = (
+    RUN_CONFIG,
+    "datasets.json",
+    MODEL_FILE,
+    "metrics.jsonl",
+    f"{LAST_CHECKPOINT.parent}/",
+    "tensorboard/",
+    ".*.tmp",
+)
+"""Every entry a training run directory holds."""
 DEPTH_PREFIX = "depth_net."
 POSE_PREFIX = "pose_net."
 DEFAULT_INPUT_SIZE = 256
@@ -63,6 +79,33 @@ DETAIL_CHARS = 160
 
 ModelName = str | os.PathLike[str]
 """A checkpoint file, a run directory, or `default`."""
+
+
+def _is_run(folder: Path) -> bool:
+    """Return whether `folder` holds a training run's config."""
+    try:
+        config = json.loads((folder / RUN_CONFIG).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(config, dict) and isinstance(config.get("model"), dict)
+
+
+RUN_OUTPUT = OutputKind(
+    "a training run",
+    "selftof train",
+    folder=True,
+    recognise=folder_recogniser(_is_run, RUN_FILES, f"no {RUN_CONFIG} of a selftof run"),
+    make_parents=True,
+    exists_message="{path} already holds a run; --resume {path} to continue it, --force to start "
+    "over, or choose another -o",
+)
+"""A training run directory, for `selftof.io.outputs`: `--force` replaces only a run's folder
+holding nothing else; missing parent folders are made."""
+
+
+def run_is_usable(folder: Path) -> bool:
+    """Return whether a run directory holds weights worth keeping (a checkpoint or the model)."""
+    return (folder / LAST_CHECKPOINT).is_file() or (folder / MODEL_FILE).is_file()
 
 
 @dataclass(frozen=True)

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +28,11 @@ last save is a minute old, and on Ctrl-C), model.pt (the final weights, for `sel
 --model`), metrics.jsonl and, when tensorboard is installed, TensorBoard events. Any config
 field can be set with --set KEY=VALUE (e.g. --set optim.lr=3e-4 --set loss.auto_mask=true
 --set model.gff_scale_logits=true).
+
+RUN_DIR is made (with its parents) and never lies in or around a dataset. An existing one is
+refused unless --force and it holds a selftof run and nothing else (the old run goes once the new
+one starts); an empty folder is used as it is; a run that fails before its first checkpoint
+leaves nothing behind (docs/safety.md).
 
 Two levers beyond the paper: --set model.head=residual predicts a correction of the upsampled
 zones (the untrained model already equals bilinear upsampling; model.residual_base=guided for the
@@ -48,6 +56,34 @@ Example:
   selftof train my_ds/ -o runs/mine --init default --preset cpu --max-steps 300
   torchrun --nproc_per_node 4 -m selftof_cli train ds/ -o runs/big --preset paper
 """
+
+
+def _check_settings(cfg: Any) -> None:
+    """Refuse run settings the trainer cannot use, however given (options or --set): a device
+    that does not exist, negative workers, steps or seed."""
+    from selftof.errors import UsageError
+    from selftof.inference.device import resolve_device
+
+    for key in ("num_workers", "max_steps", "save_every_steps", "seed"):
+        if getattr(cfg, key) < 0:
+            raise UsageError(f"{key} must not be negative, got {getattr(cfg, key)}")
+    if cfg.device not in (None, "auto"):
+        resolve_device(cfg.device)
+
+
+@contextlib.contextmanager
+def _run_output(run_dir: Path, inputs: tuple[Any, ...], force: bool, fresh: bool) -> Iterator[None]:
+    """Hold the run directory for a new run (`selftof.io.outputs.output_in_place`): an old run
+    that --force replaces goes only once this one has started, and a run that fails before its
+    first checkpoint leaves nothing behind. Under torchrun only rank 0 does this."""
+    from selftof.io.outputs import output_in_place
+    from selftof.models.loading import RUN_OUTPUT, run_is_usable
+
+    if not fresh or int(os.environ.get("RANK", "0")) != 0:
+        yield
+        return
+    with output_in_place(run_dir, RUN_OUTPUT, inputs=inputs, force=force, keep=run_is_usable):
+        yield
 
 
 def _list_variants(ctx: click.Context, value: bool) -> None:
@@ -96,16 +132,30 @@ def _list_variants(ctx: click.Context, value: bool) -> None:
     callback=lambda ctx, _param, value: _list_variants(ctx, value),
     help="List the variants with what each changes, and exit.",
 )
-@click.option("--epochs", type=int, help="Passes over the training triplets.")
-@click.option("--max-steps", type=int, help="Stop after this many optimiser steps.")
-@click.option("--batch-size", type=int, help="Global batch size (split over processes).")
-@click.option("--lr", type=float, help="Learning rate (drops to optim.lr_final late in the run).")
-@click.option("--size", help="Model input HxW, multiples of 32 (e.g. 256x256).")
-@click.option("--drop-rate", type=float, help="Drop this fraction of zones per sample (SelfToF*).")
-@click.option("--workers", type=int, help="DataLoader workers per process.")
-@click.option("--seed", type=int, help="Seed of weights, data order and augmentation.")
-@click.option("--save-every", type=int, help="Save a checkpoint every N steps.")
-@click.option("--device", help="auto (default), cpu, cuda, cuda:1, ...")
+@click.option("--epochs", type=click.IntRange(1), help="Passes over the training triplets.")
+@click.option("--max-steps", type=click.IntRange(1), help="Stop after this many optimiser steps.")
+@click.option(
+    "--batch-size", type=click.IntRange(1), help="Global batch size (split over processes)."
+)
+@click.option(
+    "--lr",
+    type=click.FloatRange(0.0, min_open=True),
+    help="Learning rate (drops to optim.lr_final late in the run).",
+)
+@click.option(
+    "--size", help="Model input N or WxH pixels, width first, multiples of 32 (e.g. 256x192)."
+)
+@click.option(
+    "--drop-rate",
+    type=click.FloatRange(0.0, 1.0, max_open=True),
+    help="Drop this fraction of zones per sample (SelfToF*), 0 to below 1.",
+)
+@click.option("--workers", type=click.IntRange(0), help="DataLoader workers per process (0: none).")
+@click.option(
+    "--seed", type=click.IntRange(0), help="Seed of weights, data order and augmentation."
+)
+@click.option("--save-every", type=click.IntRange(1), help="Save a checkpoint every N steps.")
+@click.option("--device", help="auto (default), cpu, cuda, cuda:1, ... (one that exists)")
 @click.option(
     "--precision",
     type=click.Choice(["auto", "fp32", "bf16", "fp16"]),
@@ -127,7 +177,11 @@ def _list_variants(ctx: click.Context, value: bool) -> None:
 @click.option(
     "--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Set any config field."
 )
-@click.option("--force", is_flag=True, help="Start over in an existing run directory.")
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Start over: replace RUN_DIR if it holds a selftof run and nothing else.",
+)
 def command(
     datasets: tuple[Path, ...],
     run_dir: Path | None,
@@ -150,9 +204,11 @@ def command(
     overrides: tuple[str, ...],
     force: bool,
 ) -> None:
-    from selftof.config import apply_overrides
+    from selftof.config import apply_overrides, parse_size
     from selftof.errors import UsageError
+    from selftof.io.outputs import check_output
     from selftof.models.loading import (
+        RUN_OUTPUT,
         init_model_config,
         init_pose_trained,
         resolve_model_file,
@@ -176,11 +232,7 @@ def command(
         if value is not None:
             changes[key] = value
     if size:
-        try:
-            height, width = (int(v) for v in size.lower().split("x"))
-        except ValueError:
-            raise UsageError(f"--size must look like 256x256, got {size!r}") from None
-        changes["height"], changes["width"] = height, width
+        changes["width"], changes["height"] = parse_size(size)
 
     if resume is not None:
         if run_dir is not None and run_dir.resolve() != resume.resolve():
@@ -195,11 +247,6 @@ def command(
             raise UsageError("give the run directory with -o RUN_DIR (or --resume RUN_DIR)")
         if not datasets:
             raise UsageError("give at least one DATASET folder written by `selftof ingest`")
-        if (run_dir / "config.json").exists() and not force:
-            raise UsageError(
-                f"{run_dir} already holds a run; --resume {run_dir} to continue it, "
-                "--force to start over, or choose another -o"
-            )
         cfg = train_preset(preset, variant)
         if lr is not None:
             cfg = dataclasses.replace(cfg, optim=dataclasses.replace(cfg.optim, lr=lr))
@@ -207,7 +254,11 @@ def command(
         if init is not None:
             cfg = dataclasses.replace(cfg, model=init_model_config(init))
     cfg = apply_overrides(cfg, list(overrides))
+    _check_settings(cfg)
     init_file = resolve_model_file(init) if init is not None else None
+    inputs = (*datasets, init_file, cfg.pretrained if cfg.pretrained != "imagenet" else None)
+    if resume is None:
+        check_output(run_dir, RUN_OUTPUT, inputs=inputs, force=force)
     if init_file is not None and resume is None and not init_pose_trained(init_file):
         user_keys = {o.partition("=")[0].strip() for o in overrides}
         cfg, applied = fresh_pose_finetune(cfg, user_keys)
@@ -239,14 +290,15 @@ def command(
                 f"epoch {report.epoch} loss {losses['total']:.4f} {terms}",
             )
 
-        summary = train(
-            list(datasets),
-            run_dir,
-            cfg,
-            resume=resume is not None,
-            init=init_file,
-            progress=on_step,
-        )
+        with _run_output(run_dir, inputs, force, fresh=resume is None):
+            summary = train(
+                list(datasets),
+                run_dir,
+                cfg,
+                resume=resume is not None,
+                init=init_file,
+                progress=on_step,
+            )
     if summary.interrupted:
         click.echo(
             f"interrupted at step {summary.steps}; checkpoint {summary.checkpoint}; "
