@@ -26,6 +26,7 @@ import dataclasses
 import json
 import os
 import shutil
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -40,7 +41,14 @@ from selftof.errors import DatasetError, InputError, UsageError
 from selftof.evaluation.figures import Curve, MethodPanel, error_map_figure, error_vs_depth_figure
 from selftof.evaluation.figures import write_png as _write_png
 from selftof.evaluation.pose import PoseRow, format_pose_table, pose_rows_to_csv
-from selftof.evaluation.report import REGION_TEXT, format_table, rate_text, rows_to_csv
+from selftof.evaluation.report import (
+    REGION_TEXT,
+    best_classic,
+    format_best_classic,
+    format_table,
+    rate_text,
+    rows_to_csv,
+)
 from selftof.inference.evaluate import (
     METHODS,
     MODEL_METHOD,
@@ -291,7 +299,7 @@ def run_evaluation(
                 assert loaded is not None
                 chosen.append(_model_method(loaded, frames))
             else:
-                chosen.append(BaselineMethod(name, cfg.baselines))
+                chosen.extend(cfg.baseline_methods(name))
         chosen.extend(methods or [])
         evaluation = evaluate_frames(frames, chosen, cfg, progress)
         if evaluation.frames == 0:
@@ -310,6 +318,9 @@ def run_evaluation(
         if not is_dataset:
             shutil.rmtree(root)
         results = _results_json(evaluation, cfg, info, pose_info)
+        results["best_classic"] = [
+            b.to_dict() for b in best_classic(evaluation.rows, _classic_keys(chosen))
+        ]
         files = [
             _write_text(tmp / METRICS_JSON, json.dumps(results, indent=2, allow_nan=False) + "\n"),
             _write_text(tmp / METRICS_CSV, rows_to_csv(evaluation.rows)),
@@ -325,6 +336,10 @@ def run_evaluation(
     if evaluation.frames_without_zones:
         title += f"; {evaluation.frames_without_zones} frames without a valid zone skipped"
     table = format_table(evaluation.rows, title)
+    best = best_classic(evaluation.rows, _classic_keys(chosen))
+    if best:
+        labels = {name: label for name, label, _ in evaluation.methods}
+        table += "\n\n" + format_best_classic(best, labels)
     if pose_rows:
         pose_title = (
             f"relative pose ({pose_rows[0].pairs} frame pairs of {pose_rows[0].triplets} "
@@ -378,6 +393,11 @@ def _pose_rows(
     if not rows or rows[0].pairs == 0:
         return [], f"no triplet of split {cfg.split!r} has ground-truth poses for all three frames"
     return rows, None
+
+
+def _classic_keys(methods: Sequence[DepthMethod]) -> list[str]:
+    """Return the result keys of the classic methods among `methods`."""
+    return [m.name for m in methods if isinstance(m, BaselineMethod)]
 
 
 def _load_model(model: str | os.PathLike[str], device: str, info: dict[str, Any]) -> LoadedModel:

@@ -103,3 +103,67 @@ def test_evaluate_names_a_missing_model(tiny_dataset: Path, tmp_path: Path) -> N
     result = CliRunner().invoke(cli, ["evaluate", str(tiny_dataset), "--model", str(missing)])
     assert result.exit_code == 2  # a path named on the command line that is not there
     assert "does not exist" in result.output and str(missing) in result.output
+
+
+def test_a_guided_filter_sweep_and_the_best_classic_line(
+    tiny_dataset: Path, model_run: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "eval"
+    args = ["evaluate", str(tiny_dataset), "--model", str(model_run), "-o", str(out)]
+    sweep = ["--guided-radius", "2,3", "--guided-eps", "1,0.0001", "--drop-rate", "0,0.4"]
+    result = CliRunner().invoke(cli, [*args, *sweep, "--max-frames", "3", "--figure-frames", "0"])
+    assert result.exit_code == 0, result.output
+    data = json.loads((out / "metrics.json").read_text())
+    guided = sorted({r["method"] for r in data["results"] if r["method"].startswith("guided")})
+    assert guided == [
+        "guided@r2,eps0.0001",
+        "guided@r2,eps1",
+        "guided@r3,eps0.0001",
+        "guided@r3,eps1",
+    ]
+    best = {(b["drop_rate"], b["region"]): b for b in data["best_classic"]}
+    assert set(best) == {
+        (0.0, "all"),
+        (0.0, "in_zone"),
+        (0.4, "all"),
+        (0.4, "in_zone"),
+        (0.4, "out_of_zone"),
+    }
+    # The best classic row is the lowest classic abs_rel, and the model's ratio is against it.
+    classic = [
+        r
+        for r in data["results"]
+        if (r["drop_rate"], r["region"]) == (0.0, "all") and r["method"] != "selftof"
+    ]
+    lowest = min(classic, key=lambda r: r["abs_rel"])
+    model = next(
+        r
+        for r in data["results"]
+        if (r["drop_rate"], r["region"], r["method"]) == (0.0, "all", "selftof")
+    )
+    assert best[(0.0, "all")]["method"] == lowest["method"]
+    assert best[(0.0, "all")]["ratios"]["selftof"] == pytest.approx(
+        model["abs_rel"] / lowest["abs_rel"]
+    )
+    assert f"best classic at SR 0.0, all: {lowest['method']}" in result.output
+
+
+@pytest.mark.parametrize(
+    ("extra", "text"),
+    [
+        (["--guided-radius", "0"], "--guided-radius must be auto or >= 1"),
+        (["--guided-radius", "2.5"], "whole pixels"),
+        (["--guided-eps", "-1"], "--guided-eps > 0"),
+        (["--guided-eps", "nan"], "--guided-eps takes finite numbers"),
+        (["--guided-radius", "auto", "--guided-eps", "1,0.1"], "cannot be swept"),
+    ],
+)
+def test_guided_settings_are_checked(
+    tiny_dataset: Path, tmp_path: Path, extra: list[str], text: str
+) -> None:
+    out = tmp_path / "eval"
+    result = CliRunner().invoke(cli, ["evaluate", str(tiny_dataset), "-o", str(out), *extra])
+    assert result.exit_code == 2, result.output
+    (line,) = result.output.strip().splitlines()
+    assert line.startswith("error: ") and text in line
+    assert not out.exists()
