@@ -245,13 +245,18 @@ def _decompress(msg: Any, where: str, rgb: bool = False) -> npt.NDArray[np.uint8
     if "compresseddepth" in fmt:
         raise DecodeError(f"{where}: compressedDepth images are not supported")
     buf = _buffer(msg.data)
+    if buf.size == 0:
+        raise DecodeError(f"{where}: empty {fmt or 'compressed'} image (0 bytes)")
     is_jpeg = buf.size >= 2 and buf[0] == 0xFF and buf[1] == 0xD8
     # libjpeg decodes a cut JPEG into a grey-padded image without failing: demand the end marker.
     if is_jpeg and not bytes(buf[-16:]).rstrip(b"\x00").endswith(_JPEG_END):
         raise DecodeError(f"{where}: truncated JPEG ({buf.size} bytes, no end marker)")
     # OpenCV >= 4.10 decodes straight to RGB, saving a conversion per frame.
     direct = getattr(cv2, "IMREAD_COLOR_RGB", None) if rgb else None
-    image = cv2.imdecode(buf, cv2.IMREAD_COLOR if direct is None else direct)
+    try:
+        image = cv2.imdecode(buf, cv2.IMREAD_COLOR if direct is None else direct)
+    except cv2.error:  # OpenCV refuses some buffers outright instead of returning None
+        image = None
     if image is None:
         raise DecodeError(f"{where}: corrupt {fmt or 'compressed'} image ({buf.size} bytes)")
     if rgb and direct is None:

@@ -31,13 +31,23 @@ from selftof.io.decode import (
 from selftof.io.errors import DecodeError
 from selftof.io.reader import LogMessage, LogReader, TopicInfo
 
-__all__ = ["ROLES", "Detection", "Role", "TopicChoice", "TopicLook", "detect_topics"]
+__all__ = [
+    "ROLES",
+    "ZONE_GRIDS",
+    "Detection",
+    "Role",
+    "TopicChoice",
+    "TopicLook",
+    "detect_topics",
+]
 
 Role = Literal["camera", "camera_info", "tof", "tof_info", "gt", "pose"]
 ROLES: tuple[Role, ...] = ("camera", "camera_info", "tof", "tof_info", "gt", "pose")
 # The largest zone grid of the multi-zone sensors (VL53L5CX / L7CX / L8CX: 8x8); a depth image
 # this small is a ToF sensor, a larger one a depth camera or ground truth.
 MAX_ZONE_GRID = 8
+ZONE_GRIDS: tuple[tuple[int, int], ...] = ((8, 8), (4, 4))
+"""The zone grids (width, height) of the sensors selftof reads as ToF images (8x8 and 4x4)."""
 _OPTION = {
     "camera": "--camera-topic",
     "camera_info": "--camera-info-topic",
@@ -124,8 +134,14 @@ class Detection:
                 what = {"camera": "camera", "tof": "ToF", "camera_info": "camera info"}.get(
                     role, role
                 )
+                unusable = [
+                    f"{x.topic.name} holds {x.detail}"
+                    for x in self.looks
+                    if x.role is None and x.detail.endswith(")") and x.first is not None
+                ]
+                why = f"; {'; '.join(unusable)}" if unusable else ""
                 raise InputError(
-                    f"no {what} topic found (name one with {_OPTION[role]}); "
+                    f"no {what} topic found (name one with {_OPTION[role]}){why}; "
                     f"topics: {self.listing()}"
                 )
 
@@ -162,9 +178,30 @@ def _look(info: TopicInfo, first: LogMessage | None) -> TopicLook:
     if kind in COMPRESSED_SCHEMAS or shape.encoding in CAMERA_ENCODINGS:
         return TopicLook(info, "camera", size, shape.width, shape.height, first)
     if shape.encoding in DEPTH_ENCODINGS:
-        role = "tof" if max(shape.width, shape.height) <= MAX_ZONE_GRID else "gt"
-        return TopicLook(info, role, size, shape.width, shape.height, first)
+        if (shape.width, shape.height) in ZONE_GRIDS:
+            return TopicLook(info, "tof", size, shape.width, shape.height, first)
+        if max(shape.width, shape.height) <= MAX_ZONE_GRID:
+            detail = f"{size} (a zone grid other than 8x8 or 4x4)"
+            return TopicLook(info, None, detail, shape.width, shape.height, first)
+        return TopicLook(info, "gt", size, shape.width, shape.height, first)
     return TopicLook(info, None, f"{size} (unsupported encoding)", first=first)
+
+
+_IMAGE_ROLES: dict[str, str] = {
+    "camera": "are not camera images (colour, mono, Bayer, YUV, JPEG or PNG)",
+    "tof": "are not ToF zones (an 8x8 or 4x4 32FC1 / 16UC1 image, or a zones message)",
+    "gt": "are not depth images (32FC1 metres or 16UC1 millimetres)",
+}
+"""Roles whose named topic must hold images of their kind, and what to say when it does not."""
+
+
+def _fits(look: TopicLook, role: str) -> bool:
+    """Return whether a topic's first message fits `role` (or tells nothing: none, unreadable)."""
+    if look.first is None or look.detail.startswith("first message unreadable"):
+        return True
+    if role == "gt":
+        return look.role in ("gt", "tof")
+    return look.role == role
 
 
 def _segments(topic: str) -> list[str]:
@@ -218,6 +255,9 @@ def detect_topics(reader: LogReader, choice: TopicChoice | None = None) -> Detec
             raise UsageError(f"{_OPTION[role]} {name}: no such topic; topics: {listing}")
         if canonical_schema(info.schema) not in _ROLE_SCHEMAS[role]:
             raise UsageError(f"{_OPTION[role]} {name}: a {info.schema} topic cannot be the {role}")
+        look = _find(looks, name)
+        if look is not None and role in _IMAGE_ROLES and not _fits(look, role):
+            raise UsageError(f"{_OPTION[role]} {name}: {look.detail} images {_IMAGE_ROLES[role]}")
         chosen[role] = name
         return True
 

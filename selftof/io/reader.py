@@ -472,8 +472,13 @@ class LogReader:
 
 def _sniff(path: Path) -> str:
     """Return the kind of a log file from its first bytes: mcap, bag or sqlite3."""
-    with path.open("rb") as f:
-        head = f.read(16)
+    if not path.is_file():
+        raise LogError(f"{path} is not a regular file (a device, a pipe or a socket)")
+    try:
+        with path.open("rb") as f:
+            head = f.read(16)
+    except OSError as err:
+        raise LogError(f"cannot read {path}: {err.strerror or err}") from err
     if head.startswith(_MCAP_MAGIC):
         return "mcap"
     if head.startswith(_BAG_MAGIC):
@@ -528,8 +533,10 @@ def open_log(path: str | os.PathLike[str]) -> LogReader:
                 sources.append(_McapSource(f))
         else:
             sources.append(_RosbagsSource(files))
-    except BaseException:
+    except BaseException as err:
         for source in sources:
             source.close()
+        if isinstance(err, OSError):
+            raise LogError(f"cannot read {path}: {err.strerror or err}") from err
         raise
     return LogReader(path, sources)
