@@ -304,6 +304,12 @@ def run_evaluation(
         evaluation = evaluate_frames(frames, chosen, cfg, progress)
         if evaluation.frames == 0:
             raise InputError(f"{src}: no frame with ground truth has a valid ToF zone")
+        if not any(row.frames for row in evaluation.rows):
+            lo, hi = cfg.protocol.min_depth_m, cfg.protocol.max_depth_m
+            raise InputError(
+                f"{src}: no pixel of the {evaluation.frames} frames has ground truth within "
+                f"{lo:g}-{hi:g} m (--min-depth, --max-depth): nothing to score"
+            )
         pose_rows: list[PoseRow] = []
         pose_note: str | None = None
         if model is not None and loaded is not None:
