@@ -162,8 +162,8 @@ def evaluate_runs(
     """Score baselines and trained runs (name -> run folder) on one dataset with shared drop
     masks; return the result rows, the text table and the number of frames."""
     from selftof.data.frames import GroundTruthFrames
+    from selftof.device import resolve_device
     from selftof.evaluation.baselines import BaselineConfig
-    from selftof.inference.device import resolve_device
     from selftof.inference.evaluate import EvaluateConfig
     from selftof.inference.evaluate_model import ModelMethod
     from selftof.inference.evaluate_run import run_evaluation

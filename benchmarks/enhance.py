@@ -36,7 +36,7 @@ import numpy as np
 import torch
 
 from selftof.config import to_dict
-from selftof.inference.device import autocast_dtype, resolve_device
+from selftof.device import autocast_dtype, resolve_device
 from selftof.inference.enhance import EnhanceConfig, enhance_log
 from selftof.inference.estimate import FrameInput, ModelEstimator
 from selftof.io.checkpoint import save_checkpoint

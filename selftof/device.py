@@ -1,18 +1,22 @@
-"""Choose where and in what precision a network runs for inference."""
+"""Choose where and in what precision a network runs: the one rule training and inference use.
+
+`resolve_device` turns a device name into a torch device that exists; `autocast_dtype` turns a
+precision setting into the autocast dtype for that device, from what the hardware really has:
+bf16 on CUDA GPUs that support it; on a CPU bf16 only with AMX or AVX-512 BF16 (2-3x faster
+than fp32 on Sapphire Rapids, this project's machines), fp32 everywhere else (an AVX-512 CPU
+without native bf16 emulates it: 6x slower than fp32 measured on such a machine).
+"""
 
 from __future__ import annotations
-
-from typing import Literal
 
 import torch
 
 from selftof.errors import UsageError
 
-__all__ = ["DEVICES", "PRECISIONS", "Precision", "autocast_dtype", "resolve_device"]
+__all__ = ["PRECISIONS", "autocast_dtype", "cpu_has_native_bf16", "resolve_device"]
 
-DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
-Precision = Literal["auto", "fp32", "bf16"]
-PRECISIONS: tuple[str, ...] = ("auto", "fp32", "bf16")
+PRECISIONS: tuple[str, ...] = ("auto", "fp32", "bf16", "fp16")
+"""Precision settings: auto (the rule above), or a fixed autocast dtype (fp32: none)."""
 
 
 def resolve_device(name: str) -> torch.device:
@@ -36,7 +40,7 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
-def _cpu_has_bf16_matmul() -> bool:
+def cpu_has_native_bf16() -> bool:
     """Return whether the CPU multiplies bf16 in hardware (AMX or AVX-512 BF16)."""
     capabilities = getattr(torch.cpu, "get_capabilities", None)
     if capabilities is None:
@@ -48,9 +52,9 @@ def _cpu_has_bf16_matmul() -> bool:
 def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
     """Return the autocast dtype for `precision` on `device`, None for plain float32.
 
-    auto picks bf16 where it is fast: GPUs that support it, and CPUs with AMX or AVX-512 BF16
-    (2-3x faster than fp32 on this project's Sapphire Rapids machines, this-machine.md); float32
-    elsewhere, where bf16 would be emulated and slow.
+    auto picks bf16 where it is fast: GPUs that support it, and CPUs with AMX or AVX-512 BF16;
+    float32 elsewhere, where bf16 would be emulated and slow. fp16 is meant for GPUs (training
+    then scales its loss).
     """
     if precision not in PRECISIONS:
         raise UsageError(f"unknown precision {precision!r}; choose {', '.join(PRECISIONS)}")
@@ -58,6 +62,10 @@ def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
         return None
     if precision == "bf16":
         return torch.bfloat16
+    if precision == "fp16":
+        return torch.float16
     if device.type == "cuda":
         return torch.bfloat16 if torch.cuda.is_bf16_supported() else None
-    return torch.bfloat16 if _cpu_has_bf16_matmul() else None
+    if device.type == "cpu":
+        return torch.bfloat16 if cpu_has_native_bf16() else None
+    return None

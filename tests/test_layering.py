@@ -18,6 +18,7 @@ RANK = {
     "types": 0,
     "errors": 0,
     "config": 1,
+    "device": 1,
     "io": 2,
     "geometry": 2,
     "data": 3,

@@ -354,7 +354,7 @@ def _estimation(
         # Baselines need no model input: they work straight at the output size.
         baseline = BaselineEstimator(cfg.method, cfg.baseline)
         return _Estimation(baseline, out_layout, out_layout, "cpu", "fp32")
-    from selftof.inference.device import autocast_dtype, resolve_device
+    from selftof.device import autocast_dtype, resolve_device
     from selftof.models.bundled import DEFAULT_MODEL, read_manifest
     from selftof.models.loading import load_depth_model
 

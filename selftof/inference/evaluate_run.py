@@ -374,7 +374,7 @@ def _pose_rows(
     cfg: EvaluateConfig,
 ) -> tuple[list[PoseRow], str | None]:
     """Return the PoseNet's pose rows, or none and why (no PoseNet, no poses, no triplet)."""
-    from selftof.inference.device import resolve_device
+    from selftof.device import resolve_device
     from selftof.inference.evaluate_pose import evaluate_poses, load_pose_net
 
     if not frames.manifest.get("has_pose"):
@@ -408,7 +408,7 @@ def _classic_keys(methods: Sequence[DepthMethod]) -> list[str]:
 
 def _load_model(model: str | os.PathLike[str], device: str, info: dict[str, Any]) -> LoadedModel:
     """Load the model and record where it came from (torch is imported only here)."""
-    from selftof.inference.device import resolve_device
+    from selftof.device import resolve_device
     from selftof.models.loading import load_depth_model
 
     loaded = load_depth_model(Path(model), resolve_device(device))

@@ -30,6 +30,7 @@ from torch.utils.data import ConcatDataset, DataLoader, Dataset, DistributedSamp
 
 from selftof.config import from_dict, to_dict
 from selftof.data.store import read_manifest
+from selftof.device import autocast_dtype
 from selftof.errors import SelftofError, UsageError
 from selftof.evaluation.metrics import depth_metrics, mean_metrics
 from selftof.geometry.camera import scale_intrinsics
@@ -210,22 +211,6 @@ def _match_init_head(system: SelfToFSystem, init_head: str, head: str) -> None:
         )
     else:
         log.warning("the init checkpoint has the %s head, this run the %s head", init_head, head)
-
-
-def _autocast_dtype(cfg: TrainConfig, device: torch.device) -> torch.dtype | None:
-    if cfg.precision == "fp32":
-        return None
-    if cfg.precision == "fp16":
-        return torch.float16
-    if cfg.precision == "bf16":
-        return torch.bfloat16
-    if device.type == "cuda":
-        return torch.bfloat16 if torch.cuda.is_bf16_supported() else None
-    if device.type == "cpu":
-        # bf16 autocast pays off on CPUs with AMX/AVX-512 BF16 (2-3x here); elsewhere it is slow.
-        capability = getattr(torch.backends.cpu, "get_cpu_capability", lambda: "")()
-        return torch.bfloat16 if "AVX512" in str(capability).upper() else None
-    return None
 
 
 def _convert_sync_batchnorm(module: nn.Module) -> nn.Module:
@@ -510,7 +495,7 @@ def _train(
         betas=cfg.optim.betas,
         weight_decay=cfg.optim.weight_decay,
     )
-    autocast = _autocast_dtype(cfg, device)
+    autocast = autocast_dtype(cfg.precision, device)
     scaler = torch.amp.GradScaler(device.type, enabled=autocast is torch.float16)
     if state is not None:
         try:

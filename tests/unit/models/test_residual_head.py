@@ -48,9 +48,7 @@ def test_the_untrained_net_outputs_exactly_its_base(
     preset: str, base: str, guide_range: float
 ) -> None:
     net = build_depth_net(
-        model_preset(
-            preset, head="residual", residual_base=base, residual_guide_range=guide_range
-        )
+        model_preset(preset, head="residual", residual_base=base, residual_guide_range=guide_range)
     )
     images, tof, valid = _inputs()
     for mode in (net.train, net.eval):
@@ -60,9 +58,7 @@ def test_the_untrained_net_outputs_exactly_its_base(
         if base == "bilinear":
             expected = bilinear_zones(tof, valid, (SIZE, SIZE))
         else:
-            expected = guided_zones(
-                tof, valid, images, net.guided_radius(SIZE), 1.0, guide_range
-            )
+            expected = guided_zones(tof, valid, images, net.guided_radius(SIZE), 1.0, guide_range)
         torch.testing.assert_close(depth, expected, rtol=1e-5, atol=0)
     # And the same numbers as the evaluation's baseline rows (numpy, OpenCV).
     radius = net.guided_radius(SIZE)

@@ -121,9 +121,7 @@ def test_supervised_runs_train_on_every_frame_with_ground_truth(
     # One epoch is a pass over the frames, not the triplets.
     assert summary.steps == len(frames) // 4
     assert summary.last_val is not None
-    old = train(
-        [tiny_dataset], tmp_path / "triplets", dataclasses.replace(cfg, samples="triplets")
-    )
+    old = train([tiny_dataset], tmp_path / "triplets", dataclasses.replace(cfg, samples="triplets"))
     assert old.steps == len(triplets) // 4
 
 
