@@ -650,7 +650,9 @@ def view_log(
             _stream(reader, state, start_ns, end_ns, total, progress)
             result = state.finish()
             if result.camera_frames == 0:
-                raise InputError(_empty_range(log_path, start_s, end_s, state.camera_seen))
+                raise InputError(
+                    _empty_range(log_path, start_s, end_s, state.camera_seen, result.undecodable)
+                )
             rec.flush()
             if save_to is not None:
                 rec.disconnect()
@@ -665,15 +667,20 @@ def view_log(
 
 
 def _empty_range(
-    log_path: Path, start_s: float | None, end_s: float | None, camera_seen: int
+    log_path: Path, start_s: float | None, end_s: float | None, seen: int, undecodable: int
 ) -> str:
-    """Return why a playback holds no camera frame."""
-    if camera_seen == 0:
-        return f"{log_path}: no camera frame could be read; nothing to show"
+    """Return why a playback holds no camera frame: none in the time range, or none readable."""
+    if seen == 0:
+        return f"{log_path}: no camera frame in the log; nothing to show"
+    if not start_s and end_s is None:
+        return (
+            f"{log_path}: none of its {seen} camera frames could be decoded "
+            f"({undecodable} undecodable messages); nothing to show"
+        )
     chosen = f"from {start_s or 0:g} s" + (f" to {end_s:g} s" if end_s is not None else "")
     return (
-        f"{log_path}: no camera frame {chosen} after the log's start ({camera_seen} frames come "
-        "before it): choose an earlier --start"
+        f"{log_path}: no camera frame {chosen} after the log's start (it holds {seen} camera "
+        "frames, all outside that range or undecodable): choose another --start / --end"
     )
 
 

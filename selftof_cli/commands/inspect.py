@@ -19,7 +19,9 @@ info, ToF and ground truth, the camera's resolution and intrinsics, the ToF grid
 valid zones, and how far ToF stamps fall from camera stamps (median and worst).
 
 LOG is an MCAP file, a ROS 2 bag folder (mcap or sqlite3), a folder of split MCAP files, or a
-ROS 1 .bag file. Nothing is written.
+ROS 1 .bag file. Nothing is written. Topics selftof cannot use (an unsupported encoding, an
+unreadable first message) are listed with the reason, and inspect still exits 0: that is the
+report. It fails (one `error:` line) only when the log cannot be read or an option is wrong.
 
 Example:
 

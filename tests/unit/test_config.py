@@ -6,8 +6,16 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
-from selftof.config import apply_overrides, from_dict, to_dict
+from selftof.config import (
+    apply_overrides,
+    check_frame_memory,
+    from_dict,
+    parse_size,
+    to_dict,
+)
 from selftof.errors import UsageError
 
 
@@ -62,3 +70,34 @@ def test_bad_overrides_are_usage_errors(override: str, message: str) -> None:
 def test_unknown_keys_in_saved_config_are_refused() -> None:
     with pytest.raises(UsageError, match="unknown key"):
         from_dict(Outer, {"epochs": 1, "colour": "red"})
+
+
+def test_one_size_grammar_width_first() -> None:
+    assert parse_size("256") == (256, 256)
+    assert parse_size("64x128") == (64, 128)  # width 64, height 128, as image tools write it
+    assert parse_size(" 64 X 32 ") == (64, 32)
+    for bad in ("", "x", "64x", "x64", "0", "64x0", "-5", "1.5", "64x64x3", "abc"):
+        with pytest.raises(UsageError, match="--size"):
+            parse_size(bad)
+
+
+@given(st.integers(1, 10**6), st.integers(1, 10**6))
+def test_a_size_reads_back_as_written(width: int, height: int) -> None:
+    assert parse_size(f"{width}x{height}") == (width, height)
+    assert parse_size(str(width)) == (width, width)
+
+
+@given(st.text(max_size=12))
+def test_any_text_is_a_size_or_one_usage_error(text: str) -> None:
+    try:
+        width, height = parse_size(text, "--output-size")
+    except UsageError as err:
+        assert "--output-size" in str(err) and "\n" not in str(err)
+    else:
+        assert width >= 1 and height >= 1
+
+
+def test_a_size_whose_memory_cannot_fit_is_refused() -> None:
+    check_frame_memory(256, 256, 16, "--size")
+    with pytest.raises(UsageError, match=r"--size 100000x100000 needs about .* GB of memory"):
+        check_frame_memory(100_000, 100_000, 16, "--size")
