@@ -20,6 +20,11 @@ OUT = Path(os.environ.get("SELFTOF_DEMO_OUT", "demo-output"))
 FINE_TUNE_STEPS = os.environ.get("SELFTOF_DEMO_STEPS", "60")
 SEED = "5"
 """A room the default model was not trained on (docs/model-card.md lists its seeds)."""
+CLASSIC = ("--drop-rate", "0,0.4", "--guided-radius", "5,8", "--guided-eps", "1,0.0001")
+"""The evaluations' baselines: the guided filter at the published setting (5 px at 128, eps 1)
+and at the setting tuned on validation room 81 (8 px, eps 1e-4), beside nearest and bilinear,
+at 0 and 40 % of the zones dropped; each table ends with the best classic method and the
+model's abs_rel against it."""
 
 
 def run(*args: str) -> None:
@@ -48,7 +53,7 @@ def main() -> None:
     outputs.append(("log with enhanced depth (default model)", enhanced))
     run("ingest", str(log), "-o", str(dataset), "--size", "128", "--stride", "2")
     outputs.append(("dataset", dataset))
-    run("evaluate", str(dataset), "--model", "default", "-o", str(OUT / "eval-default"))
+    run("evaluate", str(dataset), "--model", "default", "-o", str(OUT / "eval-default"), *CLASSIC)
     outputs.append(("evaluation of the default model", OUT / "eval-default"))
     run(
         "train",
@@ -63,8 +68,9 @@ def main() -> None:
         FINE_TUNE_STEPS,
     )
     outputs.append(("fine-tuned model", run_dir / "model.pt"))
-    run("evaluate", str(dataset), "--model", str(run_dir), "-o", str(OUT / "eval-fine-tuned"))
-    outputs.append(("evaluation of the fine-tuned model", OUT / "eval-fine-tuned"))
+    eval_tuned = OUT / "eval-fine-tuned"
+    run("evaluate", str(dataset), "--model", str(run_dir), "-o", str(eval_tuned), *CLASSIC)
+    outputs.append(("evaluation of the fine-tuned model", eval_tuned))
     run("view", str(enhanced), "--save", str(recording))
     outputs.append(("Rerun recording (open with: rerun " + str(recording) + ")", recording))
 
