@@ -34,9 +34,6 @@ __all__ = [
     "valid_status_option",
 ]
 
-MAX_STATUS = 255
-"""ST target statuses are one byte."""
-
 
 def topic_options(func: Any) -> Any:
     """Add the --*-topic options that name a log's camera, camera info, ToF and ground truth."""
@@ -132,6 +129,7 @@ def lazy_progress(label: str, unit: str) -> Iterator[ProgressCallback]:
 
 def parse_valid_status(text: str) -> tuple[int, ...]:
     """Parse --valid-status "5,9" into (5, 9): at least one status, each 0-255."""
+    from selftof.data.config import MAX_STATUS
     from selftof.errors import UsageError
 
     try:

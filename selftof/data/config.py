@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -49,6 +50,12 @@ MODEL_INPUT_BYTES_PER_PIXEL = 16
 float ground truth, resampling buffers)."""
 
 
+MAX_TIME_S = 3600.0
+"""The longest pairing tolerance or triplet offset taken (an hour: anything longer means nothing
+for frames of one session, and keeps their nanosecond counts finite integers)."""
+MAX_STATUS = 255
+"""ST target statuses are one byte."""
+
 # VL53L5CX: 45 x 45 degrees field of view (logs-and-sensors.md).
 DEFAULT_TOF_FOV_DEG = (45.0, 45.0)
 
@@ -62,6 +69,15 @@ class ToFConfig:
     max_range_m: float = 4.0
     """Zones farther than this are invalid (the VL53L5CX ranges to about 4 m; DELTAR's cap)."""
 
+    def __post_init__(self) -> None:
+        """Refuse settings that would leave no valid zone."""
+        if not self.valid_status or not all(0 <= v <= MAX_STATUS for v in self.valid_status):
+            raise UsageError(
+                f"valid statuses are one or more of 0-{MAX_STATUS}, got {self.valid_status}"
+            )
+        if not self.max_range_m > 0:
+            raise UsageError(f"--max-range must be positive, got {self.max_range_m}")
+
 
 @dataclass(frozen=True)
 class SyncConfig:
@@ -69,6 +85,12 @@ class SyncConfig:
 
     tolerance_s: float | None = None
     """Largest camera-ToF stamp difference of a pair; None: half the ToF period."""
+
+    def __post_init__(self) -> None:
+        """Refuse a tolerance that is not a positive time."""
+        t = self.tolerance_s
+        if t is not None and not (math.isfinite(t) and 0.0 < t <= MAX_TIME_S):
+            raise UsageError(f"--sync-tolerance-s must be in (0, {MAX_TIME_S:g}] s, got {t}")
 
 
 @dataclass(frozen=True)
@@ -88,6 +110,24 @@ class TripletConfig:
     Monodepth2-style training needs parallax. selftof's default, not the paper's."""
     val_fraction: float = 0.1
     """Part of each log's triplets, its last in time, kept for validation."""
+
+    def __post_init__(self) -> None:
+        """Refuse triplet settings outside their ranges (one message names them all)."""
+        ok = (
+            self.stride >= 1
+            and math.isfinite(self.offset_s)
+            and 0.0 < self.offset_s <= MAX_TIME_S
+            and 0.0 <= self.offset_tolerance < 1.0
+            and 0.0 <= self.min_motion <= 1.0
+            and 0.0 <= self.val_fraction < 1.0
+        )
+        if not ok:
+            raise UsageError(
+                f"triplets need --stride >= 1, --offset-s in (0, {MAX_TIME_S:g}] s, "
+                "--min-motion in [0, 1] and --val-fraction in [0, 1); got stride "
+                f"{self.stride}, offset {self.offset_s}, min motion {self.min_motion}, val "
+                f"fraction {self.val_fraction}"
+            )
 
 
 @dataclass(frozen=True)

@@ -94,6 +94,8 @@ _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 # `rr.serve_web_viewer`'s port when given none.
 _RERUN_WEB_PORT = 9090
 _MAX_PORT = 65535
+_MAX_TIME_S = 1e7
+"""The latest --start / --end taken (115 days into a log), so nanosecond counts stay integers."""
 # The first bytes of a Rerun recording (`.rrd`): how `--force` recognises one it may replace.
 _RRD_MAGIC = b"RRF"
 
@@ -610,8 +612,9 @@ def view_log(
     cfg = cfg or ViewConfig()
     if stride < 1:
         raise UsageError(f"--stride must be at least 1, got {stride}")
-    if start_s is not None and start_s < 0:
-        raise UsageError(f"--start must be at least 0 s, got {start_s}")
+    for option, value in (("--start", start_s), ("--end", end_s)):
+        if value is not None and not (math.isfinite(value) and 0 <= value <= _MAX_TIME_S):
+            raise UsageError(f"{option} must be from 0 to {_MAX_TIME_S:g} s, got {value}")
     if start_s is not None and end_s is not None and end_s <= start_s:
         raise UsageError(f"--end ({end_s} s) must come after --start ({start_s} s)")
     if output.mode == "spawn":

@@ -61,8 +61,8 @@ Example:
 def _check_settings(cfg: Any) -> None:
     """Refuse run settings the trainer cannot use, however given (options or --set): a device
     that does not exist, negative workers, steps or seed."""
-    from selftof.errors import UsageError
     from selftof.device import resolve_device
+    from selftof.errors import UsageError
 
     for key in ("num_workers", "max_steps", "save_every_steps", "seed"):
         if getattr(cfg, key) < 0:

@@ -178,6 +178,8 @@ CASES: list[tuple[str, int, str]] = [
     ("ingest {log} -o d --size 0", 2, "--size"),
     ("ingest {log} -o d --stride 0", 2, "--stride"),
     ("ingest {log} -o d --val-fraction 1", 2, "--val-fraction"),
+    ("ingest {log} -o d --offset-s 1e308", 2, "--offset-s in (0, 3600] s"),
+    ("ingest {log} -o d --sync-tolerance-s 1e308", 2, "--sync-tolerance-s must be in"),
     ("ingest {log} -o d --layout {in}/bad_layout.json", 1, "this one has no cols, boxes"),
     ("ingest {log} -o d --layout nonsense", 2, "not fov, full or a zone-box file"),
     ("ingest {log} -o d --tof-topic /camera/color/image_raw", 2, "are not ToF zones"),
@@ -224,6 +226,7 @@ CASES: list[tuple[str, int, str]] = [
     ("view {log} --save v.rrd --grpc-port 9000", 2, "only apply to --serve"),
     ("view {log} --save v.rrd --start 100", 1, "no camera frame from 100 s"),
     ("view {log} --save v.rrd --start -1", 2, "--start"),
+    ("view {log} --save v.rrd --start 1e308", 2, "--start must be from 0 to"),
     ("view {empty} --save v.rrd", 1, "none of its 8 camera frames could be decoded"),
     ("view {log} --save v.rrd --stride 0", 2, "--stride"),
     ("view {log} --save v.rrd --depth-range 4,0", 2, "depth_range_m"),
@@ -363,7 +366,7 @@ def test_outputs_get_the_users_umask(inputs: Inputs, ws: Path, umask: int) -> No
 
 _NUMBER_TEXT = st.one_of(
     st.integers(-(10**6), 10**6).map(str),
-    st.floats(allow_nan=True, allow_infinity=True, width=32).map(repr),
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
     st.text(alphabet="0123456789x,.-+naif ", max_size=12),
 )
 _INGEST_OPTIONS = (
