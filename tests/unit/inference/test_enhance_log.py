@@ -367,9 +367,9 @@ def test_frames_without_zones_or_readable_images_are_counted(tmp_path: Path) -> 
 def test_all_invalid_zones_give_nan_depth(tmp_path: Path) -> None:
     log = lm.write_log(tmp_path / "log.mcap", lm.LogSpec(frames=10))
     cfg = _small("bilinear")
-    # With no status counted valid, every zone is invalid.
+    # With only a status no zone reports counted valid (0), every zone is invalid.
     no_valid = dataclasses.replace(
-        cfg.ingest, tof=dataclasses.replace(cfg.ingest.tof, valid_status=())
+        cfg.ingest, tof=dataclasses.replace(cfg.ingest.tof, valid_status=(0,))
     )
     summary = enhance_log(log, tmp_path / "out.mcap", dataclasses.replace(cfg, ingest=no_valid))
     assert summary.enhanced == 0 and summary.no_zones + summary.no_tof == summary.camera_frames
