@@ -470,6 +470,11 @@ def ingest_logs(
     if not paths:
         raise UsageError("no logs to ingest")
     log_paths = [Path(p) for p in paths]
+    seen: dict[Path, Path] = {}
+    for path in log_paths:
+        twin = seen.setdefault(path.resolve(), path)
+        if twin is not path:
+            raise UsageError(f"{path} is given twice (also as {twin}); name each log once")
     inputs = (*log_paths, cfg.layout.boxes_path)
     out = check_output(out_dir, DATASET_OUTPUT, inputs=inputs, force=force)
     size = (cfg.layout.height, cfg.layout.width)

@@ -158,6 +158,7 @@ CASES: list[tuple[str, int, str]] = [
     ("inspect {log} --valid-status -1,300", 2, "--valid-status takes"),
     # ingest
     ("ingest {log} -o {log} --force", 2, "is the input"),
+    ("ingest {log} {in}/./run.mcap -o d", 2, "is given twice"),
     ("ingest folder/a.bin -o folder --force", 2, "holds the input"),
     ("ingest {log} -o notes --force", 2, "other content (notes.txt)"),
     ("ingest {log} -o afile --force", 2, "afile is a file"),
