@@ -171,6 +171,50 @@ def score(
     return out
 
 
+def per_room_markdown(results: dict[str, Any], models: list[str], guided: tuple[int, float]) -> str:
+    """Return a Markdown table per (rate, region): abs_rel per room of every method, the best
+    classic per room, and each model's ratio to it."""
+    tuned = f"guided@r{guided[0]},eps{guided[1]:g}"
+    classic = ["nearest", "bilinear", "guided@r5,eps1", tuned]
+    out = []
+    for rate in RATES:
+        for region in ("all", "out_of_zone"):
+            suffix = f"|{rate:g}|{region}"
+            if "nearest" + suffix not in results["per_room"]:
+                continue
+            rooms = sorted(results["per_room"]["nearest" + suffix])
+            what = "all pixels" if region == "all" else "pixels of the dropped zones"
+            out.append(
+                f"**SR {rate:g}, {what}** (abs_rel per room; ratio to that room's best "
+                "classic method)\n"
+            )
+            out.append("| method | " + " | ".join(rooms) + " | mean |")
+            out.append("| --- |" + " ---: |" * (len(rooms) + 1))
+            per = results["per_room"]
+            best_room = {
+                r: min(per[c + suffix][r] for c in classic if c + suffix in per) for r in rooms
+            }
+            for name in [*classic, *models]:
+                if name + suffix not in per:
+                    continue
+                cells = []
+                for r in rooms:
+                    v = per[name + suffix][r]
+                    cells.append(
+                        f"{v:.4f}" + (f" ({v / best_room[r]:.2f}x)" if name in models else "")
+                    )
+                mean = results["mean"][name + suffix]
+                ratio = results["ratio"].get(name + suffix)
+                tail = f"{mean:.4f}" + (f" ({ratio:.3f}x)" if ratio is not None else "")
+                label = {
+                    "guided@r5,eps1": "guided (published: 5 px, eps 1)",
+                    tuned: f"guided (tuned: {guided[0]} px, eps {guided[1]:g})",
+                }.get(name, name)
+                out.append(f"| {label} | " + " | ".join(cells) + f" | {tail} |")
+            out.append("")
+    return "\n".join(out) + "\n"
+
+
 def plot(
     results: dict[str, Any], points: list[Point], steps_of: dict[str, int], path: Path
 ) -> None:
@@ -252,6 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--train-only", action="store_true")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default).")
     parser.add_argument("--plot", type=Path)
+    parser.add_argument("--markdown", type=Path, help="Write per-room tables (Markdown) here.")
     args = parser.parse_args(argv)
     if args.threads:
         import torch
@@ -299,6 +344,9 @@ def main(argv: list[str] | None = None) -> int:
             if key in results:
                 mean = results["mean"][f"{results[key]}|{rate:g}|{region}"]
                 print(f"best classic SR {rate:g} {region}: {results[key]} {mean:.4f}")
+    if args.markdown:
+        args.markdown.write_text(per_room_markdown(results, list(models), guided))
+        print(f"wrote {args.markdown}")
     if args.plot:
         plot(results, args.point, steps_of, args.plot)
         print(f"wrote {args.plot}")
