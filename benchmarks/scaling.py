@@ -108,27 +108,41 @@ def shards_for(corpus: Path, rooms: int) -> list[Path]:
 
 
 def score(
-    held: list[Path], models: dict[str, Path], guided: tuple[int, float], max_frames: int
+    held: list[Path],
+    models: dict[str, Path],
+    guided: tuple[int, float],
+    max_frames: int,
+    cache: Path | None = None,
 ) -> dict[str, Any]:
     """Score every model and the classic methods on each held-out room; return per-room and
-    mean abs_rel per (method, rate, region)."""
+    mean abs_rel per (method, rate, region). With `cache`, each (room, method group) result
+    is kept there as JSON (keyed by the model file, its size and time, and the frame count),
+    so a later call with more models scores only the new ones."""
+    import hashlib
+
+    from selftof.data.frames import GroundTruthFrames
     from selftof.evaluation.baselines import BaselineConfig
     from selftof.inference.evaluate import EvaluateConfig
     from selftof.inference.evaluate_model import ModelMethod
     from selftof.inference.evaluate_run import run_evaluation
     from selftof.models.loading import load_depth_model
 
-    per_room: dict[str, dict[str, float]] = {}
-    for room in held:
-        from selftof.data.frames import GroundTruthFrames
-
-        grid = GroundTruthFrames(room, "all").grid
+    def rows_of(room: Path, classic: bool, name: str | None, path: Path | None) -> list[Any]:
+        ident = f"{room.resolve()}|{max_frames}|{guided}|{classic}|{name}"
+        if path is not None:
+            stat = path.stat()
+            ident += f"|{path.resolve()}|{stat.st_size}|{stat.st_mtime_ns}"
+        key = hashlib.sha256(ident.encode()).hexdigest()[:16]
+        hit = cache / f"{room.name}-{name or 'classic'}-{key}.json" if cache else None
+        if hit is not None and hit.is_file():
+            return list(json.loads(hit.read_text()))
         methods = []
-        for name, path in models.items():
+        if name is not None and path is not None:
+            grid = GroundTruthFrames(room, "all").grid
             inner = ModelMethod(load_depth_model(path, "cpu"), grid)
             methods.append(NamedMethod(name, inner, label=name))
         cfg = EvaluateConfig(
-            methods=("nearest", "bilinear", "guided"),
+            methods=("nearest", "bilinear", "guided") if classic else ("nearest",),
             drop_rates=RATES,
             max_frames=max_frames,
             figure_frames=0,
@@ -142,11 +156,27 @@ def score(
             force=True,
             methods=methods,  # type: ignore[arg-type]
         )
-        for row in summary.evaluation.rows:
-            if row.metrics is None or row.region == "in_zone":
-                continue
-            key = f"{row.method}|{row.drop_rate:g}|{row.region}"
-            per_room.setdefault(key, {})[room.name] = float(row.metrics["abs_rel"])
+        rows = [
+            [row.method, row.drop_rate, row.region, float(row.metrics["abs_rel"])]
+            for row in summary.evaluation.rows
+            if row.metrics is not None
+            and row.region != "in_zone"
+            and (classic or row.method == name)
+        ]
+        if hit is not None:
+            hit.parent.mkdir(parents=True, exist_ok=True)
+            hit.write_text(json.dumps(rows))
+        return rows
+
+    per_room: dict[str, dict[str, float]] = {}
+    for room in held:
+        rows = rows_of(room, True, None, None)
+        for name, path in models.items():
+            print(f"scoring {name} on {room.name} ...", flush=True)
+            rows += rows_of(room, False, name, path)
+        for method, rate, region, value in rows:
+            key = f"{method}|{rate:g}|{region}"
+            per_room.setdefault(key, {})[room.name] = value
     classic = ["nearest", "bilinear", "guided@r5,eps1", f"guided@r{guided[0]},eps{guided[1]:g}"]
     out: dict[str, Any] = {"per_room": per_room, "mean": {}, "ratio": {}, "rooms_won": {}}
     for key, rooms in per_room.items():
@@ -321,7 +351,7 @@ def main(argv: list[str] | None = None) -> int:
         steps_of[name] = 0
     if args.train_only:
         return 0
-    results = score(args.held, models, guided, args.max_frames)
+    results = score(args.held, models, guided, args.max_frames, args.work / "eval-cache")
     results["machine"] = machine()
     results["costs"] = costs
     results["points"] = [dataclasses.asdict(p) for p in args.point]
