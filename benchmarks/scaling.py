@@ -246,7 +246,11 @@ def per_room_markdown(results: dict[str, Any], models: list[str], guided: tuple[
 
 
 def plot(
-    results: dict[str, Any], points: list[Point], steps_of: dict[str, int], path: Path
+    results: dict[str, Any],
+    points: list[Point],
+    steps_of: dict[str, int],
+    path: Path,
+    labels: dict[str, str] | None = None,
 ) -> None:
     """Draw abs_rel / best classic (SR 0 all, SR 0.4 all, SR 0.4 missing zones) per model."""
     import cv2
@@ -260,7 +264,7 @@ def plot(
         ("SR 0.4, missing zones", "|0.4|out_of_zone"),
     ]
     names = [n for n in steps_of if any(n + s in results["ratio"] for _, s in series)]
-    width, height = 900, 420 * len(series) // 3 + 140
+    width, height = 1000, 420 * len(series) // 3 + 160
     panel_w = width // len(series)
     out = np.full((height, width, 3), 255, np.uint8)
     values = [
@@ -270,7 +274,7 @@ def plot(
     hi = max([*values, 1.05]) + 0.02
     font = cv2.FONT_HERSHEY_SIMPLEX
     for p, (title, suffix) in enumerate(series):
-        x0, x1, y0, y1 = p * panel_w + 50, (p + 1) * panel_w - 10, 40, height - 120
+        x0, x1, y0, y1 = p * panel_w + 50, (p + 1) * panel_w - 10, 40, height - 140
         cv2.rectangle(out, (x0, y0), (x1, y1), (0, 0, 0), 1)
         cv2.putText(out, title, (x0, y0 - 12), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
 
@@ -288,18 +292,18 @@ def plot(
             colour = PALETTE[i % len(PALETTE)]
             cv2.circle(out, (x, py(v)), 5, colour, -1, cv2.LINE_AA)
             cv2.putText(out, f"{v:.3f}", (x - 18, py(v) - 9), font, 0.35, colour, 1, cv2.LINE_AA)
-    y = height - 100
+    y = height - 120
     for i, name in enumerate(names):
         colour = PALETTE[i % len(PALETTE)]
         spec = next((pt for pt in points if pt.name == name), None)
         label = (
             f"{name}: {spec.rooms} rooms, {spec.steps} steps, {spec.size} px, aug {spec.aug:g}"
             if spec
-            else f"{name}: {steps_of[name]} steps"
+            else f"{name}: {(labels or {}).get(name, 'a given run')}"
         )
-        col, row = divmod(i, 5)
-        cv2.circle(out, (20 + col * 450, y + row * 18), 5, colour, -1, cv2.LINE_AA)
-        cv2.putText(out, label, (32 + col * 450, y + row * 18 + 4), font, 0.4, (0, 0, 0), 1)
+        col, row = divmod(i, (len(names) + 1) // 2)
+        cv2.circle(out, (20 + col * 500, y + row * 18), 5, colour, -1, cv2.LINE_AA)
+        cv2.putText(out, label, (32 + col * 500, y + row * 18 + 4), font, 0.4, (0, 0, 0), 1)
     cv2.putText(
         out,
         "abs_rel / best classic method, mean of the held-out rooms (lower is better)",
@@ -321,6 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--held", type=Path, nargs="+", required=True)
     parser.add_argument("--point", action="append", default=[], type=parse_point)
     parser.add_argument("--run", action="append", default=[], help="NAME=RUN_OR_CHECKPOINT")
+    parser.add_argument("--label", action="append", default=[], help="NAME=TEXT for the plot.")
     parser.add_argument("--max-frames", type=int, default=50, help="Per held-out room.")
     parser.add_argument("--guided", default=f"{GUIDED_TUNED[0]},{GUIDED_TUNED[1]:g}")
     parser.add_argument("--train-only", action="store_true")
@@ -378,7 +383,8 @@ def main(argv: list[str] | None = None) -> int:
         args.markdown.write_text(per_room_markdown(results, list(models), guided))
         print(f"wrote {args.markdown}")
     if args.plot:
-        plot(results, args.point, steps_of, args.plot)
+        labels = dict(item.partition("=")[::2] for item in args.label)
+        plot(results, args.point, steps_of, args.plot, labels)
         print(f"wrote {args.plot}")
     return 0 if all(math.isfinite(v) for v in results["ratio"].values()) else 1
 
