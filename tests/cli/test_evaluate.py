@@ -70,6 +70,11 @@ def test_evaluate_a_log_with_the_ingest_options(tiny_dataset: Path, tmp_path: Pa
         (["--drop-rate", "1.5"], "drop rates must be in [0, 1)"),
         (["--size", "128"], "--size: only for a log"),
         (["--min-depth", "5", "--max-depth", "1"], "--min-depth"),
+        (["--guided-radius", "0"], "--guided-radius must be auto or >= 1"),
+        (["--guided-radius", "2.5"], "whole pixels"),
+        (["--guided-eps", "-1"], "--guided-eps > 0"),
+        (["--guided-eps", "nan"], "--guided-eps takes finite numbers"),
+        (["--guided-radius", "auto", "--guided-eps", "1,0.1"], "cannot be swept"),
     ],
 )
 def test_refusals_are_one_line_usage_errors(
@@ -146,24 +151,3 @@ def test_a_guided_filter_sweep_and_the_best_classic_line(
         model["abs_rel"] / lowest["abs_rel"]
     )
     assert f"best classic at SR 0.0, all: {lowest['method']}" in result.output
-
-
-@pytest.mark.parametrize(
-    ("extra", "text"),
-    [
-        (["--guided-radius", "0"], "--guided-radius must be auto or >= 1"),
-        (["--guided-radius", "2.5"], "whole pixels"),
-        (["--guided-eps", "-1"], "--guided-eps > 0"),
-        (["--guided-eps", "nan"], "--guided-eps takes finite numbers"),
-        (["--guided-radius", "auto", "--guided-eps", "1,0.1"], "cannot be swept"),
-    ],
-)
-def test_guided_settings_are_checked(
-    tiny_dataset: Path, tmp_path: Path, extra: list[str], text: str
-) -> None:
-    out = tmp_path / "eval"
-    result = CliRunner().invoke(cli, ["evaluate", str(tiny_dataset), "-o", str(out), *extra])
-    assert result.exit_code == 2, result.output
-    (line,) = result.output.strip().splitlines()
-    assert line.startswith("error: ") and text in line
-    assert not out.exists()
