@@ -16,36 +16,15 @@ import torch
 from torch.utils.data import Dataset
 
 from selftof.data.store import read_manifest
-from selftof.data.triplets import SPLIT_CODES
+from selftof.data.triplets import SPLIT_CODES, val_frames
 from selftof.errors import DatasetError
 
-__all__ = ["SAMPLES", "Samples", "Split", "TripletDataset", "frame_split"]
+__all__ = ["SAMPLES", "Samples", "Split", "TripletDataset"]
 
 Split = Literal["train", "val", "all"]
 Samples = Literal["triplets", "frames"]
 SAMPLES: tuple[Samples, ...] = ("triplets", "frames")
 _FRAME_ARRAYS = ("images", "K", "tof_depth_m", "tof_sigma_m", "tof_valid", "gt_index")
-
-
-def frame_split(
-    triplets: npt.NDArray[np.int64],
-    codes: npt.NDArray[np.uint8],
-    stamps_ns: npt.NDArray[np.int64],
-    sequence: npt.NDArray[np.int32],
-) -> npt.NDArray[np.uint8]:
-    """Return the split code (`SPLIT_CODES`) of every frame, by time as the triplets split.
-
-    In each sequence (log), frames from the first frame of its first validation triplet on are
-    validation, earlier ones training; a sequence without validation triplets is all training.
-    So a frame-wise split never trains on a frame that a validation triplet uses.
-    """
-    out = np.full(len(stamps_ns), SPLIT_CODES["train"], np.uint8)
-    val_rows = triplets[codes == SPLIT_CODES["val"]].reshape(-1)
-    for seq in np.unique(sequence[val_rows]) if val_rows.size else ():
-        rows = val_rows[sequence[val_rows] == seq]
-        first_ns = stamps_ns[rows].min()
-        out[(sequence == seq) & (stamps_ns >= first_ns)] = SPLIT_CODES["val"]
-    return out
 
 
 class TripletDataset(Dataset[dict[str, torch.Tensor]]):
@@ -62,7 +41,8 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
     With `samples="frames"` (supervised training: every frame with ground truth is a sample,
     not only triplet targets) an item is one frame: the same keys with a frame axis of 1
     (`images` (1, 3, H, W), zones (1, R, C)) and `index` the frame's row; the frames are those
-    with ground truth and at least one valid zone, split by `frame_split`.
+    with ground truth and at least one valid zone, split by time as evaluation splits them
+    (`selftof.data.triplets.val_frames`).
     """
 
     def __init__(
@@ -93,18 +73,16 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
                 raise DatasetError("poses are read with triplets, not with samples='frames'")
             if not self.has_gt:
                 raise DatasetError(f"{self.root} has no ground-truth depth to train frames on")
-            frame_codes = frame_split(
-                np.asarray(triplets, np.int64),
-                np.asarray(codes, np.uint8),
+            val = val_frames(
                 np.asarray(self._load("stamp_ns"), np.int64),
                 np.asarray(self._load("sequence"), np.int32),
+                np.asarray(triplets, np.int64),
+                np.asarray(codes, np.uint8),
             )
             usable = (np.asarray(self._load("gt_index")) >= 0) & np.asarray(
                 self._load("tof_valid")
             ).reshape(frames, -1).any(axis=1)
-            keep = usable & (
-                np.ones(frames, bool) if split == "all" else frame_codes == SPLIT_CODES[split]
-            )
+            keep = usable & (np.ones(frames, bool) if split == "all" else val == (split == "val"))
             self._index = np.flatnonzero(keep).astype(np.int64)
             self._triplets = self._index[:, None]
         else:

@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from selftof.data.store import read_manifest
-from selftof.data.triplets import SPLIT_CODES
+from selftof.data.triplets import val_frames
 from selftof.errors import DatasetError
 
 __all__ = ["FRAME_SPLITS", "FrameBatch", "GroundTruthFrames"]
@@ -72,21 +72,6 @@ def _load(root: Path, manifest: dict[str, Any], name: str) -> npt.NDArray[Any]:
     return array
 
 
-def _val_frames(
-    stamp_ns: npt.NDArray[np.int64],
-    sequence: npt.NDArray[np.int32],
-    triplets: npt.NDArray[np.int64],
-    split: npt.NDArray[np.uint8],
-) -> npt.NDArray[np.bool_]:
-    """Return (N,) True for frames in the validation time span of their log."""
-    val = np.zeros(len(stamp_ns), bool)
-    val_rows = np.unique(np.asarray(triplets[split == SPLIT_CODES["val"]], np.int64))
-    for seq in np.unique(sequence[val_rows]) if val_rows.size else ():
-        start = stamp_ns[val_rows[sequence[val_rows] == seq]].min()
-        val |= (sequence == seq) & (stamp_ns >= start)
-    return val
-
-
 class GroundTruthFrames:
     """The frames of a dataset folder that have ground truth, optionally one split's."""
 
@@ -108,7 +93,7 @@ class GroundTruthFrames:
         }
         has_gt = np.asarray(self._arrays["gt_index"]) >= 0
         if split != "all":
-            val = _val_frames(
+            val = val_frames(
                 np.asarray(_load(self.root, m, "stamp_ns"), np.int64),
                 np.asarray(_load(self.root, m, "sequence"), np.int32),
                 np.asarray(_load(self.root, m, "triplets"), np.int64),

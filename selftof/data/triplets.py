@@ -7,7 +7,7 @@ import numpy.typing as npt
 
 from selftof.data.sync import nearest
 
-__all__ = ["SPLIT_CODES", "motion", "select_triplets", "split_by_time"]
+__all__ = ["SPLIT_CODES", "motion", "select_triplets", "split_by_time", "val_frames"]
 
 SPLIT_CODES = {"train": 0, "val": 1}
 _NS_PER_S = 1_000_000_000
@@ -89,3 +89,24 @@ def split_by_time(
         ]
     )
     return kept, codes, int(np.count_nonzero(~keep))
+
+
+def val_frames(
+    stamp_ns: npt.NDArray[np.int64],
+    sequence: npt.NDArray[np.int32],
+    triplets: npt.NDArray[np.int64],
+    split: npt.NDArray[np.uint8],
+) -> npt.NDArray[np.bool_]:
+    """Return (N,) True for the frames in the validation time span of their log.
+
+    In each sequence (log), frames from the first frame of its first validation triplet on are
+    validation, earlier ones training; a sequence without validation triplets is all training.
+    So a frame-wise split (evaluation, supervised frame samples) never uses for training a frame
+    that a validation triplet uses.
+    """
+    val = np.zeros(len(stamp_ns), bool)
+    val_rows = np.unique(np.asarray(triplets[split == SPLIT_CODES["val"]], np.int64))
+    for seq in np.unique(sequence[val_rows]) if val_rows.size else ():
+        start = stamp_ns[val_rows[sequence[val_rows] == seq]].min()
+        val |= (sequence == seq) & (stamp_ns >= start)
+    return val
