@@ -40,7 +40,13 @@ import numpy as np
 import numpy.typing as npt
 
 from selftof.errors import DatasetError
-from selftof.io.outputs import OutputKind, atomic_write, folder_recogniser, staged_output
+from selftof.io.outputs import (
+    OutputKind,
+    atomic_write,
+    folder_recogniser,
+    json_format,
+    staged_output,
+)
 
 __all__ = [
     "DATASET_OUTPUT",
@@ -151,11 +157,7 @@ def read_manifest(root: str | os.PathLike[str]) -> dict[str, Any]:
 
 def _is_dataset(folder: Path) -> bool:
     """Return whether a folder's manifest says it is a selftof dataset (any version)."""
-    try:
-        manifest = json.loads((folder / MANIFEST).read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(manifest, dict) and manifest.get("format") == FORMAT
+    return json_format(folder / MANIFEST) == FORMAT
 
 
 DATASET_OUTPUT = OutputKind(

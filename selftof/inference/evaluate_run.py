@@ -63,6 +63,7 @@ from selftof.io.outputs import (
     atomic_write,
     check_output,
     folder_recogniser,
+    json_format,
     staged_output,
 )
 from selftof.types import ProgressCallback
@@ -115,11 +116,7 @@ def default_output(source: str | os.PathLike[str]) -> Path:
 
 def _is_evaluation(folder: Path) -> bool:
     """Return whether a folder's metrics.json says it is an evaluation folder."""
-    try:
-        data = json.loads((folder / METRICS_JSON).read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(data, dict) and data.get("format") == EVAL_FORMAT
+    return json_format(folder / METRICS_JSON) == EVAL_FORMAT
 
 
 EVALUATION_OUTPUT = OutputKind(

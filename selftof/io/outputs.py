@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import fnmatch
+import json
 import os
 import shutil
 import tempfile
@@ -42,6 +43,7 @@ __all__ = [
     "check_output",
     "file_mode",
     "folder_recogniser",
+    "json_format",
     "output_in_place",
     "staged_output",
 ]
@@ -218,6 +220,17 @@ def _check(out: Path, kind: OutputKind, inputs: tuple[Any, ...], force: bool) ->
             if not force:
                 raise UsageError(kind.exists_message.format(path=out))
     _parent(out, kind)
+
+
+def json_format(path: Path) -> str | None:
+    """Return the `format` field of a JSON object file (how selftof marks what it wrote), or
+    None when the file is missing, unreadable, not JSON or has none."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    value = data.get("format") if isinstance(data, dict) else None
+    return value if isinstance(value, str) else None
 
 
 def folder_recogniser(
