@@ -64,7 +64,7 @@ def parse_point(text: str) -> Point:
     return Point(name, **values)
 
 
-def train_config(point: Point, guided: tuple[int, float], threads_seed: int = 0) -> Any:
+def train_config(point: Point, guided: tuple[int, float], seed: int = 0) -> Any:
     """The training config of a point: cpu preset, SelfToF*, residual head on the guided
     filter at the tuned setting (radius given at 128 px, so doubled for the 256 px reference)."""
     from selftof.models.config import model_preset
@@ -90,7 +90,7 @@ def train_config(point: Point, guided: tuple[int, float], threads_seed: int = 0)
         max_steps=point.steps,
         epochs=10_000,
         save_every_steps=500,
-        seed=threads_seed,
+        seed=seed,
     )
 
 
@@ -315,7 +315,7 @@ def plot(
         cv2.LINE_AA,
     )
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_png(path, out[..., :])
+    write_png(path, out)
 
 
 def main(argv: list[str] | None = None) -> int:
