@@ -41,6 +41,7 @@ __all__ = [
     "has_distortion",
     "image_shape",
     "message_stamp_ns",
+    "pose_matrix",
     "tof_fov_from_intrinsics",
 ]
 
@@ -455,6 +456,27 @@ def _rotation_from_quaternion(x: float, y: float, z: float, w: float) -> npt.NDA
 _QUATERNION_NORM_TOLERANCE = 1e-3
 
 
+def pose_matrix(
+    position_m: npt.ArrayLike, quaternion_xyzw: npt.ArrayLike, where: str = "pose"
+) -> npt.NDArray[np.float64]:
+    """Return the (4, 4) transform of a position (3,) and a quaternion (4,) x, y, z, w.
+
+    The one pose rule of ingest and view: every value finite, and the quaternion of unit length
+    within 1e-3 (renormalised); otherwise DecodeError, naming `where`.
+    """
+    position = np.asarray(position_m, np.float64).reshape(3)
+    quat = np.asarray(quaternion_xyzw, np.float64).reshape(4)
+    if not (np.isfinite(position).all() and np.isfinite(quat).all()):
+        raise DecodeError(f"{where}: pose holds a non-finite value")
+    norm = float(np.linalg.norm(quat))
+    if abs(norm - 1.0) > _QUATERNION_NORM_TOLERANCE:
+        raise DecodeError(f"{where}: orientation quaternion has norm {norm:.4f}, not 1")
+    transform = np.eye(4, dtype=np.float64)
+    transform[:3, :3] = _rotation_from_quaternion(*(quat / norm))
+    transform[:3, 3] = position
+    return transform
+
+
 @_converting
 def decode_pose(message: LogMessage) -> PoseFrame:
     """Decode a geometry_msgs/PoseStamped into a 4x4 world_T_cam (ROS: the pose of the camera
@@ -462,16 +484,10 @@ def decode_pose(message: LogMessage) -> PoseFrame:
     if _kind(message) not in POSE_SCHEMAS:
         raise DecodeError(f"{message.topic}: {message.schema} is not a PoseStamped message")
     msg = message.decode()
-    where = _where(message)
     p, q = msg.pose.position, msg.pose.orientation
-    position = np.array([float(p.x), float(p.y), float(p.z)], np.float64)
-    quat = np.array([float(q.x), float(q.y), float(q.z), float(q.w)], np.float64)
-    norm = float(np.linalg.norm(quat))
-    if not (np.isfinite(position).all() and np.isfinite(quat).all()):
-        raise DecodeError(f"{where}: pose holds a non-finite value")
-    if abs(norm - 1.0) > _QUATERNION_NORM_TOLERANCE:
-        raise DecodeError(f"{where}: orientation quaternion has norm {norm:.4f}, not 1")
-    world_T_cam = np.eye(4, dtype=np.float64)
-    world_T_cam[:3, :3] = _rotation_from_quaternion(*(quat / norm))
-    world_T_cam[:3, 3] = position
+    world_T_cam = pose_matrix(
+        [float(p.x), float(p.y), float(p.z)],
+        [float(q.x), float(q.y), float(q.z), float(q.w)],
+        _where(message),
+    )
     return PoseFrame(message_stamp_ns(msg), world_T_cam, _frame_id(msg), message.log_time_ns)

@@ -45,6 +45,7 @@ from selftof.io.decode import (
     decode_camera,
     decode_depth,
     decode_intrinsics,
+    decode_pose,
     decode_tof,
     message_stamp_ns,
     tof_fov_from_intrinsics,
@@ -242,35 +243,6 @@ def _pose_topic(by_name: dict[str, Any], named: str | None) -> str | None:
     return poses[0] if len(poses) == 1 else None
 
 
-def pose_matrix(
-    position_m: npt.ArrayLike, quaternion_xyzw: npt.ArrayLike
-) -> npt.NDArray[np.float64]:
-    """Return the 4x4 transform of a position (3,) and a quaternion (4,) x, y, z, w.
-
-    The quaternion is normalised first; a zero quaternion raises InputError.
-    """
-    x, y, z, w = np.asarray(quaternion_xyzw, np.float64).reshape(4)
-    norm = math.sqrt(x * x + y * y + z * z + w * w)
-    if norm == 0.0 or not math.isfinite(norm):
-        raise InputError("pose has a zero or non-finite orientation quaternion")
-    x, y, z, w = x / norm, y / norm, z / norm, w / norm
-    T = np.eye(4)
-    T[:3, :3] = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
-    T[:3, 3] = np.asarray(position_m, np.float64).reshape(3)
-    return T
-
-
-def _decode_pose(message: LogMessage) -> npt.NDArray[np.float64]:
-    """Return `world_T_cam` (4, 4) of a PoseStamped message."""
-    pose = message.decode().pose
-    p, q = pose.position, pose.orientation
-    return pose_matrix([p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
-
-
 def _encoded_image(message: LogMessage) -> tuple[bytes, str] | None:
     """Return the bytes and media type of a JPEG or PNG camera message, None for others."""
     if canonical_schema(message.schema) not in COMPRESSED_SCHEMAS:
@@ -461,7 +433,7 @@ class _Logger:
 
     def pose(self, message: LogMessage) -> None:
         """Place the camera in the world."""
-        world_T_cam = _decode_pose(message)
+        world_T_cam = decode_pose(message).world_T_cam
         self._time(message)
         log_camera_pose(self.rec, world_T_cam)
         self.result.poses += 1

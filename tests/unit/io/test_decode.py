@@ -21,6 +21,7 @@ from selftof.io.decode import (
     decode_tof,
     image_shape,
     message_stamp_ns,
+    pose_matrix,
     tof_fov_from_intrinsics,
 )
 from selftof.io.errors import DecodeError
@@ -221,3 +222,17 @@ def test_stamps_and_schema_names() -> None:
     assert canonical_schema("sensor_msgs/msg/Image") == canonical_schema("sensor_msgs/Image")
     assert canonical_schema("foxglove_msgs/msg/RawImage") == "foxglove.RawImage"
     assert math.isclose(tof_fov_from_intrinsics(lm.tof_info((8, 8), 30.0))[0], 30.0)
+
+
+def test_pose_matrix_golden_and_its_refusals() -> None:
+    s = math.sqrt(0.5)
+    T = pose_matrix([1.0, 2.0, 3.0], [0.0, 0.0, s, s])  # 90 degrees about z
+    np.testing.assert_allclose(T[:3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
+    np.testing.assert_allclose(T[:3, 3], [1, 2, 3])
+    # Within 1e-3 of unit length: renormalised, the same rotation.
+    np.testing.assert_allclose(
+        pose_matrix([0, 0, 0], [0, 0, s * 1.0005, s * 1.0005])[:3, :3], T[:3, :3], atol=1e-12
+    )
+    for quaternion in ([0, 0, 0, 0], [0, 0, 2 * s, 2 * s], [0, 0, 0, math.nan]):
+        with pytest.raises(DecodeError):
+            pose_matrix([0, 0, 0], quaternion)

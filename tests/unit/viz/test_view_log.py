@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-import numpy as np
 import pytest
 from unit.viz.viewlogs import (
     CAMERA_PERIOD_NS,
@@ -24,7 +23,7 @@ from selftof.io.reader import open_log
 from selftof.viz import view as view_module
 from selftof.viz.config import ViewConfig
 from selftof.viz.errors import NoDisplayError
-from selftof.viz.view import ViewOutput, find_view_topics, pose_matrix, view_log
+from selftof.viz.view import ViewOutput, find_view_topics, view_log
 
 EXPECTED = {
     "world",
@@ -260,15 +259,13 @@ def test_missing_log_is_an_input_error(tmp_path: Path) -> None:
         view_log(tmp_path / "none.mcap", _save(tmp_path))
 
 
-def test_pose_matrix_golden() -> None:
-    s = np.sqrt(0.5)
-    T = pose_matrix([1.0, 2.0, 3.0], [0.0, 0.0, s, s])  # 90 degrees about z
-    np.testing.assert_allclose(T[:3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
-    np.testing.assert_allclose(T[:3, 3], [1, 2, 3])
-    # Not normalised: the same rotation.
-    np.testing.assert_allclose(pose_matrix([0, 0, 0], [0, 0, 2 * s, 2 * s])[:3, :3], T[:3, :3])
-    with pytest.raises(InputError):
-        pose_matrix([0, 0, 0], [0, 0, 0, 0])
+def test_pose_of_a_non_unit_quaternion_is_skipped_as_ingest_drops_it(tmp_path: Path) -> None:
+    # One pose rule (selftof.io.decode.pose_matrix): view used to normalise any non-zero
+    # quaternion and show poses that ingest refuses.
+    log = write_session(tmp_path / "s.mcap", frames=3, quaternion_xyzw=(0.0, 0.0, 0.0, 2.0))
+    result = view_log(log, _save(tmp_path))
+    assert result.poses == 0 and result.undecodable == 3
+    assert result.camera_frames == 3
 
 
 def _free_port() -> int:

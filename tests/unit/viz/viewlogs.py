@@ -94,6 +94,7 @@ def write_session(
     jpeg: bool = False,
     cut_jpeg_frame: int | None = None,
     depth_topic: str = "/selftof/depth",
+    quaternion_xyzw: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0),
 ) -> Path:
     """Write a session log: camera + info (30 Hz), ToF zones (15 Hz), optional ground truth,
     pose and enhanced depth (at the camera's grid, the model input's, or without its info).
@@ -151,7 +152,9 @@ def write_session(
                 camera.append(
                     (
                         "/ground_truth/pose",
-                        pose_stamped_msg(stamp, "world", [STEP_M * i, 0.0, 0.0], [0, 0, 0, 1]),
+                        pose_stamped_msg(
+                            stamp, "world", [STEP_M * i, 0.0, 0.0], list(quaternion_xyzw)
+                        ),
                     )
                 )
             for topic, msg in (extra + camera) if depth_first else (camera + extra):
