@@ -60,7 +60,7 @@ from selftof.inference.pipeline import (
     run_batches,
 )
 from selftof.io.decode import message_stamp_ns
-from selftof.io.detect import NONE
+from selftof.io.detect import NONE, sibling_topic
 from selftof.io.errors import DecodeError
 from selftof.io.outputs import check_output
 from selftof.io.passthrough import PassthroughReader
@@ -162,18 +162,12 @@ class EnhanceConfig:
     @property
     def info_topic(self) -> str:
         """Return the CameraInfo topic of the depth images."""
-        return self.camera_info_topic or _sibling(self.depth_topic, "camera_info")
+        return self.camera_info_topic or sibling_topic(self.depth_topic, "camera_info")
 
     @property
     def cloud_topic(self) -> str:
         """Return the point cloud topic."""
-        return self.points_topic or _sibling(self.depth_topic, "points")
-
-
-def _sibling(topic: str, name: str) -> str:
-    """Return the topic `name` in the namespace of `topic` (/selftof/depth -> /selftof/name)."""
-    head, _, _ = topic.rpartition("/")
-    return f"{head}/{name}" if head or topic.startswith("/") else name
+        return self.points_topic or sibling_topic(self.depth_topic, "points")
 
 
 def parse_output_size(text: str) -> str | tuple[int, int]:

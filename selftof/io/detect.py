@@ -39,6 +39,7 @@ __all__ = [
     "TopicChoice",
     "TopicLook",
     "detect_topics",
+    "sibling_topic",
 ]
 
 Role = Literal["camera", "camera_info", "tof", "tof_info", "gt", "pose"]
@@ -202,6 +203,16 @@ def _fits(look: TopicLook, role: str) -> bool:
     if role == "gt":
         return look.role in ("gt", "tof")
     return look.role == role
+
+
+def sibling_topic(topic: str, name: str) -> str:
+    """Return the topic `name` in the namespace of `topic`.
+
+    `/selftof/depth` -> `/selftof/name`, `/depth` -> `/name`, `depth` -> `name`: where enhance
+    writes the depth's camera info and points, and where view looks for them.
+    """
+    head, _, _ = topic.rpartition("/")
+    return f"{head}/{name}" if head or topic.startswith("/") else name
 
 
 def _segments(topic: str) -> list[str]:

@@ -50,7 +50,7 @@ from selftof.io.decode import (
     message_stamp_ns,
     tof_fov_from_intrinsics,
 )
-from selftof.io.detect import NONE, Role, TopicChoice, detect_topics
+from selftof.io.detect import NONE, Role, TopicChoice, detect_topics, sibling_topic
 from selftof.io.errors import DecodeError
 from selftof.io.outputs import OutputKind, check_output, staged_output
 from selftof.io.reader import LogMessage, LogReader, open_log
@@ -183,7 +183,7 @@ def find_view_topics(
     """
     choice = choice or TopicChoice()
     by_name = {t.name: t for t in reader.topics()}
-    depth_info = _sibling(depth_topic, "camera_info")
+    depth_info = sibling_topic(depth_topic, "camera_info")
     if depth_topic != NONE and depth_topic not in by_name and depth_topic != ENHANCED_DEPTH_TOPIC:
         raise UsageError(f"--depth-topic {depth_topic}: no such topic")
     enhanced = {depth_topic, depth_info} & set(by_name) if depth_topic != NONE else set()
@@ -219,11 +219,6 @@ def find_view_topics(
         depth=depth_topic if depth_topic in enhanced else None,
         depth_info=depth_info if depth_info in enhanced else None,
     )
-
-
-def _sibling(topic: str, name: str) -> str:
-    """Return the topic `name` in the namespace of `topic` (/selftof/depth -> /selftof/name)."""
-    return f"{topic.rsplit('/', 1)[0]}/{name}"
 
 
 def _pose_topic(by_name: dict[str, Any], named: str | None) -> str | None:

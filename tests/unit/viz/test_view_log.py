@@ -344,3 +344,11 @@ def test_enhanced_depth_on_another_topic(tmp_path: Path) -> None:
         log, _save(tmp_path, "off.rrd"), depth_topic="none", choice=TopicChoice(gt="none")
     )
     assert off.topics.depth is None and off.depth_frames == 0
+
+
+def test_enhanced_depth_on_a_topic_without_namespace(tmp_path: Path) -> None:
+    # `enhance --depth-topic depth` writes its camera info on `camera_info`: view looks there.
+    log = write_session(tmp_path / "s.mcap", frames=2, depth_topic="depth")
+    result = view_log(log, _save(tmp_path), depth_topic="depth")
+    assert (result.topics.depth, result.topics.depth_info) == ("depth", "camera_info")
+    assert result.depth_frames == 2

@@ -18,6 +18,7 @@ import numpy.typing as npt
 
 from selftof.data.config import LayoutConfig
 from selftof.data.layout import make_layout
+from selftof.inference.enhance import EnhanceConfig
 from selftof.io.msgdefs import TOF_ZONES_TYPE, typestore
 from selftof.io.writer import (
     LogWriter,
@@ -130,7 +131,8 @@ def write_session(
                 if enhanced != "no-info":
                     extra.append(
                         (
-                            depth_topic.rsplit("/", 1)[0] + "/camera_info",
+                            # Where enhance writes it.
+                            EnhanceConfig(depth_topic=depth_topic).info_topic,
                             camera_info_msg(depth_stamp, "camera_color_optical_frame", depth_K),
                         )
                     )
