@@ -117,7 +117,8 @@ class ToFEncoder(nn.Module):
             raise UsageError("the spconv backend runs the submanifold encoder only")
         if backend == "spconv" and not spconv_available():
             raise UsageError(
-                "tof_backend 'spconv' needs spconv installed (pip install spconv-cu1xx)"
+                "tof_backend 'spconv' needs spconv installed "
+                "(pip install 'selftof[spconv]'; spconv-cu1xx for CUDA)"
             )
         self.in_channels = in_channels
         self.channels = channels
@@ -194,12 +195,25 @@ class ToFEncoder(nn.Module):
 
     def _forward_spconv(self, x: torch.Tensor, valid: torch.Tensor) -> list[torch.Tensor]:
         """Run the submanifold encoder through spconv with this module's own parameters."""
+        if (
+            torch.is_grad_enabled()
+            and not x.is_cuda
+            and any(p.requires_grad for p in self.parameters())
+        ):
+            # spconv 2.x's CPU build runs forward only; its backward asks for a CUDA stream.
+            raise UsageError(
+                "tof_backend 'spconv' has no backward pass on CPU: train with tof_backend "
+                "'dense' (the same results), or run spconv under torch.no_grad()"
+            )
         spconv = importlib.import_module("spconv.pytorch")
         hwio = bool(getattr(importlib.import_module("spconv.pytorch.conv"), "FILTER_HWIO", False))
         batch, _, rows, cols = x.shape
         idx = valid[:, 0].nonzero()  # (N, 3): batch, row, col
         feats = x.permute(0, 2, 3, 1)[idx[:, 0], idx[:, 1], idx[:, 2]]
-        tensor = spconv.SparseConvTensor(feats, idx.int(), [rows, cols], batch)
+        # spconv reads the index buffer as row-major memory, whatever its strides; nonzero() may
+        # return a column-major (N, 3) view, which spconv would read as scrambled sites.
+        indices = idx.to(torch.int32).contiguous()
+        tensor = spconv.SparseConvTensor(feats.contiguous(), indices, [rows, cols], batch)
 
         def to_dense(f: torch.Tensor) -> torch.Tensor:
             out = f.new_zeros(batch, rows, cols, f.shape[1])

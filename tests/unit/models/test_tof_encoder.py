@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import sys
 
 import pytest
 import torch
@@ -108,12 +109,40 @@ def test_spconv_backend_equals_masked_dense(training: bool) -> None:
     dense = ToFEncoder(1, submanifold=True).train(training)
     sparse = ToFEncoder(1, submanifold=True, backend="spconv").train(training)
     sparse.load_state_dict(dense.state_dict())
-    for a, b in zip(dense(depth, valid), sparse(depth, valid), strict=True):
+    # spconv's CPU build has no backward; training mode still checks BN over active sites.
+    with torch.no_grad():
+        pairs = list(zip(dense(depth, valid), sparse(depth, valid), strict=True))
+    for a, b in pairs:
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(dense.state_dict(), sparse.state_dict())
 
 
-def test_spconv_backend_without_spconv_is_a_clear_error() -> None:
-    if spconv_available():
-        pytest.skip("spconv is installed here")
+def test_spconv_backend_gathers_from_each_neighbour() -> None:
+    # One 3x3 tap at a time: the sparse rulebook must pair each site with the same neighbour as
+    # torch's cross-correlation (a scrambled index buffer once kept only the centre tap).
+    pytest.importorskip("spconv.pytorch")
+    depth = torch.zeros(1, 1, 4, 4)
+    depth[0, 0, 1, 1], depth[0, 0, 1, 2], depth[0, 0, 2, 1] = 1.0, 2.0, 3.0
+    dense = ToFEncoder(1, channels=(1, 1), submanifold=True).eval()
+    for tap in range(9):
+        with torch.no_grad():
+            dense.stages[0].conv2.weight.zero_().view(-1)[tap] = 1.0
+        sparse = ToFEncoder(1, channels=(1, 1), submanifold=True, backend="spconv").eval()
+        sparse.load_state_dict(dense.state_dict())
+        with torch.no_grad():
+            torch.testing.assert_close(dense(depth)[1], sparse(depth)[1])
+
+
+def test_spconv_backend_refuses_a_cpu_backward() -> None:
+    pytest.importorskip("spconv.pytorch")
+    depth, valid = _zones(7)
+    with pytest.raises(UsageError, match="no backward pass on CPU"):
+        ToFEncoder(1, submanifold=True, backend="spconv")(depth, valid)
+
+
+def test_spconv_backend_without_spconv_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    # A None entry makes the import raise ImportError, as on a machine without spconv.
+    monkeypatch.setitem(sys.modules, "spconv.pytorch", None)
+    assert not spconv_available()
     with pytest.raises(UsageError, match="needs spconv installed"):
         ToFEncoder(1, submanifold=True, backend="spconv")
