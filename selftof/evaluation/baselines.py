@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from selftof.errors import UsageError
 from selftof.geometry.upsample import (
     PUBLISHED_GUIDED_EPS,
     PUBLISHED_GUIDED_RADIUS_PX,
@@ -141,7 +142,7 @@ def upsample_zones(
     image the zones tile. Returns (H, W) float32 metres, all NaN when no zone is valid.
     """
     if method not in BASELINES:
-        raise ValueError(f"unknown baseline {method!r}; choose from {', '.join(BASELINES)}")
+        raise UsageError(f"unknown baseline {method!r}; choose from {', '.join(BASELINES)}")
     cfg = cfg or BaselineConfig()
     d = np.asarray(depth_m, dtype=np.float32)
     v = np.asarray(valid, dtype=bool) & np.isfinite(d) & (d > 0)

@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from selftof.evaluation.sparsity import zone_pixels
-from selftof.io.outputs import atomic_write
+from selftof.io.outputs import OutputError, atomic_write
 
 __all__ = [
     "Curve",
@@ -458,7 +458,10 @@ def _legend(labels: Sequence[str], width: int, cfg: FigureConfig) -> RGBImage:
 def write_png(path: str | os.PathLike[str], image_rgb: RGBImage) -> Path:
     """Write an RGB image as PNG atomically (temporary file beside it, then rename)."""
     path = Path(path)
-    ok, data = cv2.imencode(".png", np.ascontiguousarray(image_rgb[..., ::-1]))
+    try:
+        ok, data = cv2.imencode(".png", np.ascontiguousarray(image_rgb[..., ::-1]))
+    except cv2.error:  # an empty image, or more channels than PNG holds
+        ok = False
     if not ok:
-        raise ValueError(f"cannot encode {path.name} as PNG")
+        raise OutputError(f"cannot encode {path.name} as PNG")
     return atomic_write(path, data.tobytes())

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from selftof.geometry.errors import ShapeError
+
 __all__ = [
     "METRIC_NAMES",
     "EvalProtocol",
@@ -63,7 +65,7 @@ def evaluated_pixels(
     pred = np.asarray(pred_m)
     gt = np.asarray(gt_m)
     if pred.shape != gt.shape:
-        raise ValueError(f"prediction shape {pred.shape} differs from ground truth {gt.shape}")
+        raise ShapeError(f"prediction shape {pred.shape} differs from ground truth {gt.shape}")
     with np.errstate(invalid="ignore"):
         keep = (
             np.isfinite(gt)

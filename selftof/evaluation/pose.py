@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from selftof.evaluation.report import rate_text
+from selftof.geometry.errors import ShapeError
 
 __all__ = [
     "POSE_METRIC_NAMES",
@@ -50,7 +51,7 @@ def _as_poses(poses: npt.ArrayLike, name: str) -> FloatArray:
     if array.ndim == 2:
         array = array[None]
     if array.ndim != 3 or array.shape[1:] != (4, 4):
-        raise ValueError(f"{name} must be (4, 4) or (N, 4, 4) transforms, got {array.shape}")
+        raise ShapeError(f"{name} must be (4, 4) or (N, 4, 4) transforms, got {array.shape}")
     return array
 
 
@@ -83,7 +84,7 @@ def translation_direction_error_deg(pred_t: npt.ArrayLike, gt_t: npt.ArrayLike) 
     pred = np.asarray(pred_t, np.float64).reshape(-1, 3)
     gt = np.asarray(gt_t, np.float64).reshape(-1, 3)
     if pred.shape != gt.shape:
-        raise ValueError(f"translations differ in shape: {pred.shape} vs {gt.shape}")
+        raise ShapeError(f"translations differ in shape: {pred.shape} vs {gt.shape}")
     norms = np.linalg.norm(pred, axis=1) * np.linalg.norm(gt, axis=1)
     has_direction = norms > MIN_TRANSLATION**2
     cos = np.einsum("ni,ni->n", pred, gt) / np.where(has_direction, norms, 1.0)
@@ -120,7 +121,7 @@ def pose_errors(pred_T: npt.ArrayLike, gt_T: npt.ArrayLike) -> PoseErrors:
     pred = _as_poses(pred_T, "pred_T")
     gt = _as_poses(gt_T, "gt_T")
     if pred.shape != gt.shape:
-        raise ValueError(f"predicted and true poses differ in shape: {pred.shape} vs {gt.shape}")
+        raise ShapeError(f"predicted and true poses differ in shape: {pred.shape} vs {gt.shape}")
     return PoseErrors(
         rotation_error_deg(pred, gt), translation_direction_error_deg(pred[:, :3, 3], gt[:, :3, 3])
     )

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from selftof.errors import UsageError
 from selftof.evaluation.metrics import METRIC_NAMES, EvalProtocol, evaluated_pixels
 
 __all__ = [
@@ -150,7 +151,7 @@ class DepthBinErrors:
     def __init__(self, edges_m: npt.ArrayLike) -> None:
         self.edges_m = np.asarray(edges_m, np.float64)
         if self.edges_m.ndim != 1 or len(self.edges_m) < 2 or np.any(np.diff(self.edges_m) <= 0):
-            raise ValueError("bin edges must be an increasing 1-D sequence of two or more")
+            raise UsageError("bin edges must be an increasing 1-D sequence of two or more")
         bins = len(self.edges_m) - 1
         self.abs_rel_sum = np.zeros(bins, np.float64)
         self.pixels = np.zeros(bins, np.int64)

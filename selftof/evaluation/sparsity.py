@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from selftof.errors import UsageError
+
 __all__ = ["drop_keep_mask", "zone_pixels"]
 
 BoolArray = npt.NDArray[np.bool_]
@@ -28,9 +30,9 @@ def drop_keep_mask(valid: npt.ArrayLike, rate: float, seed: int, frame_index: in
     returned as kept: there is nothing to drop.
     """
     if not 0.0 <= rate < 1.0:
-        raise ValueError(f"drop rate must be in [0, 1), got {rate}")
+        raise UsageError(f"drop rate must be in [0, 1), got {rate}")
     if seed < 0 or frame_index < 0:
-        raise ValueError("seed and frame index must be non-negative")
+        raise UsageError("seed and frame index must be non-negative")
     v = np.asarray(valid, dtype=bool)
     if rate == 0.0:
         return np.ones(v.shape, bool)

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 import numpy.typing as npt
 
+from selftof.errors import UsageError
 from selftof.evaluation.baselines import BASELINES, BaselineConfig, upsample_zones
 
 if TYPE_CHECKING:  # torch loads only when a model runs: baselines start fast
@@ -52,7 +53,7 @@ class BaselineEstimator:
 
     def __init__(self, method: str, cfg: BaselineConfig | None = None) -> None:
         if method not in BASELINES:
-            raise ValueError(f"unknown baseline {method!r}; choose from {', '.join(BASELINES)}")
+            raise UsageError(f"unknown baseline {method!r}; choose from {', '.join(BASELINES)}")
         self.name = method
         self.cfg = cfg or BaselineConfig()
 

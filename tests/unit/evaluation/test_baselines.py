@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from selftof.errors import UsageError
 from selftof.evaluation.baselines import BASELINES, BaselineConfig, upsample_zones
+from selftof.inference.estimate import BaselineEstimator
 
 
 def _zones() -> tuple[np.ndarray, np.ndarray]:
@@ -68,10 +70,12 @@ def test_no_valid_zone_gives_nan(method: str) -> None:
 
 
 def test_unknown_method() -> None:
-    with pytest.raises(ValueError, match="unknown baseline"):
+    with pytest.raises(UsageError, match="unknown baseline"):
         upsample_zones(
             "cubic", np.ones((2, 2)), np.ones((2, 2), bool), np.zeros((4, 4, 3), np.uint8)
         )
+    with pytest.raises(UsageError, match="unknown baseline"):
+        BaselineEstimator("cubic")
 
 
 def test_the_guided_filter_uses_the_published_units_and_radius() -> None:

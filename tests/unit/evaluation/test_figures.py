@@ -6,6 +6,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 
 from selftof.evaluation.figures import (
     PALETTE,
@@ -17,6 +18,7 @@ from selftof.evaluation.figures import (
     error_vs_depth_figure,
     write_png,
 )
+from selftof.io.outputs import OutputError
 
 
 def _frame() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -53,6 +55,12 @@ def test_error_map_figure_has_a_column_per_method(tmp_path: Path) -> None:
     back = cv2.imread(str(path))[..., ::-1]
     np.testing.assert_array_equal(back, figure)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["map.png"]
+
+
+def test_an_image_png_cannot_hold_is_an_output_error(tmp_path: Path) -> None:
+    with pytest.raises(OutputError, match="cannot encode"):
+        write_png(tmp_path / "empty.png", np.zeros((0, 0, 3), np.uint8))
+    assert not list(tmp_path.iterdir())
 
 
 def test_error_vs_depth_draws_each_curve_and_skips_empty_bins() -> None:

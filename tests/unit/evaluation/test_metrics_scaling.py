@@ -11,6 +11,7 @@ from selftof.evaluation.metrics import (
     evaluated_pixels,
     median_scale_factor,
 )
+from selftof.geometry.errors import ShapeError
 
 
 def test_evaluated_pixels_follow_the_protocol() -> None:
@@ -21,7 +22,7 @@ def test_evaluated_pixels_follow_the_protocol() -> None:
     )
     mask = np.array([True, True, False, True, True, True])
     assert not evaluated_pixels(pred, gt, mask=mask).any()
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(ShapeError, match="shape"):
         evaluated_pixels(pred[:2], gt)
 
 

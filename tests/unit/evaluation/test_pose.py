@@ -17,6 +17,7 @@ from selftof.evaluation.pose import (
     rotation_error_deg,
     translation_direction_error_deg,
 )
+from selftof.geometry.errors import ShapeError
 
 
 def _rotation(axis: tuple[float, float, float], angle_deg: float) -> np.ndarray:
@@ -126,7 +127,7 @@ def test_rows_print_and_write_csv() -> None:
 
 
 def test_shapes_are_checked() -> None:
-    with pytest.raises(ValueError, match="4, 4"):
+    with pytest.raises(ShapeError, match="4, 4"):
         pose_errors(np.eye(3), np.eye(3))
-    with pytest.raises(ValueError, match="differ"):
+    with pytest.raises(ShapeError, match="differ"):
         pose_errors(np.stack([np.eye(4)] * 2), np.eye(4))

@@ -8,6 +8,7 @@ import io
 import numpy as np
 import pytest
 
+from selftof.errors import UsageError
 from selftof.evaluation.metrics import METRIC_NAMES, EvalProtocol
 from selftof.evaluation.report import DepthBinErrors, MetricRow, format_table, rows_to_csv
 
@@ -28,7 +29,7 @@ def test_depth_bins_average_pixels_per_ground_truth_bin() -> None:
     assert values[1] == pytest.approx((0.0 + 0.6 / 1.2 + 1.0) / 3)
     assert values[2] == 0.0
     assert bins.to_dict()["abs_rel"][0] is None
-    with pytest.raises(ValueError, match="increasing"):
+    with pytest.raises(UsageError, match="increasing"):
         DepthBinErrors([0.0, 0.0, 1.0])
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from selftof.errors import UsageError
 from selftof.evaluation.sparsity import drop_keep_mask, zone_pixels
 
 
@@ -42,8 +43,10 @@ def test_never_every_valid_zone_and_invalid_zones_stay() -> None:
 
 def test_bad_rates_are_refused() -> None:
     for rate in (-0.1, 1.0):
-        with pytest.raises(ValueError, match="drop rate"):
+        with pytest.raises(UsageError, match="drop rate"):
             drop_keep_mask(np.ones((2, 2), bool), rate, 0, 0)
+    with pytest.raises(UsageError, match="non-negative"):
+        drop_keep_mask(np.ones((2, 2), bool), 0.5, -1, 0)
 
 
 def test_zone_pixels_fills_blocks() -> None:
