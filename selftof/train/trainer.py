@@ -31,7 +31,7 @@ from torch.utils.data import ConcatDataset, DataLoader, Dataset, DistributedSamp
 from selftof.config import from_dict, to_dict
 from selftof.data.store import read_manifest
 from selftof.device import autocast_dtype
-from selftof.errors import SelftofError, UsageError
+from selftof.errors import UsageError
 from selftof.evaluation.metrics import depth_metrics, mean_metrics
 from selftof.geometry.camera import scale_intrinsics
 from selftof.io.checkpoint import load_checkpoint, save_checkpoint
@@ -46,6 +46,7 @@ from selftof.models.predict import metric_depth
 from selftof.train.augment import drop_zones, hflip_sample, photometric
 from selftof.train.config import TrainConfig
 from selftof.train.distributed import DistInfo, init_distributed, shutdown_distributed
+from selftof.train.errors import TrainError
 from selftof.train.metrics_log import MetricsLog
 from selftof.train.system import SelfToFSystem
 
@@ -63,10 +64,6 @@ log = logging.getLogger("selftof.train")
 
 CHECKPOINT_KIND = "train"
 DATASETS_FILE = "datasets.json"
-
-
-class TrainError(SelftofError):
-    """Training cannot go on (a non-finite loss, an unusable dataset or run directory)."""
 
 
 @dataclass(frozen=True)

@@ -13,11 +13,12 @@ import pytest
 import torch
 from trainkit import tiny_train_config
 
-from selftof.errors import UsageError
+from selftof.errors import CheckpointError, UsageError
 from selftof.io.checkpoint import load_checkpoint
 from selftof.models.loading import load_depth_model
 from selftof.train.config import TrainConfig
-from selftof.train.trainer import StepReport, TrainError, load_train_config, train
+from selftof.train.errors import TrainError
+from selftof.train.trainer import StepReport, load_train_config, train
 
 
 def _cfg(variant: str = "selftof", **changes: object) -> TrainConfig:
@@ -73,7 +74,7 @@ def test_init_fine_tunes_from_another_run(tiny_dataset: Path, tmp_path: Path) ->
     second = train([tiny_dataset], tmp_path / "b", _cfg(max_steps=1), init=first.model_file)
     assert second.steps == 1
     star = _cfg("selftof-star", max_steps=1)
-    with pytest.raises(Exception, match="does not fit"):
+    with pytest.raises(CheckpointError, match="does not fit"):
         train([tiny_dataset], tmp_path / "c", star, init=first.model_file)
 
 
