@@ -10,9 +10,8 @@ import pytest
 
 from selftof.data.config import IngestConfig, TripletConfig
 from selftof.data.ingest import ingest_logs
-
-session = pytest.importorskip("selftof.sim.session")
-sim_config = pytest.importorskip("selftof.sim.config")
+from selftof.sim import config as sim_config
+from selftof.sim import session
 
 WIDTH, HEIGHT, F = 128, 96, 110.0
 
@@ -28,10 +27,9 @@ def _simulate(tmp_path: Path, log_format: str, image: str, tof: str) -> Path:
         log_format=log_format,
     )
     path = tmp_path / f"sim{suffix}"
-    try:
-        session.simulate_session(cfg, path)
-    except Exception as err:  # the simulator's own failure is not ingest's to test
-        pytest.skip(f"simulate cannot write {log_format} here: {err}")
+    # Every format is written by selftof's own writers over hard dependencies (mcap, rosbags):
+    # a failure here is a bug to see, not a reason to skip.
+    session.simulate_session(cfg, path)
     return path
 
 

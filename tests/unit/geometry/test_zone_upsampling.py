@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -96,7 +97,6 @@ def test_a_frame_without_valid_zones_gets_the_documented_constant() -> None:
 def test_box_filter_equals_opencv_with_reflected_borders(
     size: tuple[int, int], radius: int
 ) -> None:
-    cv2 = pytest.importorskip("cv2")
     x = np.random.default_rng(0).random(size).astype(np.float32)
     k = 2 * radius + 1
     expected = cv2.boxFilter(x, cv2.CV_32F, (k, k), normalize=True, borderType=cv2.BORDER_REFLECT)
@@ -111,7 +111,6 @@ def test_box_filter_equals_opencv_with_reflected_borders(
 def test_guided_zones_equal_the_opencv_baseline(
     grid: tuple[int, int], size: tuple[int, int], radius: int, p_valid: float
 ) -> None:
-    pytest.importorskip("cv2")
     rng = np.random.default_rng(11)
     depth, valid, image = _frame(rng, grid, size, p_valid)
     # A noise guide, and a smoother one with an edge, more like a photo (channels that differ:

@@ -172,8 +172,8 @@ def test_the_checked_in_manifest_is_readable_and_explicit() -> None:
 def test_the_real_bundled_model(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("SELFTOF_DEFAULT_MODEL_DIR", raising=False)
     manifest = read_manifest(PACKAGE_DEFAULT_DIR)
-    if not manifest.bundled:
-        pytest.skip("selftof/models/default/manifest.json says no model is bundled")
+    # The package ships a default model (README, model card): its absence is a broken release.
+    assert manifest.bundled, "selftof/models/default/manifest.json says no model is bundled"
     file = PACKAGE_DEFAULT_DIR / manifest.file
     assert file_sha256(file) == manifest.sha256
     assert file.stat().st_size == manifest.bytes < BUNDLE_LIMIT_BYTES
