@@ -14,7 +14,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["drop_zones", "hflip_sample", "photometric"]
+__all__ = ["drop_zones", "fixed_mask_generator", "hflip_sample", "photometric"]
 
 BRIGHTNESS = (0.75, 1.3)
 """Range of the image gain of the colour jitter."""
@@ -113,6 +113,15 @@ def hflip_sample(sample: dict[str, Any]) -> dict[str, Any]:
     k[0, 2] = (width - 1) - k[0, 2]
     out["K"] = k
     return out
+
+
+def fixed_mask_generator(seed: int, index: int) -> torch.Generator:
+    """Return the generator of sample `index`'s drop mask when it stays the same all run.
+
+    Seeded by (seed, index) alone, never the epoch: the published code's sparsity training draws
+    one mask per sample (`TrainConfig.drop_mask = "fixed"`).
+    """
+    return torch.Generator().manual_seed(seed * 10_000_019 + index + 1)
 
 
 def drop_zones(sample: dict[str, Any], rate: float, generator: torch.Generator) -> dict[str, Any]:

@@ -82,6 +82,10 @@ class TrainConfig:
     """Probability of mirroring a sample (images, zones and intrinsics together)."""
     drop_rate: float = 0.0
     """Per-sample zone drop rate (the same mask for all frames; never all zones)."""
+    drop_mask: Literal["per_epoch", "fixed"] = "per_epoch"
+    """How a sample's drop mask is drawn: per_epoch (default) a new one each epoch; fixed one
+    per sample for the whole run, as the published code's sparsity training (seeded by
+    (seed, sample) alone)."""
     num_workers: int = 4
     """DataLoader worker processes per training process."""
     seed: int = 0
@@ -132,6 +136,8 @@ class TrainConfig:
             raise UsageError("batch_size and epochs must be at least 1")
         if not 0.0 <= self.drop_rate < 1.0:
             raise UsageError(f"drop_rate must be in [0, 1), got {self.drop_rate}")
+        if self.drop_mask not in ("per_epoch", "fixed"):
+            raise UsageError(f"drop_mask must be per_epoch or fixed, got {self.drop_mask!r}")
         rates = (self.optim.lr, self.optim.lr_final)
         if not all(math.isfinite(r) and r > 0 for r in rates):
             raise UsageError(f"learning rates must be positive numbers, got {rates}")

@@ -43,7 +43,7 @@ from selftof.models.loading import (
     load_init_weights,
 )
 from selftof.models.predict import metric_depth
-from selftof.train.augment import drop_zones, hflip_sample, photometric
+from selftof.train.augment import drop_zones, fixed_mask_generator, hflip_sample, photometric
 from selftof.train.config import TrainConfig
 from selftof.train.distributed import DistInfo, init_distributed, shutdown_distributed
 from selftof.train.errors import TrainError
@@ -116,6 +116,8 @@ class _Augmented(Dataset[dict[str, Any]]):
             self.cfg.photometric_aug
         ):
             sample = photometric(sample, gen)
+        if self.cfg.drop_mask == "fixed":
+            gen = fixed_mask_generator(self.cfg.seed, index)
         return drop_zones(sample, self.cfg.drop_rate, gen)
 
 
