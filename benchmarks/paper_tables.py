@@ -500,30 +500,6 @@ def _entry_id(entry: Entry) -> str:
     return f"{source}|{entry.test_set}|{entry.test_sr:g}"
 
 
-# Why an ordering may fail at a reduced budget, given with a comparison that fails by more than
-# the seed-to-seed spread: a lead to follow, not a finding.
-UNDERTRAINED = (
-    "the component pays off through learning, and this budget trains from random weights for "
-    "a few epochs (the paper: 40 epochs of 47K NYU triplets from ImageNet weights)"
-)
-BASELINES_NEED_NO_TRAINING = (
-    "the upsampling baselines need no training, while the network has had this budget only to "
-    "learn to add detail to the zones"
-)
-POSE_UNDERTRAINED = (
-    "the PoseNets are trained for the same budget only, and their errors are near those of an "
-    "untrained net"
-)
-SIMILAR_SHIFT = (
-    "the supervised row learns from exact ground truth, and our generalisation set comes from "
-    "the same simulator (textures, sensor model): a smaller shift than NYU to ScanNet"
-)
-FEW_WEIGHTS = (
-    "the downsamplings differ in a layer that starts from random weights (average pooling has "
-    "none), and the paper's differences are small too (abs_rel 0.053-0.055)"
-)
-
-
 @dataclass(frozen=True)
 class Check:
     """One ordering the paper's table shows, tested on our numbers."""
@@ -536,8 +512,6 @@ class Check:
     """Our numbers behind it."""
     margin: float | None = None
     """|difference| of ours (the metric's units)."""
-    reason: str = UNDERTRAINED
-    """The likeliest reason when it fails by more than the spread."""
     abs_rel: bool = True
     """Whether the margin is in abs_rel (comparable with the seed spread)."""
 
@@ -566,14 +540,13 @@ def compare(
     b: Entry,
     metric: str = "abs_rel",
     text: str = "",
-    reason: str = UNDERTRAINED,
 ) -> Check:
     """Check that row `a` beats row `b` on `metric`, as in the paper."""
     va, vb = _metric(cells, a, metric), _metric(cells, b, metric)
     holds = _better(va, vb, metric)
     margin = None if va is None or vb is None else abs(va - vb)
     text = text or f"{a.label} beats {b.label} on {HEADERS.get(metric, metric)}"
-    return Check(text, holds, f"{_fmt(va)} vs {_fmt(vb)}", margin, reason, metric == "abs_rel")
+    return Check(text, holds, f"{_fmt(va)} vs {_fmt(vb)}", margin, metric == "abs_rel")
 
 
 def table_checks(table: Table, cells: dict[str, Cell]) -> list[Check]:
@@ -584,21 +557,20 @@ def table_checks(table: Table, cells: dict[str, Cell]) -> list[Check]:
         return [*steps, compare(cells, e[6], e[5], text="the supervised row beats SelfToF")]
     if table.number == "2":
         return [
-            compare(cells, e[3], e[2], reason=BASELINES_NEED_NO_TRAINING),
-            compare(cells, e[2], e[1], reason="the guided filter's gain depends on the images"),
-            compare(cells, e[1], e[0], reason=BASELINES_NEED_NO_TRAINING),
+            compare(cells, e[3], e[2]),
+            compare(cells, e[2], e[1]),
+            compare(cells, e[1], e[0]),
         ]
     if table.number == "3":
         return [
             compare(cells, e[1], e[0], "abs_rel"),
-            compare(cells, e[1], e[0], "rot_deg", reason=POSE_UNDERTRAINED),
-            compare(cells, e[1], e[0], "tr_deg", reason=POSE_UNDERTRAINED),
+            compare(cells, e[1], e[0], "rot_deg"),
+            compare(cells, e[1], e[0], "tr_deg"),
             compare(
                 cells,
                 e[1],
                 e[2],
                 text="SelfToF generalises better than the supervised row (abs_rel)",
-                reason=SIMILAR_SHIFT,
             ),
         ]
     if table.number == "4":
@@ -642,11 +614,8 @@ def table_checks(table: Table, cells: dict[str, Cell]) -> list[Check]:
                 e[0],
                 "rmse",
                 "average pooling beats conv on rmse (the paper's abs_rel ties)",
-                FEW_WEIGHTS,
             ),
-            compare(
-                cells, e[2], e[1], text="average pooling beats depthwise conv", reason=FEW_WEIGHTS
-            ),
+            compare(cells, e[2], e[1], text="average pooling beats depthwise conv"),
         ]
     return []
 
@@ -675,15 +644,17 @@ def ordering_text(checks: list[Check], spread: float | None, paper: bool = True)
     if held:
         text += " Holds: " + "; ".join(f"{c.text} ({c.ours})" for c in held) + "."
     if failed:
+        # The measured facts only: the numbers and where the margin falls against the seed
+        # spread. No reason is given: none of them was tested by a run of its own.
         parts = []
         for c in failed:
-            if not paper:
-                why = "within the spread" if not c.resolved(spread) else "beyond the spread"
-            elif not c.resolved(spread):
-                why = "within the spread"
+            if not c.resolved(spread):
+                why = ", within the spread"
+            elif c.abs_rel and spread is not None and c.margin is not None:
+                why = ", beyond the spread"
             else:
-                why = f"likely because {c.reason}"
-            parts.append(f"{c.text}: {c.ours}, {why}")
+                why = ""
+            parts.append(f"{c.text}: {c.ours}{why}")
         text += " Does not hold: " + "; ".join(parts) + "."
     return text
 
