@@ -27,6 +27,7 @@ import numpy.typing as npt
 from selftof._version import __version__
 from selftof.config import to_dict
 from selftof.data.config import IngestConfig
+from selftof.data.imported import ImportConfig, ImportSummary, ingest_imported, source_kind
 from selftof.data.layout import ZoneLayout, ZoneRegion, make_layout
 from selftof.data.store import DATASET_OUTPUT, DatasetWriter, GrowingArray
 from selftof.data.sync import median_period_ns, pair_nearest
@@ -459,16 +460,26 @@ def ingest_logs(
     cfg: IngestConfig | None = None,
     progress: ProgressCallback | None = None,
     force: bool = False,
-) -> IngestSummary:
+    imports: ImportConfig | None = None,
+) -> IngestSummary | ImportSummary:
     """Read logs and write one dataset folder; return what was read, kept and dropped.
 
     The output rule of `selftof.io.outputs` applies: never over or inside an input; an existing
     `out_dir` is replaced only with `force` and only when it is a dataset (`DATASET_OUTPUT`); an
     empty folder is used as it is. The dataset appears only complete, never half-written.
+    Published data sets (NYU Depth v2, ZJU-L5: `selftof.data.imported.source_kind`) go to
+    `ingest_imported` with `imports`.
     """
     cfg = cfg or IngestConfig()
     if not paths:
         raise UsageError("no logs to ingest")
+    if any(source_kind(p) is not None for p in paths):
+        return ingest_imported(paths, out_dir, cfg, imports, progress, force)
+    if imports is not None and imports != ImportConfig():
+        raise UsageError(
+            "--test-split, --zone-range, --zone-noise and --seed are for published data sets "
+            "(NYU Depth v2, ZJU-L5), not logs"
+        )
     log_paths = [Path(p) for p in paths]
     seen: dict[Path, Path] = {}
     for path in log_paths:

@@ -246,11 +246,14 @@ def make_layout(
     k: Intrinsics,
     grid: tuple[int, int],
     tof_fov_deg: tuple[float, float] | None = None,
+    boxes: npt.NDArray[np.float64] | None = None,
 ) -> ZoneLayout:
     """Build the layout for a camera with intrinsics `k` and a ToF of `grid` (rows, cols).
 
     `tof_fov_deg` is the field of view the ToF messages state; `cfg.tof_fov_deg` overrides it;
-    without either the VL53L5CX's 45 x 45 degrees is used.
+    without either the VL53L5CX's 45 x 45 degrees is used. `boxes` (R, C, 4), as
+    `load_zone_boxes` returns them, stand for the box file of the boxes layout (a data set that
+    carries its boxes).
     """
     cell_of_zone = None
     if cfg.kind == "fov":
@@ -261,15 +264,19 @@ def make_layout(
     elif cfg.kind == "full":
         region = ZoneRegion(0.0, 0.0, float(k.width), float(k.height))
     elif cfg.kind == "boxes":
-        if cfg.boxes_path is None:
+        if boxes is not None:
+            where = "the zone boxes"
+        elif cfg.boxes_path is not None:
+            where = str(cfg.boxes_path)
+            boxes = load_zone_boxes(cfg.boxes_path)
+        else:
             raise UsageError("the boxes layout needs a zone-box file")
-        boxes = load_zone_boxes(cfg.boxes_path)
         if boxes.shape[:2] != grid:
             raise InputError(
-                f"{cfg.boxes_path} holds {boxes.shape[0]}x{boxes.shape[1]} boxes, "
+                f"{where} holds {boxes.shape[0]}x{boxes.shape[1]} boxes, "
                 f"the ToF has {grid[0]}x{grid[1]} zones"
             )
-        region, cell_of_zone = _boxes_region(boxes, str(cfg.boxes_path))
+        region, cell_of_zone = _boxes_region(boxes, where)
     else:
         raise UsageError(f"unknown zone layout {cfg.kind!r}; choose fov, full or a box file")
     layout = ZoneLayout(

@@ -30,6 +30,13 @@ by schema (name them with --*-topic when several fit). --layout says where the z
 `fov` (the sensor beside the camera, 45x45 degrees or as its messages say), `full` (the zones
 tile the whole image) or a JSON file of per-zone pixel boxes.
 
+Published data sets are read too (docs/datasets.md): NYU Depth v2's labelled .mat file (needs
+--layout full; --test-split keeps the official 654 test images) and its raw scene folders
+(r-*.ppm, d-*.pgm; triplets for training), with 8x8 zones simulated from the depth by DELTAR's
+histogram peak; and DELTAR's ZJU-L5 folder (data.json and per-frame .h5 files with the recorded
+zones and their boxes). Such datasets also carry the ground truth at the paper's resolution, for
+`selftof evaluate --protocol paper`.
+
 Example:
 
 \b
@@ -37,6 +44,9 @@ Example:
   selftof ingest run1.mcap run2.mcap -o ds/ --stride 2 --val-fraction 0.2
   selftof ingest robot.bag -o ds/ --intrinsics 611.2,609.6,323.4,244.9 --transpose-zones
   selftof ingest log/ -o ds/ --layout full --size 256 --force
+  selftof ingest nyu_depth_v2_labeled.mat -o nyu_test/ --layout full --test-split
+  selftof ingest nyu_raw/ -o nyu_train/ --layout full
+  selftof ingest ZJUL5/ -o zjul5/
 """
 
 
@@ -88,6 +98,26 @@ Example:
     help="Part of each log (its end) kept for validation, 0 to below 1.",
 )
 @click.option(
+    "--test-split",
+    is_flag=True,
+    help="Published data sets: only the official test frames (NYU's 654, ZJU-L5's test list).",
+)
+@click.option(
+    "--zone-range",
+    type=float,
+    default=100.0,
+    show_default=True,
+    help="NYU: histogram range of the simulated zones in m (SelfToF's runs: 100; DELTAR: 4).",
+)
+@click.option(
+    "--zone-noise",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="NYU: Gaussian noise (m, 1 sigma) added to each simulated zone mean; 0: none.",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="NYU: seed of the zone noise.")
+@click.option(
     "--force",
     is_flag=True,
     help="Replace OUTPUT if it is a dataset selftof ingest wrote (never another folder).",
@@ -115,10 +145,15 @@ def command(
     sync_tolerance_s: float | None,
     min_motion: float,
     val_fraction: float,
+    test_split: bool,
+    zone_range: float,
+    zone_noise: float,
+    seed: int,
     force: bool,
 ) -> None:
     from selftof.config import parse_size
     from selftof.data.config import IngestConfig, SyncConfig, TripletConfig
+    from selftof.data.imported import ImportConfig
     from selftof.data.ingest import ingest_logs
     from selftof.io.detect import TopicChoice
 
@@ -139,5 +174,6 @@ def command(
         ),
     )
     with lazy_progress("ingesting", unit="msg") as progress:
-        summary = ingest_logs(logs, output, cfg, progress, force=force)
+        imports = ImportConfig(test_split, zone_range, zone_noise, seed)
+        summary = ingest_logs(logs, output, cfg, progress, force=force, imports=imports)
     click.echo(summary.to_text())
