@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from selftof.errors import UsageError
 from selftof.evaluation.sparsity import zone_pixels
 from selftof.io.outputs import OutputError, atomic_write
 
@@ -33,7 +34,6 @@ __all__ = [
 RGBImage = npt.NDArray[np.uint8]
 FloatArray = npt.NDArray[np.float32] | npt.NDArray[np.float64]
 
-_WHITE = (255, 255, 255)
 _INK = (30, 30, 30)
 _GRID = (225, 225, 225)
 _MISSING = (70, 70, 70)
@@ -93,20 +93,32 @@ class Curve:
 
 
 def colorize(
-    values: npt.ArrayLike, lo: float, hi: float, colormap: int, valid: npt.ArrayLike | None = None
+    values: npt.ArrayLike,
+    lo: float,
+    hi: float,
+    colormap: int | str,
+    valid: npt.ArrayLike | None = None,
 ) -> RGBImage:
-    """Map (H, W) values linearly from [lo, hi] through an OpenCV colour map to RGB.
+    """Map values (...) linearly from [lo, hi] through an OpenCV colour map: (..., 3) RGB uint8.
 
-    Non-finite values and pixels outside `valid` are drawn dark grey.
+    The one colouring of depth and error for figures and the viewer. `colormap` is an OpenCV
+    code (`cv2.COLORMAP_TURBO`) or its name ("turbo", "inferno"); an unknown name is a
+    UsageError. Non-finite values and those outside `valid` are drawn dark grey.
     """
+    if isinstance(colormap, str):
+        code = getattr(cv2, f"COLORMAP_{colormap.upper()}", None)
+        if not isinstance(code, int):
+            raise UsageError(f"unknown colour map {colormap!r}")
+        colormap = code
     v = np.asarray(values, np.float64)
     ok = np.isfinite(v) if valid is None else np.isfinite(v) & np.asarray(valid, bool)
     span = hi - lo if hi > lo else 1.0
     scaled = np.clip((np.where(ok, v, lo) - lo) / span, 0.0, 1.0)
-    bgr = cv2.applyColorMap(np.round(scaled * 255.0).astype(np.uint8), colormap)
-    rgb: RGBImage = np.ascontiguousarray(bgr[..., ::-1], dtype=np.uint8)
-    rgb[~ok] = _MISSING
-    return rgb
+    codes = np.round(scaled * 255.0).astype(np.uint8).reshape(-1, 1)
+    bgr = cv2.applyColorMap(codes, colormap).reshape(-1, 3)
+    rgb: RGBImage = np.ascontiguousarray(bgr[:, ::-1], dtype=np.uint8)
+    rgb[~ok.reshape(-1)] = _MISSING
+    return rgb.reshape((*v.shape, 3))
 
 
 def _enlarge(image: RGBImage, factor: int) -> RGBImage:

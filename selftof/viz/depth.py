@@ -15,6 +15,7 @@ import numpy.typing as npt
 
 from selftof.data.layout import ZoneRegion
 from selftof.errors import UsageError
+from selftof.evaluation.figures import colorize
 from selftof.types import Intrinsics
 
 __all__ = [
@@ -129,28 +130,6 @@ def abs_rel_map(
         ok = np.isfinite(pred_m) & np.isfinite(gt_m) & (pred_m > 0) & (gt_m > 0)
         err = np.abs(pred_m - gt_m) / gt_m
     return np.where(ok, err, np.nan).astype(np.float32)
-
-
-def colorize(
-    values: npt.NDArray[np.floating], lo: float, hi: float, colormap: str
-) -> npt.NDArray[np.uint8]:
-    """Map values (...) linearly from [lo, hi] through an OpenCV colour map: (..., 3) RGB uint8.
-
-    Non-finite values are black. `colormap` is an OpenCV name such as "turbo" or "inferno".
-    """
-    import cv2
-
-    code = getattr(cv2, f"COLORMAP_{colormap.upper()}", None)
-    if code is None:
-        raise UsageError(f"unknown colour map {colormap!r}")
-    flat = np.asarray(values, np.float64).reshape(-1)
-    finite = np.isfinite(flat)
-    scaled = np.zeros(flat.shape, np.uint8)
-    scaled[finite] = np.round(np.clip((flat[finite] - lo) / (hi - lo), 0.0, 1.0) * 255.0)
-    bgr = cv2.applyColorMap(scaled.reshape(-1, 1), code).reshape(-1, 3)
-    rgb = np.ascontiguousarray(bgr[:, ::-1])
-    rgb[~finite] = 0
-    return rgb.reshape((*np.shape(values), 3))
 
 
 def region_boxes(region: ZoneRegion, grid: tuple[int, int]) -> npt.NDArray[np.float64]:

@@ -38,6 +38,15 @@ def test_colorize_marks_missing_values() -> None:
     assert not np.array_equal(out[0, 0], out[0, 1])
 
 
+def test_the_viewer_colours_as_the_figures_do() -> None:
+    # One colouring: the viewer's colorize is the figures' (a name or an OpenCV code).
+    from selftof.viz.depth import colorize as viz_colorize
+
+    values = np.array([[0.0, 0.5, np.inf]])
+    by_code = colorize(values, 0.0, 1.0, cv2.COLORMAP_INFERNO)
+    np.testing.assert_array_equal(viz_colorize(values, 0.0, 1.0, "inferno"), by_code)
+
+
 def test_error_map_figure_has_a_column_per_method(tmp_path: Path) -> None:
     image, gt, zones, valid = _frame()
     dropped = np.zeros((8, 8), bool)

@@ -102,7 +102,7 @@ def test_abs_rel_map_golden() -> None:
     assert np.isnan(err[1]).all()
 
 
-def test_colorize_maps_the_range_ends_and_blackens_invalid() -> None:
+def test_colorize_maps_the_range_ends_and_greys_invalid() -> None:
     ramp = cv2.applyColorMap(np.arange(256, dtype=np.uint8).reshape(-1, 1), cv2.COLORMAP_TURBO)
     rgb = colorize(np.array([0.0, 4.0, 8.0, -1.0, np.nan]), 0.0, 4.0, "turbo")
     assert rgb.shape == (5, 3)
@@ -110,7 +110,7 @@ def test_colorize_maps_the_range_ends_and_blackens_invalid() -> None:
     np.testing.assert_array_equal(rgb[1], ramp[255, 0, ::-1])
     np.testing.assert_array_equal(rgb[2], rgb[1])  # clipped above
     np.testing.assert_array_equal(rgb[3], rgb[0])  # clipped below
-    np.testing.assert_array_equal(rgb[4], [0, 0, 0])
+    np.testing.assert_array_equal(rgb[4], [70, 70, 70])  # as the figures draw missing values
     with pytest.raises(UsageError):
         colorize(np.zeros(2), 0.0, 1.0, "no-such-map")
 
