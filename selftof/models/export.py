@@ -46,7 +46,7 @@ __all__ = [
     "EXPORT_KIND",
     "EXPORT_OUTPUT",
     "ExportSummary",
-    "Precision",
+    "WeightsPrecision",
     "bundle_manifest",
     "export_depth_model",
 ]
@@ -57,7 +57,8 @@ MODEL_CARD = "docs/model-card.md"
 """Where the bundled model's card lives in the selftof repository."""
 MB = 1e6
 
-Precision = Literal["fp16", "fp32"]
+WeightsPrecision = Literal["fp16", "fp32"]
+"""The dtype exported weights are stored in (not an autocast setting: `device.PRECISIONS`)."""
 
 
 @dataclass(frozen=True)
@@ -112,7 +113,7 @@ EXPORT_OUTPUT = OutputKind(
 def export_depth_model(
     source: ModelName,
     out: str | os.PathLike[str],
-    precision: Precision = "fp16",
+    precision: WeightsPrecision = "fp16",
     force: bool = False,
     bundle: bool = False,
     description: str = "",
