@@ -11,8 +11,9 @@ NYUDataset` of github.com/denyingmxd/selftof):
    256x256 by nearest sampling (`MonoDataset.get_tof_depth`, PyTorch `interpolate(mode='nearest')`).
 3. The predicted disparity (1 / depth) is resized bilinearly to the 608x448 ground truth
    (`cv2.resize`, default INTER_LINEAR) and inverted (`resize_prediction`, "disparity").
-4. Pixels scored: 0.01 < gt < 10 m, inside the Eigen crop (`NYUDataset.default_crop`, rows 44-471
-   and columns 40-601 of the 640x480 image: rows 28:455, columns 24:585 of the 608x448 one), and
+4. Pixels scored: 0.01 < gt < 10 m, inside the Eigen crop (`NYUDataset.default_crop`, rows 44:471
+   and columns 40:601 of the 640x480 image: rows 28:455, columns 24:585 of the 608x448 one, where
+   the row slice stops at the image's end, 448: rows 44:464 of 640x480 are scored), and
    in the region: in-zone = pixels of valid zones after the drop, out-of-zone = every other pixel
    (zones dropped or without a peak), the zone mask upsampled by nearest sampling twice, 8x8 to
    256x256 to 608x448 (`tof_mask`, `zone_region_mask`).
