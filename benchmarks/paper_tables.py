@@ -78,7 +78,7 @@ PAPER_STEPS = 3000
 PAPER_FRAMES = 900
 # The reduced CPU recipe: the cpu preset (128x128, batch 8) for 300 steps, about 30 epochs of
 # the ~130 triplets of three 300-frame sessions; 17 rows at 0.4-1 s a step on an idle 2-core
-# machine (reference/this-machine.md) take one to two hours.
+# machine (the 2-core AMD EPYC this project was developed on) take one to two hours.
 CPU_STEPS = 300
 CPU_FRAMES = 300
 

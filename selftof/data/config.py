@@ -27,8 +27,8 @@ class LayoutConfig:
     tof_fov_deg: tuple[float, float] | None = None
     """(horizontal, vertical) ToF field of view; None: from the ToF messages, else 45 x 45."""
     transpose: bool = False
-    """Transpose the zone grid first (ST's library returns zones transposed against the
-    datasheet's map: logs-and-sensors.md)."""
+    """Transpose the zone grid first (ST's ULD library returns zones transposed against
+    the datasheet's zone map)."""
     flip_x: bool = False
     """Then mirror the zone columns."""
     flip_y: bool = False
@@ -56,7 +56,7 @@ for frames of one session, and keeps their nanosecond counts finite integers).""
 MAX_STATUS = 255
 """ST target statuses are one byte."""
 
-# VL53L5CX: 45 x 45 degrees field of view (logs-and-sensors.md).
+# VL53L5CX: 45 x 45 degrees field of view (ST datasheet).
 DEFAULT_TOF_FOV_DEG = (45.0, 45.0)
 
 

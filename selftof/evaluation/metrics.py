@@ -1,6 +1,6 @@
 """The standard depth metrics, per image, with the SelfToF evaluation protocol.
 
-Protocol (method.md, from the paper and its published code): valid ground-truth pixels are
+Protocol (from the paper and its published code): valid ground-truth pixels are
 min_depth < g < max_depth (0.01 m and 10 m); scale-ambiguous predictions are first multiplied by
 median(g) / median(p) over those pixels; predictions are then clamped to [min_depth, max_depth].
 Metrics are computed per image and averaged over images.

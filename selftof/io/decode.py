@@ -344,7 +344,7 @@ def has_distortion(message: LogMessage) -> bool:
 def tof_fov_from_intrinsics(k: Intrinsics) -> tuple[float, float]:
     """Return the (horizontal, vertical) field of view in degrees of a ToF's CameraInfo.
 
-    Inverts the convention of skhbk/vl53l5cx_ros2 (logs-and-sensors.md), which publishes
+    Inverts the convention of the github.com/skhbk/vl53l5cx_ros2 driver, which publishes
     c = (w - 1) / 2 and f = c / tan(fov / 2).
     """
     fov_x = 2.0 * math.degrees(math.atan(((k.width - 1) / 2.0) / k.fx))

@@ -8,12 +8,12 @@ nobody asks about are never deserialised.
   mcap-ros2-support, `ros1` messages with rosbags, `json` messages (Foxglove's JSON schemas) with
   the standard library, `protobuf` messages with `selftof.io.protobuf`. A truncated or unfinished
   MCAP file (no footer, no summary, a cut chunk) is salvaged: every complete record up to the
-  damage is read, and a warning says how much was recovered (logs-and-sensors.md: the Python
-  reader has no recovery mode of its own).
+  damage is read, and a warning says how much was recovered (the Python mcap reader has no
+  recovery mode of its own).
 - ROS 1 `.bag` files and ROS 2 sqlite3 storage (`.db3`) go through rosbags' `AnyReader`.
 - A ROS 2 bag folder is read through its storage files directly, not through `metadata.yaml`:
   on the rosbag2 talker fixtures the folder yields no messages because its QoS metadata
-  disagrees with the storage file (logs-and-sensors.md), while the files yield all of them.
+  disagrees with the storage file (tests/unit/io/test_reader.py), while the files yield all.
   Compressed bag folders, whose files need metadata.yaml to be read, go through `AnyReader`.
   A folder with no metadata.yaml (split MCAP files) is read as the merge of its files.
 """

@@ -107,7 +107,7 @@ def test_unsupported_encoding_fails_on_decode_only(tmp_path: Path) -> None:
 
 def test_bag_folder_is_read_through_its_storage_files(shared_dir: Path) -> None:
     # The folder's metadata.yaml QoS disagrees with the file: rosbags' folder reader yields
-    # nothing there (logs-and-sensors.md); the storage file holds all 20 messages.
+    # nothing there (what this test checks); the storage file holds all 20 messages.
     for name in ("mcap_talker", "sqlite3_talker"):
         with open_log(shared_dir / "fixtures" / "rosbag2" / name) as reader:
             assert sum(1 for _ in reader.messages()) == 20
