@@ -20,7 +20,7 @@ class ViewConfig:
 
     depth_range_m: tuple[float, float] = (0.0, 4.0)
     """Fixed colour range of every depth image (ToF, enhanced, ground truth), metres: the
-    VL53L5CX ranges up to about 4 m (logs-and-sensors.md), so one colour means one distance."""
+    VL53L5CX ranges up to about 4 m (ST datasheet), so one colour means one distance."""
     depth_colormap: Colormap = "turbo"
     """Rerun colour map of the depth images (and of the ToF zone points, through OpenCV's)."""
     abs_rel_max: float = 0.25

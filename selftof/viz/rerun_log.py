@@ -101,7 +101,7 @@ _TOF_POINT_RADIUS_M = 0.02
 # not hide the scene in front of it).
 _IMAGE_PLANE_DISTANCE_M = 0.3
 
-# ST's ULD API target statuses (logs-and-sensors.md), for the zone labels.
+# ST's ULD API target statuses (its user manual, UM2884), for the zone labels.
 _STATUS_NAMES: dict[int, str] = {
     0: "no update",
     1: "signal too low",
