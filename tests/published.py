@@ -44,13 +44,16 @@ def scene_image(index: int) -> npt.NDArray[np.uint8]:
     return np.clip(base + rng.integers(-20, 20, (H, W, 3)), 0, 255).astype(np.uint8)
 
 
-def write_nyu_mat(path: Path, n: int = 3) -> Written:
+def write_nyu_mat(path: Path, n: int = 3, depth_m: float | None = None) -> Written:
     """Write a labelled-set .mat as MATLAB v7.3 does: HDF5 after a 512-byte header, arrays with
-    MATLAB's axes reversed (images (N, 3, 640, 480) uint8, depths (N, 640, 480) float32)."""
+    MATLAB's axes reversed (images (N, 3, 640, 480) uint8, depths (N, 640, 480) float32).
+    With `depth_m` every depth is that constant (a flat wall facing the camera)."""
     import h5py
 
     images = np.stack([scene_image(i) for i in range(n)])
     depths = np.stack([scene_depth(i) for i in range(n)])
+    if depth_m is not None:
+        depths[:] = depth_m
     with h5py.File(path, "w", userblock_size=512) as f:
         f["images"] = images.transpose(0, 3, 2, 1)
         f["depths"] = depths.transpose(0, 2, 1)

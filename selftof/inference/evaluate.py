@@ -80,6 +80,10 @@ class EvaluateConfig:
     """(radius px, eps) settings of the guided filter, each scored as its own method
     `guided@r<R>,eps<E>` in place of `guided` (a sweep, e.g. to choose the best setting on a
     validation room); empty: `baselines` alone."""
+    paper_protocol: bool = False
+    """Score as the paper's own code does (`selftof.inference.evaluate_paper`: the ground truth
+    at its resolution, the Eigen crop, the fixed drop masks), on a dataset made from NYU Depth v2
+    or ZJU-L5; the depth range, guided filter and drop seed are then the paper's."""
     batch_size: int = 8
     """Frames per model forward pass."""
     depth_bin_m: float = 0.25
@@ -119,6 +123,17 @@ class EvaluateConfig:
             raise UsageError("evaluate: the guided filter needs radius >= 1 and eps > 0")
         if any(r < 1 or not e > 0 for r, e in self.guided_sweep):
             raise UsageError("evaluate: every guided-filter setting needs radius >= 1, eps > 0")
+        if self.paper_protocol and (
+            self.protocol != EvalProtocol()
+            or self.baselines != BaselineConfig()
+            or self.guided_sweep
+            or self.seed != 0
+        ):
+            raise UsageError(
+                "evaluate: --protocol paper fixes the depth range, the guided filter (radius 10 "
+                "px at 256, eps 1) and the drop masks (the authors' seed): leave --min-depth, "
+                "--max-depth, --guided-radius, --guided-eps and --seed out"
+            )
 
     def baseline_methods(self, name: str) -> list[BaselineMethod]:
         """Return the method(s) that score the classic baseline `name` under this config."""
@@ -270,9 +285,14 @@ def evaluate_frames(
     """Score every method on the frames at every drop rate of `cfg`; see the module docstring.
 
     Frames without a valid zone are skipped for every method (none would have a metric scale),
-    so all methods are scored on the same frames and, at each rate, with the same zones.
+    so all methods are scored on the same frames and, at each rate, with the same zones. With
+    `cfg.paper_protocol` the paper's own scoring (`selftof.inference.evaluate_paper`) does it.
     """
     cfg = cfg or EvaluateConfig()
+    if cfg.paper_protocol:
+        from selftof.inference.evaluate_paper import evaluate_paper
+
+        return evaluate_paper(frames, methods, cfg, progress)
     names = [m.name for m in methods]
     if not names or len(set(names)) != len(names):
         raise UsageError(f"evaluate: need methods of distinct names, got {names}")

@@ -338,6 +338,10 @@ def run_evaluation(
     )
     if evaluation.frames_without_zones:
         title += f"; {evaluation.frames_without_zones} frames without a valid zone skipped"
+    if cfg.paper_protocol:
+        from selftof.inference.evaluate_paper import paper_title
+
+        title += "\n" + paper_title(frames)
     table = format_table(evaluation.rows, title)
     best = best_classic(evaluation.rows, _classic_keys(chosen))
     if best:

@@ -36,6 +36,13 @@ A model without scale recovery (the monodepth2 preset) is median-scaled per imag
 (SA = No). --drop-rate re-evaluates with zones dropped by a seeded mask per frame, the same for
 every method, and reports the kept (in-zone) and dropped (out-of-zone) pixels apart.
 
+--protocol paper scores as the paper's own code does, on a dataset ingested from NYU Depth v2's
+labelled .mat or from ZJU-L5 (docs/datasets.md): predictions resized to the ground truth's own
+resolution (NYU: 608x448, after SelfToF's 16 px border; bilinear on disparity), NYU's Eigen
+crop, the paper's depth range, the authors' fixed drop mask per frame, and in-zone (valid zones)
+/ out-of-zone (every other zone) pixels at every drop rate. The default protocol scores at the
+dataset's resolution; docs/evaluate.md tabulates the two.
+
 Pose: when the dataset (or log) has ground-truth camera poses (a PoseStamped topic, e.g. the
 simulator's /ground_truth/pose) and --model is a training run's checkpoint (it holds the
 PoseNet; an exported DepthNet does not), the PoseNet's relative poses are scored too: rotation
@@ -50,6 +57,7 @@ Example:
   selftof evaluate ds/                                  # the three baselines
   selftof evaluate ds/ --model runs/a --split val
   selftof evaluate ds/ --model default                  # the bundled model
+  selftof evaluate nyu_test/ --protocol paper --methods nearest,guided
   selftof evaluate demo.mcap --model runs/a/model.pt --drop-rate 0,0.2,0.4
   selftof evaluate robot.mcap --methods nearest,guided --gt-topic /depth -o eval/ --force
 """
@@ -210,6 +218,13 @@ def _whole(value: float) -> int:
     help="Ground truth range high (m).",
 )
 @click.option(
+    "--protocol",
+    type=click.Choice(["default", "paper"]),
+    default="default",
+    show_default=True,
+    help="paper: score as the paper's code does (NYU Depth v2 / ZJU-L5 datasets only).",
+)
+@click.option(
     "--batch-size", type=click.IntRange(1), default=8, show_default=True, help="Frames per forward."
 )
 @click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda, cuda:1, ...")
@@ -244,6 +259,7 @@ def command(
     guided_eps: str,
     min_depth: float,
     max_depth: float,
+    protocol: str,
     batch_size: int,
     device: str,
     output: Path | None,
@@ -285,6 +301,7 @@ def command(
         guided_sweep=sweep,
         batch_size=batch_size,
         figure_frames=figure_frames,
+        paper_protocol=protocol == "paper",
     )
     is_dataset = source.is_dir() and (source / MANIFEST).is_file()
     changed = sorted(k for k, v in ingest_options.items() if v != _INGEST_DEFAULTS[k])
