@@ -680,6 +680,80 @@ def render(
     return "\n".join(out)
 
 
+# --- Real data: NYU Depth v2 and ZJU-L5 under `selftof evaluate --protocol paper` ----------------
+
+REAL_DATA_HEADING = "## Real data: NYU Depth v2 and ZJU-L5, `selftof evaluate --protocol paper`"
+NOT_RUN = "not run here: dataset not available"
+# (data set, row label, method key in metrics.json, drop rate, the paper's numbers or None)
+REAL_ROWS: tuple[tuple[str, str, str, float, dict[str, float | None] | None], ...] = (
+    ("nyu", "NN", "nearest", 0.0, PAPER["2"]["nearest"]),
+    ("nyu", "GF", "guided", 0.0, PAPER["2"]["guided"]),
+    ("nyu", "SelfToF (--model)", "selftof", 0.0, PAPER["2"]["td-dc-mms-tp"]),
+    ("nyu", "SelfToF (--model)", "selftof", 0.2, PAPER["4"]["td-dc-mms-tp@0.2"]),
+    ("nyu", "SelfToF (--model)", "selftof", 0.4, PAPER["4"]["td-dc-mms-tp@0.4"]),
+    ("zjul5", "NN", "nearest", 0.0, None),
+    ("zjul5", "GF", "guided", 0.0, None),
+    ("zjul5", "SelfToF (--model)", "selftof", 0.0, None),
+)
+REAL_NAMES = {"nyu": "NYU Depth v2, official 654 test images", "zjul5": "ZJU-L5 (DELTAR), test"}
+
+
+def _real_results(folder: Path | None) -> dict[tuple[str, float], dict[str, Any]] | None:
+    """Return (method, drop rate) to the `all` row of a --protocol paper evaluation folder."""
+    if folder is None:
+        return None
+    data = json.loads((folder / "metrics.json").read_text())
+    if not data.get("settings", {}).get("paper_protocol"):
+        raise SystemExit(f"{folder}: not an evaluation run with --protocol paper")
+    return {
+        (r["method"], float(r["drop_rate"])): r for r in data["results"] if r["region"] == "all"
+    }
+
+
+def real_data_section(evals: dict[str, Path | None]) -> str:
+    """Return the real-data table: rows from paper-protocol evaluation folders, or NOT_RUN."""
+    results = {name: _real_results(folder) for name, folder in evals.items()}
+    lines = [
+        REAL_DATA_HEADING,
+        "",
+        "Rows come from evaluation folders written by `selftof evaluate DATASET --protocol paper` "
+        "(pass them as `--nyu-eval` and `--zjul5-eval`; `--real-only` rewrites this section "
+        "alone). docs/datasets.md says where each data set is published and gives the commands "
+        "from the download to these rows.",
+        "",
+        "| data | row | SR | numbers | " + " | ".join(METRICS) + " |",
+        "| --- | --- | --- | --- |" + " ---: |" * len(METRICS),
+    ]
+    for data, label, method, rate, paper in REAL_ROWS:
+        found = results.get(data)
+        row = None if found is None else found.get((method, rate))
+        if row is None:
+            why = NOT_RUN if found is None else "not in the evaluation given"
+            ours = f"| {REAL_NAMES[data]} | {label} | {rate:g} | ours | {why} |" + " |" * (
+                len(METRICS) - 1
+            )
+        else:
+            ours = (
+                f"| {REAL_NAMES[data]} | {label} | {rate:g} | ours | "
+                + " | ".join(_fmt(row.get(m)) for m in METRICS)
+                + " |"
+            )
+        lines.append(ours)
+        if paper is not None:
+            lines.append(
+                "| | | | paper | " + " | ".join(_fmt(paper.get(m)) for m in METRICS) + " |"
+            )
+    lines.append("")
+    return "\n".join(lines)
+
+
+def write_real_only(out: Path, evals: dict[str, Path | None]) -> None:
+    """Replace the real-data section of an existing document (the rest stays as generated)."""
+    text = out.read_text() if out.is_file() else ""
+    head = text.split(REAL_DATA_HEADING)[0].rstrip("\n")
+    write_atomic(out, (head + "\n\n" if head else "") + real_data_section(evals))
+
+
 def write_atomic(path: Path, text: str) -> None:
     """Write text to `path` through a temporary file in its folder and a rename."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -730,6 +804,15 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         "--switches", action="store_true", help="also the published code's switches (4 runs)"
     )
     parser.add_argument("--threads", type=int, help="torch threads [default: torch's]")
+    parser.add_argument(
+        "--nyu-eval", type=Path, help="a `selftof evaluate --protocol paper` folder of NYU"
+    )
+    parser.add_argument(
+        "--zjul5-eval", type=Path, help="a `selftof evaluate --protocol paper` folder of ZJU-L5"
+    )
+    parser.add_argument(
+        "--real-only", action="store_true", help="rewrite only the real-data section of --out"
+    )
     args = parser.parse_args(argv)
     args.preset = args.preset or ("paper" if args.paper else "cpu")
     args.steps = args.steps or (PAPER_STEPS if args.paper else CPU_STEPS)
@@ -775,6 +858,11 @@ def _datasets(
 def main(argv: Sequence[str] | None = None) -> None:
     """Run every stage (or reuse it), then write the tables."""
     args = parse_args(argv)
+    evals = {"nyu": args.nyu_eval, "zjul5": args.zjul5_eval}
+    if args.real_only:
+        write_real_only(args.out, evals)
+        print(f"wrote the real-data section of {args.out}", flush=True)
+        return
 
     import torch
 
@@ -864,7 +952,7 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     total_s = time.monotonic() - started
     header = _header(args, recipe, size, training, results, eval_sets, spread, data_s, total_s)
-    write_atomic(args.out, render(tables, cells, spread, header))
+    write_atomic(args.out, render(tables, cells, spread, header) + "\n" + real_data_section(evals))
     write_json(
         work / "results" / recipe.tag / "paper_tables.json",
         {
