@@ -105,3 +105,27 @@ def test_paper_metrics_median_scaling_and_clamp() -> None:
     far = paper_metrics(np.full((2, 2), 40.0), gt, True, NYU_PROTOCOL, ~left)
     assert far is not None and far["abs_rel"] == pytest.approx(1.5)
     assert paper_metrics(pred, gt, True, NYU_PROTOCOL, np.zeros((2, 2), bool)) is None
+
+
+def test_baselines_are_the_authors_at_256() -> None:
+    """nearest and guided, as `--protocol paper` runs them at 256x256, against the SelfToF code's
+    recipe (evaluate_all_nyu_depth.py's NN and GF lines, some_codes/GF.py: upscale_depth)."""
+    import cv2
+    import torch
+
+    from selftof.evaluation.baselines import BaselineConfig, upsample_zones
+
+    rng = np.random.default_rng(4)
+    zones = rng.uniform(0.8, 4.0, (8, 8)).astype(np.float32)
+    image = rng.integers(0, 256, (256, 256, 3), dtype=np.uint8)
+    valid = np.ones((8, 8), bool)
+    # The authors' tof_depth: zones upsampled by nearest to 256x256; NN is 1 / it.
+    tof = torch.nn.functional.interpolate(torch.from_numpy(zones)[None, None], (256, 256))
+    tof_depth = tof[0, 0].numpy()
+    np.testing.assert_array_equal(upsample_zones("nearest", zones, valid, image), tof_depth)
+    # GF: cv2.ximgproc.guidedFilter(guide = RGB in [0, 1], src = 1 / tof_depth, 10, 1.0).
+    disp = cv2.ximgproc.guidedFilter(
+        (image / 255.0).astype(np.float32), (1.0 / tof_depth).astype(np.float32), 10, 1.0, -1
+    )
+    ours = upsample_zones("guided", zones, valid, image, BaselineConfig())
+    np.testing.assert_allclose(1.0 / ours, disp, rtol=1e-4)
