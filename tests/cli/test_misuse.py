@@ -77,6 +77,7 @@ def inputs(tmp_path_factory: pytest.TempPathFactory, tiny_dataset: Path) -> Inpu
     root = tmp_path_factory.mktemp("misuse-inputs")
     (root / "afile").write_text("a text file, not a log or a checkpoint\n")
     (root / "bad_layout.json").write_text('{"rows": 8}')
+    (root / "fake.mat").write_text("MATLAB 5.0 MAT-file, not HDF5\n")
     return Inputs(
         root=root,
         log=simulate(root / "run.mcap", frames=20),
@@ -186,6 +187,10 @@ CASES: list[tuple[str, int, str]] = [
     ("ingest {log} -o d --tof-topic /camera/color/image_raw", 2, "are not ToF zones"),
     ("ingest {nv12} -o d", 1, "nv12 160x120 (unsupported encoding)"),
     ("ingest {empty} -o d", 1, "no readable camera frame"),
+    ("ingest {in}/fake.mat -o d", 2, "pass --layout full"),
+    ("ingest {in}/fake.mat -o d --layout full", 1, "not a readable MATLAB v7.3 (HDF5) file"),
+    ("ingest {log} -o d --test-split", 2, "for published data sets"),
+    ("ingest {log} -o d --zone-range 0", 2, "--zone-range must be in"),
     # enhance
     ("enhance {log} -o {log} --force", 2, "is the input"),
     ("enhance {log} -o emptydir --force", 2, "is a folder; name the .mcap file"),
@@ -216,6 +221,8 @@ CASES: list[tuple[str, int, str]] = [
     ("evaluate {ds} -o ev --drop-rate 1.5", 2, "drop rates must be in [0, 1)"),
     ("evaluate {ds} -o ev --max-frames 0", 2, "--max-frames"),
     ("evaluate {ds} -o ev --seed -1", 2, "--seed"),
+    ("evaluate {ds} -o ev --protocol paper", 1, "--protocol paper needs a dataset ingested"),
+    ("evaluate {ds} -o ev --protocol paper --min-depth 1", 2, "--protocol paper fixes"),
     ("evaluate {log} -o ev --intrinsics 0,0,0,0", 2, "focal lengths"),
     ("evaluate {log} -o ev --size 100000", 2, "GB of memory"),
     # view
