@@ -16,6 +16,8 @@ triplets, G ground-truth frames, H x W model input, R x C zones:
 | `gt_index.npy` | (N,) int64 | row of `gt_depth_m.npy` for the frame, -1 if none |
 | `gt_depth_m.npy` | (G, H, W) float32 | ground-truth depth, 0 where invalid (only with GT) |
 | `world_T_cam.npy` | (N, 4, 4) float64 | ground-truth camera pose, NaN if none (only with poses) |
+| `eval_depth_m.npy` | (G, He, We) float32 | ground truth at a paper's resolution (published data) |
+| `source_index.npy` | (N,) int64 | the frame's index in its published data set (only those) |
 | `triplets.npy` | (M, 3) int64 | frame rows [earlier source, target, later source] |
 | `split.npy` | (M,) uint8 | 0 train, 1 validation |
 | `manifest.json` | | format, version, sources with hashes, topics, layout, counts |
