@@ -27,7 +27,7 @@ from pathlib import Path
 
 from selftof.io.writer import LogWriter, camera_info_msg, image_msg, pose_stamped_msg
 from selftof.sim import SimConfig, SimSession, simulate_session
-from selftof.sim.session import _torch_single_thread
+from selftof.sim.recording import torch_single_thread
 from selftof.sim.trajectory import quaternion_xyzw
 
 
@@ -65,7 +65,7 @@ def main() -> None:
     wall, cpu = _timed(lambda: SimSession(cfg))
     print(f"  build world            {1e3 * wall:7.1f} ms wall {1e3 * cpu:7.1f} ms CPU")
     session = SimSession(cfg)
-    with _torch_single_thread():
+    with torch_single_thread():
         cam_wall, cam_cpu = _median_ms(session.camera_frame, args.sample)
         tof_wall, tof_cpu = _median_ms(session.tof_frame, args.sample)
     print(f"  camera frame (median)  {cam_wall:7.1f} ms wall {cam_cpu:7.1f} ms CPU")
