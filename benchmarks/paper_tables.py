@@ -11,7 +11,7 @@ simulator's ground-truth poses); and writes `docs/paper-tables.md`: our numbers 
 paper's (NYU) for Tables I-VI, with sentences on whether the paper's ordering holds, computed
 from the numbers.
 
-Rows (`selftof.train.ablations` names; `@0.2` = trained with 20 % of the zones dropped per
+Rows (`selftof.train.variants` names; `@0.2` = trained with 20 % of the zones dropped per
 sample, as the paper trains its sparsity rows; Tables IV-VI are tested at the training rate):
 
 - Table I: baseline, td, td-dc, td-dc-ms, td-dc-mms, td-dc-mms-tp (= SelfToF), td-s;

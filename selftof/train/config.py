@@ -15,14 +15,15 @@ from typing import Any, Literal
 from selftof.config import apply_overrides
 from selftof.errors import UsageError
 from selftof.losses.config import LossConfig
-from selftof.models.config import MODEL_PRESETS, ModelConfig, model_preset
-from selftof.train.ablations import ABLATIONS, apply_ablation
+from selftof.models.config import ModelConfig, model_preset
+from selftof.train.variants import variant as find_variant
 
 __all__ = [
     "FRESH_POSE_FINETUNE",
     "TRAIN_PRESETS",
     "OptimConfig",
     "TrainConfig",
+    "apply_variant",
     "fresh_pose_finetune",
     "train_preset",
 ]
@@ -185,21 +186,31 @@ TRAIN_PRESETS: dict[str, Any] = {
 }
 
 
+def apply_variant(cfg: TrainConfig, name: str) -> TrainConfig:
+    """Return `cfg` with the named variant's network, loss and training changes
+    (`selftof.train.variants`).
+
+    The model is the variant's base model preset with its changes (other model settings of
+    `cfg` are not kept: a row is its whole network); loss and training changes go on top of
+    `cfg`'s own.
+    """
+    chosen = find_variant(name)
+    # model_preset's own first argument is called `name`: rename the model after the variant.
+    model = dataclasses.replace(model_preset(chosen.base, **chosen.model), name=chosen.name)
+    loss = dataclasses.replace(cfg.loss, **chosen.loss)
+    return dataclasses.replace(cfg, model=model, loss=loss, **chosen.train)
+
+
 def train_preset(name: str, variant: str = "selftof", **changes: Any) -> TrainConfig:
-    """Return the named training preset with the named model preset (`selftof`, `selftof-star`,
-    `monodepth2`) or ablation preset (`td-dc`, `sde-gff`, ...: selftof.train.ablations) and
-    optional field changes."""
+    """Return the named training preset with the named variant (a model preset, `selftof`,
+    `selftof-star`, `monodepth2`, or an ablation row, `td-dc`, `sde-gff`, ...:
+    selftof.train.variants) and optional field changes."""
     if name not in TRAIN_PRESETS:
         raise UsageError(
             f"unknown training preset {name!r}; choose from {', '.join(TRAIN_PRESETS)}"
         )
     cfg: TrainConfig = TRAIN_PRESETS[name]()
-    if variant in ABLATIONS:
-        return dataclasses.replace(apply_ablation(cfg, variant), **changes)
-    if variant not in MODEL_PRESETS:
-        known = ", ".join([*MODEL_PRESETS, *ABLATIONS])
-        raise UsageError(f"unknown variant {variant!r}; choose from {known}")
-    return dataclasses.replace(cfg, model=model_preset(variant), **changes)
+    return dataclasses.replace(apply_variant(cfg, variant), **changes)
 
 
 FRESH_POSE_FINETUNE: dict[str, str] = {

@@ -12,12 +12,8 @@ from typing import Any
 
 import click
 
-from selftof.train.ablations import ABLATIONS
+from selftof.train.variants import VARIANTS
 from selftof_cli.common import progress_bar
-
-# The networks of the model presets, then the paper's table rows (selftof.train.ablations: no
-# torch to import, so `selftof --help` stays fast).
-VARIANTS = ("selftof", "selftof-star", "monodepth2", *ABLATIONS)
 
 HELP = """\
 Train a depth model on ingested datasets: self-supervised (no ground truth needed) by default.
@@ -90,13 +86,8 @@ def _list_variants(ctx: click.Context, value: bool) -> None:
     """Print every variant and what it changes, then exit (for --list-variants)."""
     if not value:
         return
-    presets = {
-        "selftof": "SelfToF: dense ToF encoder, addition, ToF into the PoseNet, MMS",
-        "selftof-star": "SelfToF*: submanifold ToF encoder and guided feature fusion",
-        "monodepth2": "the Monodepth2 baseline: no ToF, no scale (median-scaled at evaluation)",
-    }
-    rows = [(name, "", text) for name, text in presets.items()]
-    rows += [(a.name, a.row, a.summary) for a in ABLATIONS.values()]
+    # The registry (selftof.train.variants: data, no torch to import, so `--help` stays fast).
+    rows = [(v.name, v.row, v.summary) for v in VARIANTS.values()]
     width = max(len(name) for name, _, _ in rows)
     row_width = max(len(row) for _, row, _ in rows)
     for name, row, text in rows:
@@ -118,7 +109,7 @@ def _list_variants(ctx: click.Context, value: bool) -> None:
 )
 @click.option(
     "--variant",
-    type=click.Choice(VARIANTS),
+    type=click.Choice(list(VARIANTS)),
     default="selftof",
     show_default=True,
     help="Network: SelfToF (dense + add), SelfToF* (submanifold + GFF), the Monodepth2 baseline, "

@@ -1,4 +1,4 @@
-"""`selftof train --variant` takes the ablation presets; `--list-variants` lists them."""
+"""`selftof train --variant` takes the registry's variants; `--list-variants` lists them."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 
 from click.testing import CliRunner
 
-from selftof.train.ablations import ABLATIONS
+from selftof.train.variants import VARIANTS
 from selftof_cli.main import cli
 
 SMALL = ["--preset", "cpu", "--size", "64x64", "--batch-size", "2", "--workers", "0"]
@@ -18,7 +18,8 @@ def test_list_variants_names_every_preset_with_its_row() -> None:
     assert result.exit_code == 0, result.output
     lines = result.output.splitlines()
     names = [line.split()[0] for line in lines]
-    assert names == ["selftof", "selftof-star", "monodepth2", *ABLATIONS]
+    assert names == list(VARIANTS)
+    assert names[:3] == ["selftof", "selftof-star", "monodepth2"]
     td_dc = lines[names.index("td-dc")]
     assert "+TD+DC" in td_dc and "depth-consistency" in td_dc
 

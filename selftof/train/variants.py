@@ -1,9 +1,20 @@
-"""Named ablation presets: the rows of the paper's tables, and the published code's switches.
+"""The one registry of training variants, as data: the model presets and the ablation rows.
 
-Each preset is a documented set of changes to a model preset, the losses and the training
-config, so `selftof train DS --variant td-dc` trains exactly one row of a table and the run's
-`config.json` records it (`model.name` is the ablation's name). The rows (SelfToF / SelfToF*
-paper, Sec. IV):
+`selftof train --variant NAME` trains one, `--list-variants` lists them, and
+`selftof.train.config.train_preset` applies one to a training preset. Each variant is a
+documented set of changes to a model preset (`selftof.models.config.MODEL_PRESETS`), the losses
+and the training config; the run's `config.json` records it (`model.name` is the variant's
+name).
+
+The model presets, unchanged:
+
+| name | changes |
+| --- | --- |
+| `selftof` | SelfToF: dense ToF encoder, addition, ToF into the PoseNet, MMS |
+| `selftof-star` | SelfToF*: submanifold ToF encoder and guided feature fusion |
+| `monodepth2` | the Monodepth2 baseline: no ToF, no scale (median-scaled at evaluation) |
+
+The ablation rows (SelfToF / SelfToF* paper, Sec. IV):
 
 Table I, building SelfToF from the single-scale Monodepth2 baseline:
 
@@ -28,7 +39,7 @@ e.g. `--drop-rate 0.2`; the presets leave the drop rate to the run):
 | `gff-ds-conv` | Conv | SelfToF* whose GFF downsamples the RGB feature by a strided conv |
 | `gff-ds-dwconv` | Depthwise Conv | ... by a strided depthwise conv |
 
-The published code's choices made switchable (reference/method.md), each against its default:
+The published code's choices made switchable, each against its default:
 
 | name | changes |
 | --- | --- |
@@ -40,33 +51,30 @@ The published code's choices made switchable (reference/method.md), each against
 Rows without scale recovery (`baseline`, `td`, `td-dc`) have no metric output: `selftof
 evaluate` median-scales them per image and marks them (SA = No), as the paper's SA column says.
 
-This module imports no torch (the CLI lists the presets in its help); the model preset is
-resolved when a preset is applied.
+This module is data only: it imports no torch (the CLI lists the variants in its help) and
+nothing of `selftof.train`; `train_preset` resolves the model preset when it applies a variant.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from selftof.errors import UsageError
 
-if TYPE_CHECKING:
-    from selftof.train.config import TrainConfig
-
-__all__ = ["ABLATIONS", "Ablation", "ablation", "apply_ablation"]
+__all__ = ["VARIANTS", "Variant", "variant"]
 
 
 @dataclass(frozen=True)
-class Ablation:
+class Variant:
     """One named set of changes to a model preset, the losses and the training config."""
 
     name: str
     """What `--variant` calls it (also the trained model's `model.name`)."""
     row: str
-    """The paper's row label (Tables I, IV-VI), or a short label for the switches."""
+    """The paper's row label (Tables I, IV-VI), a short label for the switches, "" for a model
+    preset."""
     summary: str
     """One line: what it changes, against what."""
     base: str
@@ -79,6 +87,24 @@ class Ablation:
     """TrainConfig field changes (e.g. the supervised objective)."""
 
 
+_MODEL_PRESETS: tuple[Variant, ...] = (
+    Variant(
+        "selftof", "", "SelfToF: dense ToF encoder, addition, ToF into the PoseNet, MMS", "selftof"
+    ),
+    Variant(
+        "selftof-star",
+        "",
+        "SelfToF*: submanifold ToF encoder and guided feature fusion",
+        "selftof-star",
+    ),
+    Variant(
+        "monodepth2",
+        "",
+        "the Monodepth2 baseline: no ToF, no scale (median-scaled at evaluation)",
+        "monodepth2",
+    ),
+)
+
 # The paper's Table I rows before MS: no scale recovery, and the PoseNet without the zones (TP
 # comes last). w_dc = 0 turns the depth-consistency loss off (losses.total skips it).
 _TD_ONLY: dict[str, Any] = {
@@ -89,14 +115,14 @@ _TD_ONLY: dict[str, Any] = {
 }
 _NO_DC: dict[str, Any] = {"depth_consistency_weight": 0.0}
 
-_PRESETS: tuple[Ablation, ...] = (
-    Ablation(
+_ROWS: tuple[Variant, ...] = (
+    Variant(
         "baseline",
         "baseline",
         "single-scale Monodepth2: no ToF anywhere, no scale recovery (median-scaled)",
         "monodepth2",
     ),
-    Ablation(
+    Variant(
         "td",
         "+TD",
         "ToF zones into the DepthNet (dense encoder, addition); no L_dc, no scale recovery",
@@ -104,34 +130,34 @@ _PRESETS: tuple[Ablation, ...] = (
         model=_TD_ONLY,
         loss=_NO_DC,
     ),
-    Ablation(
+    Variant(
         "td-dc",
         "+TD+DC",
         "+TD with the zone depth-consistency loss (w_dc 0.01) on the unscaled depth",
         "selftof",
         model=_TD_ONLY,
     ),
-    Ablation(
+    Variant(
         "td-dc-ms",
         "+TD+DC+MS",
         "+TD+DC with plain median scale recovery (MS)",
         "selftof",
         model={**_TD_ONLY, "scale_recovery": "ms"},
     ),
-    Ablation(
+    Variant(
         "td-dc-mms",
         "+TD+DC+MMS",
         "+TD+DC with the median of per-zone scales (MMS)",
         "selftof",
         model={**_TD_ONLY, "scale_recovery": "mms"},
     ),
-    Ablation(
+    Variant(
         "td-dc-mms-tp",
         "+TD+DC+MMS+TP",
         "+TD+DC+MMS with the zones into the PoseNet too: SelfToF",
         "selftof",
     ),
-    Ablation(
+    Variant(
         "td-s",
         "baseline+TD+S",
         "the +TD network trained on ground-truth depth (L1 after MMS): the supervised bound",
@@ -139,62 +165,62 @@ _PRESETS: tuple[Ablation, ...] = (
         model={**_TD_ONLY, "scale_recovery": "mms"},
         train={"objective": "supervised"},
     ),
-    Ablation(
+    Variant(
         "sde",
         "+SDE",
         "SelfToF with the submanifold ToF encoder (addition kept)",
         "selftof",
         model={"tof_encoder": "submanifold"},
     ),
-    Ablation(
+    Variant(
         "gff",
         "+GFF",
         "SelfToF with guided feature fusion (dense encoder kept)",
         "selftof",
         model={"fusion": "gff"},
     ),
-    Ablation(
+    Variant(
         "sde-gff",
         "+SDE+GFF",
         "SelfToF with the submanifold encoder and GFF: SelfToF* (GFF downsampling: avg pooling)",
         "selftof-star",
     ),
-    Ablation(
+    Variant(
         "gff-ds-conv",
         "Conv",
         "SelfToF* whose GFF downsamples the RGB feature by a strided convolution",
         "selftof-star",
         model={"gff_downsample": "conv"},
     ),
-    Ablation(
+    Variant(
         "gff-ds-dwconv",
         "Depthwise Conv",
         "SelfToF* whose GFF downsamples the RGB feature by a strided depthwise convolution",
         "selftof-star",
         model={"gff_downsample": "dwconv"},
     ),
-    Ablation(
+    Variant(
         "selftof-automask",
         "+auto-mask+min-reproj",
         "SelfToF with Monodepth2's auto-masking and per-pixel minimum reprojection",
         "selftof",
         loss={"auto_mask": True, "min_reprojection": True},
     ),
-    Ablation(
+    Variant(
         "selftof-plain-dc",
         "plain zone statistics",
         "SelfToF whose L_dc statistics use all of a zone's pixels, not its dominant peak",
         "selftof",
         loss={"dc_masking": "plain"},
     ),
-    Ablation(
+    Variant(
         "selftof-star-sqrtc",
         "1/sqrt(C)",
         "SelfToF* with GFF's affinity logits divided by sqrt(C)",
         "selftof-star",
         model={"gff_scale_logits": True},
     ),
-    Ablation(
+    Variant(
         "selftof-star-keymask",
         "key masking",
         "SelfToF* whose GFF gathers from valid zones only (invalid keys masked)",
@@ -203,28 +229,12 @@ _PRESETS: tuple[Ablation, ...] = (
     ),
 )
 
-ABLATIONS: dict[str, Ablation] = {a.name: a for a in _PRESETS}
-"""Every ablation preset by name, in the order of the paper's tables."""
+VARIANTS: dict[str, Variant] = {v.name: v for v in (*_MODEL_PRESETS, *_ROWS)}
+"""Every variant by name: the model presets, then the rows in the order of the paper's tables."""
 
 
-def ablation(name: str) -> Ablation:
-    """Return the named ablation preset."""
-    if name not in ABLATIONS:
-        raise UsageError(f"unknown ablation preset {name!r}; choose from {', '.join(ABLATIONS)}")
-    return ABLATIONS[name]
-
-
-def apply_ablation(cfg: TrainConfig, name: str) -> TrainConfig:
-    """Return `cfg` with the named preset's network, loss and training changes.
-
-    The model is the preset's base model preset with its changes (other model settings of
-    `cfg` are not kept: a row is its whole network); loss and training changes go on top of
-    `cfg`'s own.
-    """
-    from selftof.models.config import model_preset
-
-    preset = ablation(name)
-    # model_preset's own first argument is called `name`: rename the model after the preset.
-    model = dataclasses.replace(model_preset(preset.base, **preset.model), name=preset.name)
-    loss = dataclasses.replace(cfg.loss, **preset.loss)
-    return dataclasses.replace(cfg, model=model, loss=loss, **preset.train)
+def variant(name: str) -> Variant:
+    """Return the named variant."""
+    if name not in VARIANTS:
+        raise UsageError(f"unknown variant {name!r}; choose from {', '.join(VARIANTS)}")
+    return VARIANTS[name]

@@ -1,8 +1,9 @@
-"""Ablation presets: each is the documented change, applies to every training preset, and
-trains for two steps on the CPU."""
+"""The variant registry: each variant is the documented change, applies to every training preset,
+and trains for two steps on the CPU; the registry is data that imports nothing of the trainer."""
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import json
 from pathlib import Path
@@ -14,9 +15,13 @@ from trainkit import tiny_train_config
 from selftof.errors import UsageError
 from selftof.losses.config import LossConfig
 from selftof.models.config import MODEL_PRESETS
-from selftof.train.ablations import ABLATIONS, ablation, apply_ablation
-from selftof.train.config import TRAIN_PRESETS, TrainConfig, train_preset
+from selftof.train import variants as variants_module
+from selftof.train.config import TRAIN_PRESETS, TrainConfig, apply_variant, train_preset
 from selftof.train.trainer import load_train_config, train
+from selftof.train.variants import VARIANTS, variant
+
+ROWS = [name for name, v in VARIANTS.items() if v.row]
+"""The ablation rows and switches (the model presets have no row)."""
 
 
 def _model_fields(cfg: object) -> dict[str, object]:
@@ -26,8 +31,8 @@ def _model_fields(cfg: object) -> dict[str, object]:
 
 
 @pytest.mark.parametrize("preset", sorted(TRAIN_PRESETS))
-@pytest.mark.parametrize("name", list(ABLATIONS))
-def test_every_ablation_applies_to_every_training_preset(preset: str, name: str) -> None:
+@pytest.mark.parametrize("name", list(VARIANTS))
+def test_every_variant_applies_to_every_training_preset(preset: str, name: str) -> None:
     cfg = train_preset(preset, name)
     assert cfg.model.name == name
     assert cfg.preset == preset
@@ -70,7 +75,7 @@ def test_selftof_star_rows_change_one_part_each() -> None:
     assert (gff.tof_encoder, gff.fusion) == ("dense", "gff")
     assert _model_fields(train_preset("cpu", "sde-gff").model) == _model_fields(star)
     assert selftof.pose_uses_tof and sde.pose_uses_tof and gff.pose_uses_tof
-    downsampling = [train_preset("cpu", n).model.gff_downsample for n in ABLATIONS if "ds" in n]
+    downsampling = [train_preset("cpu", n).model.gff_downsample for n in VARIANTS if "ds" in n]
     assert downsampling == ["conv", "dwconv"]
     assert star.gff_downsample == "avgpool"
 
@@ -84,37 +89,58 @@ def test_switch_presets_flip_the_published_codes_choices() -> None:
     assert train_preset("cpu", "selftof-star-keymask").model.gff_mask_invalid_keys
 
 
-def test_every_preset_is_documented() -> None:
-    import selftof.train.ablations as module
+def test_every_variant_is_documented() -> None:
+    doc = variants_module.__doc__
+    assert doc is not None
+    for name, preset in VARIANTS.items():
+        assert f"`{name}`" in doc, name
+        assert preset.summary
+    assert list(VARIANTS)[:3] == list(MODEL_PRESETS) and len(ROWS) == len(VARIANTS) - 3
 
-    assert module.__doc__ is not None
-    for name, preset in ABLATIONS.items():
-        assert f"`{name}`" in module.__doc__, name
-        assert preset.summary and preset.row
+
+def test_the_model_presets_are_variants_without_changes() -> None:
+    for name in MODEL_PRESETS:
+        cfg = train_preset("cpu", name)
+        assert cfg.model == MODEL_PRESETS[name] and cfg.loss == LossConfig()
+        assert (VARIANTS[name].base, VARIANTS[name].row) == (name, "")
+
+
+def test_the_registry_imports_nothing_of_the_trainer() -> None:
+    # Data only: no import cycle with train.config (the old ablations <-> config pair), no torch.
+    tree = ast.parse(Path(variants_module.__file__).read_text(encoding="utf-8"))
+    imported = [
+        node.module or "" for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
+    ] + [
+        alias.name
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Import)
+        for alias in node.names
+    ]
+    assert not [m for m in imported if m.startswith(("selftof.train", "torch"))], imported
 
 
 def test_loss_changes_go_on_top_of_the_config() -> None:
     cfg = dataclasses.replace(TrainConfig(), loss=LossConfig(smoothness_weight=0.5))
-    out = apply_ablation(cfg, "selftof-automask")
+    out = apply_variant(cfg, "selftof-automask")
     assert out.loss.smoothness_weight == 0.5 and out.loss.auto_mask
 
 
 def test_unknown_preset_is_a_usage_error() -> None:
-    with pytest.raises(UsageError, match="unknown ablation preset 'td-x'"):
-        ablation("td-x")
+    with pytest.raises(UsageError, match="unknown variant 'td-x'"):
+        variant("td-x")
     with pytest.raises(UsageError, match="td-x"):
         train_preset("cpu", "td-x")
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", list(ABLATIONS))
+@pytest.mark.parametrize("name", ROWS)
 def test_two_steps_of_training_per_preset(tiny_dataset: Path, tmp_path: Path, name: str) -> None:
     cfg = tiny_train_config(
         name,
         max_steps=2,
         log_every_steps=1,
         val_max_frames=2,
-        drop_rate=0.2 if ABLATIONS[name].base == "selftof-star" else 0.0,
+        drop_rate=0.2 if VARIANTS[name].base == "selftof-star" else 0.0,
     )
     run = tmp_path / "run"
     summary = train([tiny_dataset], run, cfg)
