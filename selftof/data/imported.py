@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
 import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -54,7 +53,6 @@ __all__ = [
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 """First bytes of an HDF5 file; MATLAB v7.3 .mat files put them after a 512-byte header."""
-_HASH_CHUNK = 1 << 22
 ZONE_GRID = (8, 8)
 """The VL53L5CX's zones, the grid SelfToF and DELTAR simulate."""
 
@@ -192,21 +190,6 @@ def simulate_zones(
     return mean, sigma, valid
 
 
-def _file_hashes(path: Path, names: Sequence[Path] | None = None) -> list[dict[str, Any]]:
-    """Return name, size and sha256 of a source's files (all files of a folder)."""
-    if names is None:
-        names = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    out = []
-    for f in names:
-        digest = hashlib.sha256()
-        with f.open("rb") as stream:
-            while chunk := stream.read(_HASH_CHUNK):
-                digest.update(chunk)
-        name = str(f.relative_to(path)) if path.is_dir() else f.name
-        out.append({"name": name, "bytes": f.stat().st_size, "sha256": digest.hexdigest()})
-    return out
-
-
 @dataclass(frozen=True)
 class ImportSummary:
     """What `ingest_imported` wrote."""
@@ -283,6 +266,8 @@ def ingest_imported(
     assert kind is not None
     if kind == "nyu-labelled" and len(sources) > 1:
         raise UsageError("give one NYU labelled .mat file")
+    from selftof.data.ingest import _file_hashes  # ingest imports this module: not at the top
+
     out = check_output(out_dir, DATASET_OUTPUT, inputs=sources, force=force)
     plans = [_plan(p, kind, cfg, imports) for p in sources]
     total = sum(p.total for p in plans)

@@ -473,19 +473,19 @@ def ingest_logs(
     cfg = cfg or IngestConfig()
     if not paths:
         raise UsageError("no logs to ingest")
-    if any(source_kind(p) is not None for p in paths):
-        return ingest_imported(paths, out_dir, cfg, imports, progress, force)
-    if imports is not None and imports != ImportConfig():
-        raise UsageError(
-            "--test-split, --zone-range, --zone-noise and --seed are for published data sets "
-            "(NYU Depth v2, ZJU-L5), not logs"
-        )
     log_paths = [Path(p) for p in paths]
     seen: dict[Path, Path] = {}
     for path in log_paths:
         twin = seen.setdefault(path.resolve(), path)
         if twin is not path:
             raise UsageError(f"{path} is given twice (also as {twin}); name each log once")
+    if any(source_kind(p) is not None for p in log_paths):
+        return ingest_imported(log_paths, out_dir, cfg, imports, progress, force)
+    if imports is not None and imports != ImportConfig():
+        raise UsageError(
+            "--test-split, --zone-range, --zone-noise and --seed are for published data sets "
+            "(NYU Depth v2, ZJU-L5), not logs"
+        )
     inputs = (*log_paths, cfg.layout.boxes_path)
     out = check_output(out_dir, DATASET_OUTPUT, inputs=inputs, force=force)
     size = (cfg.layout.height, cfg.layout.width)

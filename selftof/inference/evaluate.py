@@ -16,7 +16,7 @@ frames and zones a method sees are exactly those training saw. `run_evaluation` 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -46,6 +46,7 @@ __all__ = [
     "Evaluation",
     "FrameSnapshot",
     "evaluate_frames",
+    "metric_rows",
 ]
 
 MODEL_METHOD = "selftof"
@@ -276,6 +277,23 @@ def _abs_rel(metrics: dict[str, float] | None) -> float | None:
     return None if metrics is None else metrics["abs_rel"]
 
 
+def metric_rows(
+    per_image: Mapping[tuple[float, str, str], Sequence[dict[str, float] | None]],
+    methods: Sequence[DepthMethod],
+) -> list[MetricRow]:
+    """Return a result row per (drop rate, region, method name) key of `per_image`, in its
+    order: the mean of the key's per-image metrics (None for an image without pixels there)."""
+    by_name = {m.name: m for m in methods}
+    rows = []
+    for (rate, region, name), images in per_image.items():
+        m = by_name[name]
+        mean = mean_metrics(images)
+        count = int(mean.pop("count"))
+        metrics = mean if count else None
+        rows.append(MetricRow(m.name, m.label, m.scale_aware, rate, region, count, metrics))
+    return rows
+
+
 def evaluate_frames(
     frames: GroundTruthFrames,
     methods: Sequence[DepthMethod],
@@ -366,17 +384,7 @@ def evaluate_frames(
             done += len(batch)
             if progress is not None:
                 progress(done, total)
-    result_rows = []
-    for rate in cfg.drop_rates:
-        for region in _regions(rate):
-            for m in methods:
-                mean = mean_metrics(per_image[(rate, region, m.name)])
-                count = int(mean.pop("count"))
-                result_rows.append(
-                    MetricRow(
-                        m.name, m.label, m.scale_aware, rate, region, count, mean if count else None
-                    )
-                )
+    result_rows = metric_rows(per_image, methods)
     snapshots.sort(key=lambda s: (s.row, cfg.drop_rates.index(s.drop_rate)))
     return Evaluation(
         rows=tuple(result_rows),

@@ -21,7 +21,7 @@ import numpy.typing as npt
 from selftof.data.frames import GroundTruthFrames
 from selftof.data.imported import paper_targets
 from selftof.errors import DatasetError, UsageError
-from selftof.evaluation.metrics import EvalProtocol, mean_metrics, median_scale_factor
+from selftof.evaluation.metrics import EvalProtocol, median_scale_factor
 from selftof.evaluation.protocol import (
     PROTOCOLS,
     PaperProtocol,
@@ -32,8 +32,14 @@ from selftof.evaluation.protocol import (
     resize_prediction,
     zone_region_mask,
 )
-from selftof.evaluation.report import DepthBinErrors, MetricRow
-from selftof.inference.evaluate import DepthMethod, EvaluateConfig, Evaluation, _selected_rows
+from selftof.evaluation.report import DepthBinErrors
+from selftof.inference.evaluate import (
+    DepthMethod,
+    EvaluateConfig,
+    Evaluation,
+    _selected_rows,
+    metric_rows,
+)
 from selftof.types import ProgressCallback
 
 __all__ = ["PAPER_REGIONS", "evaluate_paper", "paper_protocol_of", "paper_title"]
@@ -129,17 +135,7 @@ def evaluate_paper(
             done += len(batch)
             if progress is not None:
                 progress(done, total)
-    result_rows = []
-    for rate in cfg.drop_rates:
-        for name in PAPER_REGIONS:
-            for m in methods:
-                mean = mean_metrics(per_image[(rate, name, m.name)])
-                count = int(mean.pop("count"))
-                result_rows.append(
-                    MetricRow(
-                        m.name, m.label, m.scale_aware, rate, name, count, mean if count else None
-                    )
-                )
+    result_rows = metric_rows(per_image, methods)
     return Evaluation(
         rows=tuple(result_rows),
         depth_edges_m=edges,

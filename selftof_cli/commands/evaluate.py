@@ -308,6 +308,11 @@ def command(
     if is_dataset and changed:
         names = ", ".join("--" + k.replace("_", "-") for k in changed)
         raise UsageError(f"{names}: only for a log; {source} is an ingested dataset")
+    if protocol == "paper" and not is_dataset:
+        raise UsageError(
+            f"--protocol paper scores a dataset ingested from NYU Depth v2 or ZJU-L5 "
+            f"(docs/datasets.md); {source} is a log"
+        )
     ingest = None if is_dataset else _ingest_config(ingest_options)
     with (
         lazy_progress("ingesting", unit="msg") as ingest_progress,

@@ -223,6 +223,7 @@ CASES: list[tuple[str, int, str]] = [
     ("evaluate {ds} -o ev --seed -1", 2, "--seed"),
     ("evaluate {ds} -o ev --protocol paper", 1, "--protocol paper needs a dataset ingested"),
     ("evaluate {ds} -o ev --protocol paper --min-depth 1", 2, "--protocol paper fixes"),
+    ("evaluate {log} -o ev --protocol paper", 2, "run.mcap is a log"),
     ("evaluate {log} -o ev --intrinsics 0,0,0,0", 2, "focal lengths"),
     ("evaluate {log} -o ev --size 100000", 2, "GB of memory"),
     # view
