@@ -73,25 +73,37 @@ def _load(root: Path, manifest: dict[str, Any], name: str) -> npt.NDArray[Any]:
 
 
 class GroundTruthFrames:
-    """The frames of a dataset folder that have ground truth, optionally one split's."""
+    """The frames of a dataset folder that have ground truth, optionally one split's.
 
-    def __init__(self, root: str | os.PathLike[str], split: str = "all") -> None:
+    With `require_gt=False` (the zone hold-out, which needs no ground truth) every frame of the
+    split is selected, with or without ground truth; a frame without has a zero (invalid)
+    `gt_depth_m` in its batch, and `has_gt` says whether the dataset has any.
+    """
+
+    def __init__(
+        self, root: str | os.PathLike[str], split: str = "all", require_gt: bool = True
+    ) -> None:
         self.root = Path(root)
         self.manifest = read_manifest(self.root)
         if split not in FRAME_SPLITS:
             raise DatasetError(f"unknown split {split!r}; choose {', '.join(FRAME_SPLITS)}")
-        if not self.manifest.get("has_gt"):
+        self.has_gt = bool(self.manifest.get("has_gt"))
+        if require_gt and not self.has_gt:
             raise DatasetError(
                 f"{self.root} has no ground-truth depth: ingest a log with a depth topic "
                 "(--gt-topic) to evaluate"
             )
         self.split = split
         m = self.manifest
+        names = ["images", "K", "tof_depth_m", "tof_valid", "gt_index"]
         self._arrays = {
             name: _load(self.root, m, name)
-            for name in ("images", "K", "tof_depth_m", "tof_valid", "gt_index", "gt_depth_m")
+            for name in (*names, "gt_depth_m")
+            if name != "gt_depth_m" or self.has_gt
         }
         has_gt = np.asarray(self._arrays["gt_index"]) >= 0
+        if not require_gt:
+            has_gt = np.ones_like(has_gt)
         if split != "all":
             val = val_frames(
                 np.asarray(_load(self.root, m, "stamp_ns"), np.int64),
@@ -103,7 +115,9 @@ class GroundTruthFrames:
         self.rows: npt.NDArray[np.int64] = np.flatnonzero(has_gt).astype(np.int64)
         """Dataset rows of the selected frames, in order."""
         if not len(self.rows):
-            raise DatasetError(f"{self.root}: no frame with ground truth in split {split!r}")
+            what = "with ground truth " if require_gt else ""
+            raise DatasetError(f"{self.root}: no frame {what}in split {split!r}")
+        self.require_gt = require_gt
         _, height, width, _ = self._arrays["images"].shape
         self.image_size: tuple[int, int] = (int(height), int(width))
         """(H, W) of the model input the dataset was made for."""
@@ -123,15 +137,19 @@ class GroundTruthFrames:
         r = np.asarray(rows, np.int64)
         a = self._arrays
         gt_rows = np.asarray(a["gt_index"][r], np.int64)
-        if (gt_rows < 0).any():
+        if self.require_gt and (gt_rows < 0).any():
             raise DatasetError(f"{self.root}: a requested frame has no ground truth")
+        images = np.array(a["images"][r], np.uint8)
+        gt = np.zeros(images.shape[:3], np.float32)
+        if self.has_gt and (gt_rows >= 0).any():
+            gt[gt_rows >= 0] = a["gt_depth_m"][gt_rows[gt_rows >= 0]]
         return FrameBatch(
             rows=r,
-            images=np.array(a["images"][r], np.uint8),
+            images=images,
             K=np.array(a["K"][r], np.float32),
             tof_depth_m=np.array(a["tof_depth_m"][r], np.float32),
             tof_valid=np.array(a["tof_valid"][r], np.bool_),
-            gt_depth_m=np.array(a["gt_depth_m"][gt_rows], np.float32),
+            gt_depth_m=gt,
         )
 
     def batches(self, size: int, rows: npt.ArrayLike | None = None) -> Iterator[FrameBatch]:

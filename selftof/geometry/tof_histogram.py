@@ -15,14 +15,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
+
+from selftof.geometry.errors import ShapeError
+from selftof.geometry.zones import ZoneStats, masked_zone_stats
 
 __all__ = [
     "DELTAR_BIN_M",
     "DELTAR_MAX_RANGE_M",
     "DELTAR_MIN_COUNT",
     "ZonePeakStats",
+    "predicted_zone_stats",
     "zone_peak_stats",
 ]
 
@@ -129,3 +134,30 @@ def zone_peak_stats(
     return ZonePeakStats(
         mean_m=mean_m, sigma_m=sigma_m, valid=valid, in_peak=in_peak, n_peaks=n_peaks
     )
+
+
+def predicted_zone_stats(
+    depth_m: torch.Tensor,
+    grid: tuple[int, int],
+    masking: Literal["peak", "plain"] = "peak",
+    bin_m: float = DELTAR_BIN_M,
+    max_range_m: float = DELTAR_MAX_RANGE_M,
+    min_count: float = DELTAR_MIN_COUNT,
+) -> ZoneStats:
+    """Return a depth map's statistics per zone as a zone reading is compared with them.
+
+    `depth_m` (B, 1, H, W); over each zone's returning pixels (finite, > 0) in its dominant
+    histogram peak (`peak`, the published code's rule; the mask is not differentiated) or over all
+    of them (`plain`): (mean, sigma, count), each (B, R, C); the depth-consistency loss and the
+    zone hold-out score (selftof.evaluation.holdout) use this one rule.
+    """
+    depth = depth_m.float()
+    returns = torch.isfinite(depth) & (depth > 0)
+    if masking == "peak":
+        mask = zone_peak_stats(depth.detach(), grid, bin_m, max_range_m, min_count).in_peak
+        mask = mask & returns
+    elif masking == "plain":
+        mask = returns
+    else:
+        raise ShapeError(f"unknown zone masking {masking!r}")
+    return masked_zone_stats(depth, mask, grid)

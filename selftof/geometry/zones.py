@@ -10,7 +10,22 @@ import torch
 
 from selftof.geometry.errors import ShapeError
 
-__all__ = ["upsample_zones", "zone_blocks", "zone_mean", "zone_median", "zone_size"]
+__all__ = [
+    "SIGMA_EPS",
+    "ZoneStats",
+    "masked_zone_stats",
+    "upsample_zones",
+    "zone_blocks",
+    "zone_mean",
+    "zone_median",
+    "zone_size",
+]
+
+SIGMA_EPS = 1e-7
+"""Added under the square root of a zone's variance (published code): finite gradient at 0."""
+
+ZoneStats = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
+"""(mean (B, R, C), sigma (B, R, C), pixel count (B, R, C))."""
 
 
 def zone_size(height: int, width: int, grid: tuple[int, int]) -> tuple[int, int]:
@@ -57,3 +72,21 @@ def upsample_zones(zones: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     rows, cols = zones.shape[-2:]
     zh, zw = zone_size(size[0], size[1], (rows, cols))
     return zones.repeat_interleave(zh, dim=-2).repeat_interleave(zw, dim=-1)
+
+
+def masked_zone_stats(depth: torch.Tensor, mask: torch.Tensor, grid: tuple[int, int]) -> ZoneStats:
+    """Return each zone's mean, sigma and count over the pixels where mask (B, 1, H, W) is True.
+
+    Empty zones get mean and sigma 0 (and count 0); callers leave them out.
+    """
+    d = zone_blocks(depth, grid)[:, 0]  # (B, R, C, n)
+    m = zone_blocks(mask.to(depth.dtype), grid)[:, 0]
+    d = torch.where(m > 0, d, torch.zeros_like(d))  # no NaN/inf from pixels outside the mask
+    count = m.sum(dim=-1)
+    safe = count.clamp_min(1.0)
+    mean = (d * m).sum(dim=-1) / safe
+    var = (m * (d - mean.unsqueeze(-1)) ** 2).sum(dim=-1) / safe
+    sigma = torch.sqrt(var + SIGMA_EPS)
+    empty = count == 0
+    zero = torch.zeros_like(mean)
+    return torch.where(empty, zero, mean), torch.where(empty, zero, sigma), count

@@ -27,6 +27,7 @@ from selftof.data.frames import FRAME_SPLITS, FrameBatch, GroundTruthFrames
 from selftof.errors import UsageError
 from selftof.evaluation.baselines import BASELINES, BaselineConfig, upsample_zones
 from selftof.evaluation.figures import FigureConfig
+from selftof.evaluation.holdout import HoldoutConfig
 from selftof.evaluation.metrics import (
     EvalProtocol,
     depth_metrics,
@@ -93,6 +94,11 @@ class EvaluateConfig:
     """Frames drawn as error maps (evenly spaced over the evaluated ones); 0: none."""
     figures: FigureConfig = field(default_factory=FigureConfig)
     """How the figures look."""
+    holdout: HoldoutConfig = field(default_factory=HoldoutConfig)
+    """The zone hold-out (`selftof.evaluation.holdout`): share of valid zones hidden, seed."""
+    holdout_max_frames: int = 200
+    """Frames the zone hold-out scores at most (evenly spaced); 0: no hold-out table (a dataset
+    or log without ground truth needs it: it is all there is to score)."""
 
     def __post_init__(self) -> None:
         """Reject settings that cannot be evaluated."""
@@ -112,6 +118,8 @@ class EvaluateConfig:
             raise UsageError(f"evaluate: split must be one of {', '.join(FRAME_SPLITS)}")
         if self.max_frames is not None and self.max_frames < 1:
             raise UsageError("evaluate: max_frames must be >= 1")
+        if self.holdout_max_frames < 0:
+            raise UsageError("evaluate: holdout_max_frames must be >= 0")
         if self.batch_size < 1 or self.figure_frames < 0 or self.depth_bin_m <= 0:
             raise UsageError("evaluate: need batch_size >= 1, figure_frames >= 0, depth_bin_m > 0")
         if self.protocol.median_scale:

@@ -40,6 +40,7 @@ from selftof.data.store import MANIFEST
 from selftof.errors import DatasetError, InputError, UsageError
 from selftof.evaluation.figures import Curve, MethodPanel, error_map_figure, error_vs_depth_figure
 from selftof.evaluation.figures import write_png as _write_png
+from selftof.evaluation.holdout import MIN_VALID_ZONES, HoldoutRow, format_holdout_table
 from selftof.evaluation.pose import PoseRow, format_pose_table, pose_rows_to_csv
 from selftof.evaluation.report import (
     REGION_TEXT,
@@ -58,6 +59,7 @@ from selftof.inference.evaluate import (
     Evaluation,
     evaluate_frames,
 )
+from selftof.inference.evaluate_holdout import evaluate_holdout
 from selftof.io.outputs import (
     OutputKind,
     atomic_write,
@@ -99,13 +101,16 @@ class EvaluateSummary:
     out_dir: Path
     table: str
     """The result table as text, laid out like the paper's."""
-    evaluation: Evaluation
+    evaluation: Evaluation | None
+    """The scores against ground truth; None for a dataset or log without it."""
     files: tuple[Path, ...]
     """Paths of the files written, inside `out_dir`."""
     pose_rows: tuple[PoseRow, ...] = ()
     """The PoseNet's relative-pose errors per drop rate (none without a PoseNet or poses)."""
     pose_note: str | None = None
     """Why there are no pose rows, when a model was given but none could be computed."""
+    holdout_rows: tuple[HoldoutRow, ...] = ()
+    """Every method's zone hold-out score (`selftof.inference.evaluate_holdout`)."""
 
 
 def default_output(source: str | os.PathLike[str]) -> Path:
@@ -148,12 +153,21 @@ def _write_text(path: Path, text: str) -> Path:
 
 
 def _results_json(
-    evaluation: Evaluation,
+    evaluation: Evaluation | None,
     cfg: EvaluateConfig,
     info: dict[str, Any],
     pose: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Return everything `metrics.json` holds (no time, no host: reproducible)."""
+    """Return everything `metrics.json` holds (no time, no host: reproducible); without
+    ground truth (`evaluation` None) no result rows and no curves."""
+    head = {
+        "format": EVAL_FORMAT,
+        "version": EVAL_VERSION,
+        "created_by": f"selftof {__version__}",
+        **info,
+    }
+    if evaluation is None:
+        return {**head, "frames": 0, "settings": to_dict(cfg), "results": [], "pose": pose}
     curves = []
     for rate in evaluation.drop_rates:
         for name, label, _ in evaluation.methods:
@@ -166,10 +180,7 @@ def _results_json(
                 }
             )
     return {
-        "format": EVAL_FORMAT,
-        "version": EVAL_VERSION,
-        "created_by": f"selftof {__version__}",
-        **info,
+        **head,
         "frames": evaluation.frames,
         "frames_without_zones": evaluation.frames_without_zones,
         "settings": to_dict(cfg),
@@ -284,33 +295,45 @@ def run_evaluation(
             ingest_logs([src], root, ingest_cfg, ingest_progress)
             info["input"] = {"path": str(src), "kind": "log", "ingest": to_dict(ingest_cfg)}
         try:
-            frames = GroundTruthFrames(root, cfg.split)
+            scene = GroundTruthFrames(root, cfg.split, require_gt=False)
+            frames = GroundTruthFrames(root, cfg.split) if scene.has_gt else None
         except DatasetError as err:
             if is_dataset:
                 raise
             raise InputError(f"{src}: {str(err).replace(str(root), 'the ingested log')}") from err
-        info["dataset"] = _dataset_info(frames)
+        if frames is None and not cfg.holdout_max_frames:
+            raise InputError(
+                f"{src} has no ground-truth depth and the zone hold-out is off "
+                "(--holdout-frames 0): nothing to score"
+            )
+        info["dataset"] = _dataset_info(frames or scene)
         chosen: list[DepthMethod] = []
         for name in cfg.methods:
             if name == MODEL_METHOD:
                 assert loaded is not None
-                chosen.append(_model_method(loaded, frames))
+                chosen.append(_model_method(loaded, scene))
             else:
                 chosen.extend(cfg.baseline_methods(name))
         chosen.extend(methods or [])
-        evaluation = evaluate_frames(frames, chosen, cfg, progress)
-        if evaluation.frames == 0:
-            raise InputError(f"{src}: no frame with ground truth has a valid ToF zone")
-        if not any(row.frames for row in evaluation.rows):
-            lo, hi = cfg.protocol.min_depth_m, cfg.protocol.max_depth_m
-            raise InputError(
-                f"{src}: no pixel of the {evaluation.frames} frames has ground truth within "
-                f"{lo:g}-{hi:g} m (--min-depth, --max-depth): nothing to score"
+        evaluation = _ground_truth_evaluation(src, frames, chosen, cfg, progress)
+        holdout: list[HoldoutRow] = []
+        if cfg.holdout_max_frames:
+            holdout = evaluate_holdout(
+                scene,
+                chosen,
+                cfg.holdout,
+                batch_size=cfg.batch_size,
+                max_frames=cfg.holdout_max_frames,
             )
+            if evaluation is None and not any(row.metrics for row in holdout):
+                raise InputError(
+                    f"{src} has no ground-truth depth, and no frame has the {MIN_VALID_ZONES} "
+                    "valid zones the zone hold-out needs: nothing to score"
+                )
         pose_rows: list[PoseRow] = []
         pose_note: str | None = None
         if model is not None and loaded is not None:
-            pose_rows, pose_note = _pose_rows(root, model, device, loaded, frames, cfg)
+            pose_rows, pose_note = _pose_rows(root, model, device, loaded, scene, cfg)
         pose_info = None
         if model is not None:
             pose_info = {
@@ -321,16 +344,79 @@ def run_evaluation(
         if not is_dataset:
             shutil.rmtree(root)
         results = _results_json(evaluation, cfg, info, pose_info)
-        results["best_classic"] = [
-            b.to_dict() for b in best_classic(evaluation.rows, _classic_keys(chosen))
-        ]
-        files = [
-            _write_text(tmp / METRICS_JSON, json.dumps(results, indent=2, allow_nan=False) + "\n"),
-            _write_text(tmp / METRICS_CSV, rows_to_csv(evaluation.rows)),
-        ]
+        results["zone_holdout"] = [row.to_dict() for row in holdout]
+        if evaluation is not None:
+            results["best_classic"] = [
+                b.to_dict() for b in best_classic(evaluation.rows, _classic_keys(chosen))
+            ]
+        text = json.dumps(results, indent=2, allow_nan=False) + "\n"
+        files = [_write_text(tmp / METRICS_JSON, text)]
+        if evaluation is not None:
+            files.append(_write_text(tmp / METRICS_CSV, rows_to_csv(evaluation.rows)))
         if pose_rows:
             files.append(_write_text(tmp / POSE_CSV, pose_rows_to_csv(pose_rows)))
-        files += _figures(evaluation, cfg, tmp / FIGURES, src.name)
+        if evaluation is not None:
+            files += _figures(evaluation, cfg, tmp / FIGURES, src.name)
+    tables = []
+    if evaluation is not None and frames is not None:
+        tables.append(_ground_truth_table(src, evaluation, frames, chosen, cfg))
+    else:
+        tables.append(
+            f"{src}: no ground-truth depth; {len(scene)} frames (split {cfg.split}), scored "
+            "against the ToF zones they did not see"
+        )
+    if holdout:
+        tables.append(format_holdout_table(holdout, cfg.holdout))
+    if pose_rows:
+        pose_title = (
+            f"relative pose ({pose_rows[0].pairs} frame pairs of {pose_rows[0].triplets} "
+            "triplets with ground-truth poses): rot = angle of R_pred^T R_gt, tr = angle between "
+            "translations, degrees"
+        )
+        tables.append(format_pose_table(pose_rows, pose_title))
+    elif pose_note:
+        tables.append(f"pose: {pose_note}")
+    return EvaluateSummary(
+        out_dir=out,
+        table="\n\n".join(tables),
+        evaluation=evaluation,
+        files=tuple(out / f.relative_to(tmp) for f in files),
+        pose_rows=tuple(pose_rows),
+        pose_note=pose_note,
+        holdout_rows=tuple(holdout),
+    )
+
+
+def _ground_truth_evaluation(
+    src: Path,
+    frames: GroundTruthFrames | None,
+    methods: Sequence[DepthMethod],
+    cfg: EvaluateConfig,
+    progress: ProgressCallback | None,
+) -> Evaluation | None:
+    """Score the methods against ground truth (None when the dataset has none)."""
+    if frames is None:
+        return None
+    evaluation = evaluate_frames(frames, methods, cfg, progress)
+    if evaluation.frames == 0:
+        raise InputError(f"{src}: no frame with ground truth has a valid ToF zone")
+    if not any(row.frames for row in evaluation.rows):
+        lo, hi = cfg.protocol.min_depth_m, cfg.protocol.max_depth_m
+        raise InputError(
+            f"{src}: no pixel of the {evaluation.frames} frames has ground truth within "
+            f"{lo:g}-{hi:g} m (--min-depth, --max-depth): nothing to score"
+        )
+    return evaluation
+
+
+def _ground_truth_table(
+    src: Path,
+    evaluation: Evaluation,
+    frames: GroundTruthFrames,
+    methods: Sequence[DepthMethod],
+    cfg: EvaluateConfig,
+) -> str:
+    """Return the ground-truth result table with its title and the best-classic lines."""
     title = (
         f"{src}: {evaluation.frames} frames with ground truth (split {cfg.split}), "
         f"{frames.image_size[1]}x{frames.image_size[0]} px, {frames.grid[0]}x{frames.grid[1]} "
@@ -343,27 +429,11 @@ def run_evaluation(
 
         title += "\n" + paper_title(frames)
     table = format_table(evaluation.rows, title)
-    best = best_classic(evaluation.rows, _classic_keys(chosen))
+    best = best_classic(evaluation.rows, _classic_keys(methods))
     if best:
         labels = {name: label for name, label, _ in evaluation.methods}
         table += "\n\n" + format_best_classic(best, labels)
-    if pose_rows:
-        pose_title = (
-            f"relative pose ({pose_rows[0].pairs} frame pairs of {pose_rows[0].triplets} "
-            "triplets with ground-truth poses): rot = angle of R_pred^T R_gt, tr = angle between "
-            "translations, degrees"
-        )
-        table += "\n\n" + format_pose_table(pose_rows, pose_title)
-    elif pose_note:
-        table += f"\n\npose: {pose_note}"
-    return EvaluateSummary(
-        out_dir=out,
-        table=table,
-        evaluation=evaluation,
-        files=tuple(out / f.relative_to(tmp) for f in files),
-        pose_rows=tuple(pose_rows),
-        pose_note=pose_note,
-    )
+    return table
 
 
 def _pose_rows(

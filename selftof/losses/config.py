@@ -40,11 +40,14 @@ class LossConfig:
     SelfToF's configs lift it to 100 m)."""
     dc_min_count: float = DELTAR_MIN_COUNT
     """Counts subtracted from every histogram bin before the peak search (DELTAR)."""
+    pose_translation_weight: float = 1.0
+    """objective=supervised_pose: radians of rotation error per metre of translation error in
+    the relative-pose loss (1: a 1 cm error weighs as 0.01 rad, 0.57 deg)."""
 
     def __post_init__(self) -> None:
         """Reject values that make no loss."""
         weights = (self.photometric_weight, self.smoothness_weight, self.depth_consistency_weight)
-        if min(weights) < 0:
+        if min(weights) < 0 or not self.pose_translation_weight >= 0:
             raise UsageError("loss: weights must be >= 0")
         if not 0.0 <= self.ssim_weight <= 1.0:
             raise UsageError("loss: ssim_weight must be in [0, 1]")

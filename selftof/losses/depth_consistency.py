@@ -15,39 +15,16 @@ from typing import Literal
 import torch
 from torch import nn
 
-from selftof.geometry import ShapeError, zone_blocks
+from selftof.geometry import ShapeError
 from selftof.geometry.tof_histogram import (
     DELTAR_BIN_M,
     DELTAR_MAX_RANGE_M,
     DELTAR_MIN_COUNT,
-    zone_peak_stats,
+    predicted_zone_stats,
 )
+from selftof.geometry.zones import ZoneStats, masked_zone_stats
 
 __all__ = ["DepthConsistencyLoss", "ZoneStats", "depth_consistency_loss", "masked_zone_stats"]
-
-SIGMA_EPS = 1e-7
-"""Added under the square root of the predicted variance (published code): finite gradient at 0."""
-
-ZoneStats = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
-"""(mean (B, R, C), sigma (B, R, C), pixel count (B, R, C))."""
-
-
-def masked_zone_stats(depth: torch.Tensor, mask: torch.Tensor, grid: tuple[int, int]) -> ZoneStats:
-    """Return each zone's mean, sigma and count over the pixels where mask (B, 1, H, W) is True.
-
-    Empty zones get mean and sigma 0 (and count 0); callers leave them out.
-    """
-    d = zone_blocks(depth, grid)[:, 0]  # (B, R, C, n)
-    m = zone_blocks(mask.to(depth.dtype), grid)[:, 0]
-    d = torch.where(m > 0, d, torch.zeros_like(d))  # no NaN/inf from pixels outside the mask
-    count = m.sum(dim=-1)
-    safe = count.clamp_min(1.0)
-    mean = (d * m).sum(dim=-1) / safe
-    var = (m * (d - mean.unsqueeze(-1)) ** 2).sum(dim=-1) / safe
-    sigma = torch.sqrt(var + SIGMA_EPS)
-    empty = count == 0
-    zero = torch.zeros_like(mean)
-    return torch.where(empty, zero, mean), torch.where(empty, zero, sigma), count
 
 
 def depth_consistency_loss(
@@ -78,16 +55,9 @@ def depth_consistency_loss(
     if valid.shape != mu.shape:
         raise ShapeError(f"tof_valid {tuple(valid.shape)} must match {tuple(mu.shape)}")
     grid = (mu.shape[1], mu.shape[2])
-    depth = depth_m.float()
-    returns = torch.isfinite(depth) & (depth > 0)
-    if masking == "peak":
-        mask = zone_peak_stats(depth.detach(), grid, bin_m, max_range_m, min_count).in_peak
-        mask = mask & returns
-    elif masking == "plain":
-        mask = returns
-    else:
-        raise ShapeError(f"unknown depth-consistency masking {masking!r}")
-    pred_mu, pred_sigma, count = masked_zone_stats(depth, mask, grid)
+    pred_mu, pred_sigma, count = predicted_zone_stats(
+        depth_m, grid, masking, bin_m, max_range_m, min_count
+    )
     used = valid & torch.isfinite(mu) & (mu > 0) & (count > 0)
     per_zone = (mu - pred_mu) ** 2
     if use_sigma:

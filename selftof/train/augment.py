@@ -97,9 +97,12 @@ def photometric(sample: dict[str, Any], generator: torch.Generator) -> dict[str,
 
 
 def hflip_sample(sample: dict[str, Any]) -> dict[str, Any]:
-    """Mirror a sample left-right: images, zones (columns), ground truth and intrinsics.
+    """Mirror a sample left-right: images, zones (columns), ground truth, intrinsics and poses.
 
     With pixel centres at integer x, a mirrored pixel x maps to W - 1 - x, so cx becomes W - 1 - cx.
+    A camera pose world_T_cam becomes world_T_cam @ S with S = diag(-1, 1, 1, 1) (the mirrored
+    camera's x axis flipped), so every relative pose src_T_tgt becomes S src_T_tgt S: a proper
+    rigid motion again, the one the mirrored frames show.
     """
     out = dict(sample)
     out["images"] = sample["images"].flip(-1)
@@ -108,6 +111,10 @@ def hflip_sample(sample: dict[str, Any]) -> dict[str, Any]:
             out[key] = sample[key].flip(-1)
     if "gt_depth_m" in sample:
         out["gt_depth_m"] = sample["gt_depth_m"].flip(-1)
+    if "world_T_cam" in sample:
+        mirror = torch.ones(4, dtype=sample["world_T_cam"].dtype)
+        mirror[0] = -1.0
+        out["world_T_cam"] = sample["world_T_cam"] * mirror  # right-multiplied by diag(mirror)
     k = sample["K"].clone()
     width = sample["images"].shape[-1]
     k[0, 2] = (width - 1) - k[0, 2]

@@ -106,11 +106,16 @@ class TrainConfig:
     """Device to train on: auto (a GPU if any, else the CPU), cpu, cuda, cuda:1, ..."""
     val_max_frames: int = 200
     """Validation frames evaluated per epoch at most (0: all)."""
-    objective: Literal["self_supervised", "supervised"] = "self_supervised"
+    objective: Literal["self_supervised", "supervised", "supervised_pose"] = "self_supervised"
     """What the DepthNet learns from: the paper's self-supervised losses (no ground truth), or
     L1 on ground-truth depth after scale recovery (the paper's "+S" upper bound; every training
     dataset needs ground truth, e.g. a simulated session). A supervised run leaves the PoseNet
-    as initialised (no gradient reaches it) and saves it so, for a self-supervised `--init`."""
+    as initialised (no gradient reaches it) and saves it so, for a self-supervised `--init`.
+    supervised_pose trains the PoseNet alone on ground-truth relative poses (rotation angle +
+    `loss.pose_translation_weight` x translation error; every dataset needs poses, e.g. a
+    simulated session) with the DepthNet frozen: a pretraining of the PoseNet for fine-tunes
+    (`--init`). A PoseNet without trained weights in the init checkpoint starts from the
+    DepthNet's encoders (`selftof.models.loading.init_pose_from_depth`)."""
     samples: Literal["auto", "triplets", "frames"] = "auto"
     """What a training sample is: a triplet (what self-supervision needs), or one frame with
     ground truth (every such frame, not only triplet targets); auto: frames for the supervised
@@ -148,10 +153,10 @@ class TrainConfig:
             )
         if self.optim.freeze_depth_steps < 0 or self.optim.warmup_steps < 0:
             raise UsageError("optim.freeze_depth_steps and optim.warmup_steps must be >= 0")
-        if self.optim.freeze_depth_steps and self.objective == "supervised":
+        if self.optim.freeze_depth_steps and self.objective != "self_supervised":
             raise UsageError(
                 "optim.freeze_depth_steps holds the DepthNet while the PoseNet trains; "
-                "objective=supervised trains no PoseNet, so it would train nothing"
+                f"objective={self.objective} trains one of them only, so it does not apply"
             )
         if not 0.0 <= self.hflip_p <= 1.0:
             raise UsageError(f"hflip_p must be in [0, 1], got {self.hflip_p}")
@@ -160,7 +165,7 @@ class TrainConfig:
         if self.samples == "frames" and self.objective != "supervised":
             raise UsageError(
                 "samples=frames trains on single frames, which only objective=supervised can "
-                "learn from; self-supervision needs triplets"
+                "learn from; self-supervision and supervised_pose need triplets"
             )
 
 

@@ -3,7 +3,10 @@
 One module (rather than two) so that DistributedDataParallel wraps a single forward that runs
 every trainable parameter, and so a checkpoint holds both nets under stable names. The
 supervised objective does not use the PoseNet: it is frozen (DDP then ignores it) but kept, so
-checkpoints of both objectives hold the same weights and either can start the other.
+checkpoints of both objectives hold the same weights and either can start the other. The
+supervised_pose objective is the converse: the PoseNet learns ground-truth relative poses (the
+simulator writes them) with the DepthNet frozen, so that a fine-tune starts from poses that are
+already good.
 """
 
 from __future__ import annotations
@@ -14,7 +17,9 @@ import torch
 from torch import nn
 
 from selftof.geometry import ShapeError
+from selftof.geometry.pose import compose, invert_se3
 from selftof.losses.config import LossConfig
+from selftof.losses.pose import relative_pose_loss
 from selftof.losses.supervised import supervised_depth_loss
 from selftof.losses.total import self_supervised_loss
 from selftof.models.config import ModelConfig
@@ -24,8 +29,8 @@ from selftof.models.predict import metric_depth
 
 __all__ = ["OBJECTIVES", "SOURCE_OFFSETS", "Objective", "SelfToFSystem"]
 
-Objective = Literal["self_supervised", "supervised"]
-OBJECTIVES: tuple[Objective, ...] = ("self_supervised", "supervised")
+Objective = Literal["self_supervised", "supervised", "supervised_pose"]
+OBJECTIVES: tuple[Objective, ...] = ("self_supervised", "supervised", "supervised_pose")
 
 SOURCE_OFFSETS: tuple[int, int] = (-1, 1)
 """Offsets of the two source frames in a sample's frame order [t-k, t, t+k], relative to t."""
@@ -50,19 +55,33 @@ class SelfToFSystem(nn.Module):
         self.pose_net = build_pose_net(model_cfg)
         if objective == "supervised":
             self.pose_net.requires_grad_(False)
+        if objective == "supervised_pose":
+            self.depth_net.requires_grad_(False)
+
+    def train(self, mode: bool = True) -> SelfToFSystem:
+        """Set training mode; a frozen DepthNet (supervised_pose) stays in eval mode, so its
+        BatchNorm statistics are not moved by batches it does not learn from."""
+        super().train(mode)
+        if self.objective == "supervised_pose":
+            self.depth_net.eval()
+        return self
 
     def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         """Return the loss terms: {"total", "photometric", "smoothness", "depth_consistency",
-        "no_scale"} self-supervised, {"total", "l1", "no_scale"} supervised.
+        "no_scale"} self-supervised, {"total", "l1", "no_scale"} supervised, {"total",
+        "rotation_rad", "translation_m"} supervised_pose.
 
         `batch` holds `images` (B, 3, 3, H, W) in frame order [t-k, t, t+k] (supervised: or
         single frames, (B, 1, 3, H, W)), zones
         `tof_depth_m`, `tof_sigma_m` (B, 3, R, C), `tof_valid` (B, 3, R, C), `K` (B, 3, 3) and,
-        for the supervised objective, `gt_depth_m` (B, 1, H, W) of the target, 0 where invalid.
+        for the supervised objective, `gt_depth_m` (B, 1, H, W) of the target, 0 where invalid;
+        for supervised_pose, `world_T_cam` (B, 3, 4, 4) of the three frames (NaN: no pose).
         """
         images = batch["images"]
         tof = batch["tof_depth_m"].unsqueeze(2)  # (B, 3, 1, R, C)
         valid = batch["tof_valid"].unsqueeze(2)
+        if self.objective == "supervised_pose":
+            return self._pose_terms(batch, images, tof, valid)
         if self.objective == "supervised":
             # Triplets or single frames (B, 1, 3, H, W): the target is the middle frame.
             mid = images.shape[1] // 2
@@ -111,4 +130,39 @@ class SelfToFSystem(nn.Module):
             "smoothness": terms.smoothness.detach(),
             "depth_consistency": terms.depth_consistency.detach(),
             "no_scale": no_scale.float().mean(),
+        }
+
+    def _pose_terms(
+        self,
+        batch: dict[str, Any],
+        images: torch.Tensor,
+        tof: torch.Tensor,
+        valid: torch.Tensor,
+    ) -> dict[str, torch.Tensor]:
+        """The supervised_pose objective: both source pairs of each triplet against the truth."""
+        if images.shape[1] != 3 or "world_T_cam" not in batch:
+            raise ShapeError("the supervised_pose objective needs triplets with world_T_cam")
+        world_T_cam = batch["world_T_cam"].double()  # relative poses of large coordinates
+        target = images[:, 1]
+        preds, truths = [], []
+        for off in SOURCE_OFFSETS:
+            preds.append(
+                self.pose_net.src_T_tgt(
+                    target,
+                    images[:, 1 + off],
+                    off,
+                    tof[:, 1],
+                    tof[:, 1 + off],
+                    valid[:, 1],
+                    valid[:, 1 + off],
+                )
+            )
+            truths.append(compose(invert_se3(world_T_cam[:, 1 + off]), world_T_cam[:, 1]).float())
+        terms = relative_pose_loss(
+            torch.cat(preds), torch.cat(truths), self.loss_cfg.pose_translation_weight
+        )
+        return {
+            "total": terms.total,
+            "rotation_rad": terms.rotation_rad.detach(),
+            "translation_m": terms.translation_m.detach(),
         }

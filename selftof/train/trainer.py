@@ -33,6 +33,7 @@ from selftof.data.store import read_manifest
 from selftof.device import autocast_dtype
 from selftof.errors import UsageError
 from selftof.evaluation.metrics import depth_metrics, mean_metrics
+from selftof.evaluation.pose import pose_errors
 from selftof.geometry.camera import scale_intrinsics
 from selftof.io.checkpoint import load_checkpoint, save_checkpoint
 from selftof.models import MaskedBatchNorm2d, load_pretrained
@@ -40,6 +41,8 @@ from selftof.models.loading import (
     LAST_CHECKPOINT,
     MODEL_FILE,
     init_model_config,
+    init_pose_from_depth,
+    init_pose_trained,
     load_init_weights,
 )
 from selftof.models.predict import metric_depth
@@ -48,7 +51,7 @@ from selftof.train.config import TrainConfig
 from selftof.train.distributed import DistInfo, init_distributed, shutdown_distributed
 from selftof.train.errors import TrainError
 from selftof.train.metrics_log import MetricsLog
-from selftof.train.system import SelfToFSystem
+from selftof.train.system import SOURCE_OFFSETS, SelfToFSystem
 
 __all__ = [
     "CHECKPOINT_KIND",
@@ -159,7 +162,7 @@ follow the same sample layout; a ready Dataset serves the training split only.""
 
 
 def _open_datasets(
-    sources: Sequence[DatasetSource], split: str, samples: str = "triplets"
+    sources: Sequence[DatasetSource], split: str, samples: str = "triplets", poses: bool = False
 ) -> Dataset[dict[str, Any]] | None:
     from selftof.data.dataset import TripletDataset
 
@@ -169,7 +172,7 @@ def _open_datasets(
             if split == "train":
                 parts.append(source)
         else:
-            parts.append(TripletDataset(source, split=split, samples=samples))
+            parts.append(TripletDataset(source, split=split, samples=samples, poses=poses))
     parts = [p for p in parts if len(p) > 0]  # type: ignore[arg-type]
     if not parts:
         return None
@@ -377,7 +380,10 @@ def _validate(
     device: torch.device,
     autocast: torch.dtype | None,
 ) -> dict[str, float] | None:
-    """Evaluate the MMS-scaled depth of the target frames against ground truth (scale-aware)."""
+    """Evaluate the MMS-scaled depth of the target frames against ground truth (scale-aware);
+    for supervised_pose, the PoseNet's relative poses against the true ones."""
+    if cfg.objective == "supervised_pose":
+        return _validate_pose(system, loader, cfg, device, autocast)
     rows: list[dict[str, float] | None] = []
     system.eval()
     with torch.no_grad():
@@ -402,6 +408,52 @@ def _validate(
     if not any(r is not None for r in rows):
         return None
     return mean_metrics(rows)
+
+
+def _validate_pose(
+    system: SelfToFSystem,
+    loader: DataLoader[dict[str, Any]],
+    cfg: TrainConfig,
+    device: torch.device,
+    autocast: torch.dtype | None,
+) -> dict[str, float] | None:
+    """Score both source pairs of the validation triplets: rotation and translation direction
+    errors in degrees (selftof.evaluation.pose), translation error in metres."""
+    preds: list[np.ndarray] = []
+    truths: list[np.ndarray] = []
+    system.eval()
+    with torch.no_grad():
+        for batch in loader:
+            world_T_cam = batch["world_T_cam"].double()
+            batch = _to_device(batch, device, (cfg.height, cfg.width), False)
+            images, zones, valid = batch["images"], batch["tof_depth_m"], batch["tof_valid"]
+            for off in SOURCE_OFFSETS:
+                with torch.autocast(
+                    device.type, dtype=autocast or torch.float32, enabled=bool(autocast)
+                ):
+                    pred = system.pose_net.src_T_tgt(
+                        images[:, 1],
+                        images[:, 1 + off],
+                        off,
+                        zones[:, 1:2],
+                        zones[:, 1 + off : 2 + off],
+                        valid[:, 1:2],
+                        valid[:, 1 + off : 2 + off],
+                    )
+                preds.append(pred.double().cpu().numpy())
+                truths.append(
+                    (torch.linalg.inv(world_T_cam[:, 1 + off]) @ world_T_cam[:, 1]).numpy()
+                )
+            if cfg.val_max_frames and 2 * sum(len(p) for p in preds) >= cfg.val_max_frames:
+                break
+    system.train()
+    pred_T, gt_T = np.concatenate(preds), np.concatenate(truths)
+    known = np.isfinite(gt_T).reshape(len(gt_T), -1).all(axis=1)
+    summary = pose_errors(pred_T[known], gt_T[known]).summary() if known.any() else None
+    if summary is None:
+        return None
+    error_m = np.linalg.norm(pred_T[known, :3, 3] - gt_T[known, :3, 3], axis=1)
+    return {**summary, "translation_m": float(np.mean(error_m)), "count": float(known.sum())}
 
 
 def train(
@@ -443,17 +495,25 @@ def _train(
         )
     per_rank_batch = cfg.batch_size // dist.world_size
     samples = cfg.sample_kind
-    if samples == "frames":
-        # Frames are chosen by their ground truth: say what is missing before the dataset does.
-        for source in datasets:
-            if isinstance(source, Path) and not read_manifest(source).get("has_gt"):
-                raise _no_ground_truth(source)
-    train_set = _open_datasets(datasets, "train", samples)
+    poses = cfg.objective == "supervised_pose"
+    for source in datasets:
+        # Say what is missing before the dataset does.
+        if not isinstance(source, Path):
+            continue
+        manifest = read_manifest(source)
+        if samples == "frames" and not manifest.get("has_gt"):
+            raise _no_ground_truth(source)
+        if poses and not manifest.get("has_pose"):
+            raise TrainError(
+                f"{source} has no ground-truth poses, which objective=supervised_pose trains "
+                "on; ingest a session with a pose topic (simulated sessions have one)"
+            )
+    train_set = _open_datasets(datasets, "train", samples, poses)
     if train_set is None:
         raise TrainError(f"the datasets hold no training {samples}")
     if cfg.objective == "supervised":
         _require_ground_truth(train_set)
-    val_set = _open_datasets(datasets, "val", samples)
+    val_set = _open_datasets(datasets, "val", samples, poses)
     if len(train_set) < cfg.batch_size:  # type: ignore[arg-type]
         raise TrainError(
             f"{len(train_set)} training {samples} are fewer than one batch of "  # type: ignore[arg-type]
@@ -477,6 +537,10 @@ def _train(
         # A training checkpoint, or a DepthNet-only export such as the bundled `default`.
         log.info("%s", load_init_weights(system, init).describe())
         _match_init_head(system, init_model_config(init).head, cfg.model.head)
+        if cfg.objective == "supervised_pose" and not init_pose_trained(init):
+            # An untrained PoseNet learns its poses faster from the trained DepthNet's features.
+            init_pose_from_depth(system.pose_net, system.depth_net)
+            log.info("PoseNet encoders and fusion from the DepthNet's, pose decoder fresh")
     system.to(device)
     if cfg.channels_last:
         system.to(memory_format=torch.channels_last)  # type: ignore[call-overload]

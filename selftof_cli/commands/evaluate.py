@@ -48,6 +48,12 @@ simulator's /ground_truth/pose) and --model is a training run's checkpoint (it h
 PoseNet; an exported DepthNet does not), the PoseNet's relative poses are scored too: rotation
 error and translation direction error in degrees, mean and median over frame pairs.
 
+Zone hold-out (no ground truth needed): a seeded share of each frame's valid zones
+(--holdout-share) is hidden from every method, and its depth over each hidden zone (the mean of
+the zone's dominant histogram peak, as the depth-consistency loss reads it) is compared with the
+sensor's reading there: abs_rel and metres. A log or dataset without ground-truth depth gets
+this table alone, and that is a success (exit 0).
+
 Writes OUT_DIR (default SOURCE.eval): metrics.json, metrics.csv, pose.csv (with pose errors)
 and figures/ (error maps of a few frames, abs_rel against depth). See docs/evaluate.md.
 
@@ -60,6 +66,7 @@ Example:
   selftof evaluate nyu_test/ --protocol paper --methods nearest,guided
   selftof evaluate demo.mcap --model runs/a/model.pt --drop-rate 0,0.2,0.4
   selftof evaluate robot.mcap --methods nearest,guided --gt-topic /depth -o eval/ --force
+  selftof evaluate my_robot.mcap --model runs/ft       # no ground truth: the zone hold-out
 """
 
 
@@ -225,6 +232,20 @@ def _whole(value: float) -> int:
     help="paper: score as the paper's code does (NYU Depth v2 / ZJU-L5 datasets only).",
 )
 @click.option(
+    "--holdout-share",
+    type=click.FloatRange(0.0, 1.0, min_open=True, max_open=True),
+    default=0.25,
+    show_default=True,
+    help="Zone hold-out: share of each frame's valid zones hidden (seeded by --seed).",
+)
+@click.option(
+    "--holdout-frames",
+    type=click.IntRange(0),
+    default=200,
+    show_default=True,
+    help="Zone hold-out: frames scored at most, evenly spaced (0: no hold-out).",
+)
+@click.option(
     "--batch-size", type=click.IntRange(1), default=8, show_default=True, help="Frames per forward."
 )
 @click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda, cuda:1, ...")
@@ -260,6 +281,8 @@ def command(
     min_depth: float,
     max_depth: float,
     protocol: str,
+    holdout_share: float,
+    holdout_frames: int,
     batch_size: int,
     device: str,
     output: Path | None,
@@ -269,6 +292,7 @@ def command(
     from selftof.data.store import MANIFEST
     from selftof.errors import UsageError
     from selftof.evaluation.baselines import BaselineConfig
+    from selftof.evaluation.holdout import HoldoutConfig
     from selftof.evaluation.metrics import EvalProtocol
     from selftof.inference.evaluate import EvaluateConfig
     from selftof.inference.evaluate_run import run_evaluation
@@ -302,6 +326,8 @@ def command(
         batch_size=batch_size,
         figure_frames=figure_frames,
         paper_protocol=protocol == "paper",
+        holdout=HoldoutConfig(share=holdout_share, seed=seed),
+        holdout_max_frames=holdout_frames,
     )
     is_dataset = source.is_dir() and (source / MANIFEST).is_file()
     changed = sorted(k for k, v in ingest_options.items() if v != _INGEST_DEFAULTS[k])
@@ -332,5 +358,5 @@ def command(
         )
     click.echo(summary.table)
     figures = sum(1 for f in summary.files if f.suffix == ".png")
-    tables = "metrics.json, metrics.csv" + (", pose.csv" if summary.pose_rows else "")
+    tables = ", ".join(f.name for f in summary.files if f.suffix != ".png")
     click.echo(f"wrote {summary.out_dir}: {tables}, {figures} figures")

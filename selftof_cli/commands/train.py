@@ -33,7 +33,9 @@ leaves nothing behind (docs/safety.md).
 Two levers beyond the paper: --set model.head=residual predicts a correction of the upsampled
 zones (the untrained model already equals bilinear upsampling; model.residual_base=guided for the
 guided filter), and --set objective=supervised trains on ground-truth depth (simulated sessions)
-instead, as a pretraining to fine-tune self-supervised on real logs with --init.
+instead, as a pretraining to fine-tune self-supervised on real logs with --init;
+--set objective=supervised_pose then trains the PoseNet alone on ground-truth poses (simulated
+sessions have them), so that the fine-tune starts with poses that are already good.
 
 Runs on a GPU when there is one (--device), on the CPU otherwise; under
 `torchrun --nproc_per_node N` the same command trains with DistributedDataParallel.
@@ -48,6 +50,7 @@ Example:
   selftof train --resume runs/a                          # continue where it stopped
   selftof train sim_ds/ -o runs/pre --set objective=supervised --set model.head=residual
   selftof train real_ds/ -o runs/ft --init runs/pre       # then fine-tune self-supervised
+  selftof train sim_ds/ -o runs/pose --init runs/pre --set objective=supervised_pose
   selftof train new_robot_ds/ -o runs/ft --init runs/a/model.pt --epochs 5
   selftof train my_ds/ -o runs/mine --init default --preset cpu --max-steps 300
   torchrun --nproc_per_node 4 -m selftof_cli train ds/ -o runs/big --preset paper
@@ -272,7 +275,13 @@ def command(
             # The terms the objective has: photometric and zone consistency, or supervised L1.
             terms = " ".join(
                 f"{short} {losses[key]:.4f}"
-                for key, short in (("photometric", "ph"), ("depth_consistency", "dc"), ("l1", "l1"))
+                for key, short in (
+                    ("photometric", "ph"),
+                    ("depth_consistency", "dc"),
+                    ("l1", "l1"),
+                    ("rotation_rad", "rot"),
+                    ("translation_m", "tr"),
+                )
                 if key in losses
             )
             bar(
@@ -300,7 +309,13 @@ def command(
     click.echo(
         f"trained {summary.steps} steps ({summary.epochs_done} epochs) in {summary.seconds:.0f} s"
     )
-    if summary.last_val:
+    if summary.last_val and "rot_deg" in summary.last_val:
+        v = summary.last_val
+        click.echo(
+            f"validation ({int(v['count'])} pairs): rotation {v['rot_deg']:.2f} deg, translation "
+            f"direction {v['tr_deg']:.1f} deg, translation {1000 * v['translation_m']:.1f} mm"
+        )
+    elif summary.last_val:
         v = summary.last_val
         click.echo(
             f"validation (MMS-scaled, {int(v['count'])} frames): abs_rel {v['abs_rel']:.4f} "

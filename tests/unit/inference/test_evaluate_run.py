@@ -83,14 +83,28 @@ def test_a_log_evaluates_like_its_ingested_dataset(dataset: Path, tmp_path: Path
     assert default_output(log) == log.parent / "session.mcap.eval"
 
 
-def test_a_log_without_ground_truth_is_refused(dataset: Path, tmp_path: Path) -> None:
+def test_a_log_without_ground_truth_gets_the_zone_holdout(dataset: Path, tmp_path: Path) -> None:
     import dataclasses
 
     cfg = ingest_config(64)
     no_gt = dataclasses.replace(cfg, topics=dataclasses.replace(cfg.topics, gt="none"))  # type: ignore[attr-defined]
+    log = dataset.parent / "session.mcap"
+    summary = run_evaluation(
+        log, EvaluateConfig(holdout_max_frames=6), out_dir=tmp_path / "e", ingest=no_gt
+    )
+    assert summary.evaluation is None
+    assert [row.method for row in summary.holdout_rows] == ["nearest", "bilinear", "guided"]
+    assert all(row.metrics and row.metrics["zones"] > 0 for row in summary.holdout_rows)
+    assert "zone hold-out" in summary.table and "no ground-truth depth" in summary.table
+    data = json.loads((tmp_path / "e" / "metrics.json").read_text())
+    assert data["results"] == [] and len(data["zone_holdout"]) == 3
+    assert sorted(p.name for p in (tmp_path / "e").iterdir()) == ["metrics.json"]
+    # With the hold-out off there is nothing to score: refused, nothing written.
     with pytest.raises(InputError, match="ground-truth"):
-        run_evaluation(dataset.parent / "session.mcap", out_dir=tmp_path / "e", ingest=no_gt)
-    assert list(tmp_path.iterdir()) == []
+        run_evaluation(
+            log, EvaluateConfig(holdout_max_frames=0), out_dir=tmp_path / "off", ingest=no_gt
+        )
+    assert not (tmp_path / "off").exists()
 
 
 def test_the_trained_model_is_a_method(dataset: Path, model_run: Path, tmp_path: Path) -> None:
