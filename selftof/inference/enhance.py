@@ -89,6 +89,8 @@ log = logging.getLogger(__name__)
 
 METHODS: tuple[str, ...] = ("selftof", *BASELINES)
 """`selftof` (a trained model) and the classic baselines."""
+BACKENDS: tuple[str, ...] = ("torch", "onnxruntime")
+"""What runs a trained model."""
 
 
 @dataclass(frozen=True)
@@ -125,6 +127,9 @@ class EnhanceConfig:
     """auto (a GPU when there is one), cpu, cuda or cuda:N."""
     precision: str = "auto"
     """auto (bf16 where the hardware runs it fast), fp32 or bf16."""
+    backend: Literal["torch", "onnxruntime"] = "torch"
+    """What runs the model: torch (a checkpoint, run or export), or onnxruntime (an ONNX graph
+    from `selftof export --format onnx`, on the CPU in fp32; the `onnx` extra)."""
     threads: int | None = None
     """CPU threads for the network; None: torch's default (one per core). Reading and writing
     take two more threads, so fewer than the cores can be faster on a many-core machine."""
@@ -155,6 +160,8 @@ class EnhanceConfig:
             raise UsageError(f"unknown device {self.device!r}; choose auto, cpu, cuda or cuda:N")
         if self.precision not in ("auto", "fp32", "bf16"):
             raise UsageError(f"unknown precision {self.precision!r}; choose auto, fp32 or bf16")
+        if self.backend not in BACKENDS:
+            raise UsageError(f"unknown backend {self.backend!r}; choose {', '.join(BACKENDS)}")
         size = parse_output_size(self.output_size)
         if isinstance(size, tuple):
             check_frame_memory(*size, OUTPUT_BYTES_PER_PIXEL, "--output-size", self.batch_size)
@@ -348,10 +355,18 @@ def _estimation(
         # Baselines need no model input: they work straight at the output size.
         baseline = BaselineEstimator(cfg.method, cfg.baseline)
         return _Estimation(baseline, out_layout, out_layout, "cpu", "fp32")
+    if cfg.backend == "onnxruntime":
+        return _onnx_estimation(cfg, layout_for, announce)
     from selftof.device import autocast_dtype, resolve_device
     from selftof.models.bundled import DEFAULT_MODEL, read_manifest
     from selftof.models.loading import load_depth_model
+    from selftof.models.onnx import is_onnx_file
 
+    if cfg.model is not None and is_onnx_file(cfg.model):
+        raise UsageError(
+            f"{cfg.model} is an ONNX graph; run it with --backend onnxruntime (or give a "
+            "checkpoint, a run or an export .pt to the torch backend)"
+        )
     if cfg.model is None and not read_manifest().bundled:
         raise UsageError(
             "method selftof needs a trained model and none is bundled with this selftof: pass "
@@ -367,14 +382,8 @@ def _estimation(
             f"{model.path}: a {model.config.name} model has no metric scale from the zones; "
             "enhance needs a SelfToF / SelfToF* model"
         )
+    layout = _model_layout(model.path, model.config, model.input_size, layout_for)
     height, width = model.input_size
-    layout = layout_for(width, height)
-    if layout.model_grid != tuple(model.config.grid):
-        rows, cols = model.config.grid
-        raise InputError(
-            f"{model.path} expects {rows}x{cols} zones; the log's ToF gives "
-            f"{layout.model_grid[0]}x{layout.model_grid[1]}"
-        )
     dtype = autocast_dtype(cfg.precision, device)
     channels_last = dtype is not None or device.type == "cuda"
     estimator = ModelEstimator(model, device, dtype, channels_last)
@@ -398,6 +407,76 @@ def _estimation(
         out_layout,
         str(device),
         precision,
+        str(model.path),
+        model.sha256,
+        record,
+        described,
+    )
+
+
+def _model_layout(
+    path: Path,
+    config: Any,
+    input_size: tuple[int, int],
+    layout_for: Callable[[int, int], ZoneLayout],
+) -> ZoneLayout:
+    """Return the layout at a model's input size; refuse a log whose zones it was not made for."""
+    height, width = input_size
+    layout = layout_for(width, height)
+    if layout.model_grid != tuple(config.grid):
+        rows, cols = config.grid
+        raise InputError(
+            f"{path} expects {rows}x{cols} zones; the log's ToF gives "
+            f"{layout.model_grid[0]}x{layout.model_grid[1]}"
+        )
+    return layout
+
+
+def _onnx_estimation(
+    cfg: EnhanceConfig,
+    layout_for: Callable[[int, int], ZoneLayout],
+    announce: Callable[[str], None] | None,
+) -> _Estimation:
+    """Set up an ONNX graph from `selftof export --format onnx` on onnxruntime (CPU, fp32)."""
+    from selftof.inference.estimate import OnnxEstimator
+    from selftof.models.onnx import is_onnx_file, read_onnx_model
+
+    if cfg.model is None or not is_onnx_file(cfg.model):
+        raise UsageError(
+            "--backend onnxruntime runs an ONNX graph: pass --model MODEL.onnx (made with "
+            "selftof export RUN -o MODEL.onnx --format onnx)"
+        )
+    if cfg.device not in ("auto", "cpu"):
+        raise UsageError(f"--backend onnxruntime runs on the CPU, not --device {cfg.device}")
+    if cfg.precision not in ("auto", "fp32"):
+        raise UsageError(f"--backend onnxruntime runs in fp32, not --precision {cfg.precision}")
+    model = read_onnx_model(cfg.model)
+    described = model.describe()
+    if announce is not None:
+        announce(described)
+    layout = _model_layout(model.path, model.config, model.input_size, layout_for)
+    height, width = model.input_size
+    estimator = OnnxEstimator(model, cfg.threads)
+    record = {
+        "model": described,
+        "model_backend": cfg.backend,
+        "model_path": str(model.path),
+        "model_sha256": model.sha256,
+        "model_weights": model.weights_precision,
+        "model_provenance": json.dumps(model.provenance),
+        "model_step": str(model.step),
+        "model_preset": model.config.name,
+        "model_config": json.dumps(to_dict(model.config)),
+        "model_input_size": f"{width}x{height}",
+        "model_opset": str(model.opset),
+    }
+    out_layout = _output_layout(layout, parse_output_size(cfg.output_size))
+    return _Estimation(
+        estimator,
+        layout,
+        out_layout,
+        "cpu",
+        "fp32",
         str(model.path),
         model.sha256,
         record,

@@ -22,8 +22,16 @@ if TYPE_CHECKING:  # torch loads only when a model runs: baselines start fast
     import torch
 
     from selftof.models.loading import LoadedModel
+    from selftof.models.onnx import OnnxModel
 
-__all__ = ["BaselineEstimator", "DepthEstimator", "FrameInput", "ModelEstimator"]
+__all__ = [
+    "BaselineEstimator",
+    "DepthEstimator",
+    "FrameInput",
+    "ModelEstimator",
+    "OnnxEstimator",
+    "stack_frames",
+]
 
 
 @dataclass(frozen=True)
@@ -36,6 +44,17 @@ class FrameInput:
     """(R, C) zone mean depth in metres, 0 where invalid; the zones tile the image."""
     valid: npt.NDArray[np.bool_]
     """(R, C) zone validity."""
+
+
+def stack_frames(
+    frames: Sequence[FrameInput],
+) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
+    """Return the frames as a model takes them: images (B, H, W, 3) uint8, zones (B, R, C)
+    float32 metres and validity (B, R, C) bool."""
+    images = np.stack([f.image_rgb for f in frames])
+    zones = np.stack([f.zones_m for f in frames]).astype(np.float32, copy=False)
+    valid = np.stack([f.valid for f in frames]).astype(bool, copy=False)
+    return images, zones, valid
 
 
 class DepthEstimator(Protocol):
@@ -81,6 +100,8 @@ class ModelEstimator:
     ) -> None:
         import torch
 
+        from selftof.models.predict import FrameDepth
+
         self.name = "selftof"
         self.model = model
         self.device = device
@@ -89,6 +110,7 @@ class ModelEstimator:
         self.net = model.net.to(device).eval()
         if channels_last:
             self.net = self.net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+        self.graph = FrameDepth(self.net, channels_last)
 
     def _autocast(self) -> AbstractContextManager[object]:
         import torch
@@ -102,23 +124,37 @@ class ModelEstimator:
         give no scale."""
         import torch
 
-        from selftof.models.predict import metric_depth
-
         if not frames:
             return []
-        # A NCHW view of NHWC memory is channels-last already; the float copy keeps that layout.
-        images = torch.from_numpy(np.stack([f.image_rgb for f in frames])).to(self.device)
-        image = images.permute(0, 3, 1, 2).float().div_(255.0)
-        if not self.channels_last:
-            image = image.contiguous()
-        zones = torch.from_numpy(np.stack([f.zones_m for f in frames])).to(self.device)
-        valid = torch.from_numpy(np.stack([f.valid for f in frames])).to(self.device)
-        with torch.inference_mode():
-            with self._autocast():
-                result = metric_depth(
-                    self.net, image, zones[:, None], valid[:, None], fallback_scale=float("nan")
-                )
-            depth = result.depth_m[:, 0].float()
-            depth = torch.where(result.no_scale[:, None, None], float("nan"), depth)
-            out = depth.cpu().numpy()
+        images, zones, valid = stack_frames(frames)
+        with torch.inference_mode(), self._autocast():
+            depth = self.graph(
+                torch.from_numpy(images).to(self.device),
+                torch.from_numpy(zones).to(self.device),
+                torch.from_numpy(valid).to(self.device),
+            )
+            out = depth.float().cpu().numpy()
         return [np.asarray(d, np.float32) for d in out]
+
+
+class OnnxEstimator:
+    """Run an ONNX graph `selftof export --format onnx` wrote (DepthNet and MMS) with
+    onnxruntime on the CPU, a batch at a time; the same inputs and output as `ModelEstimator`.
+    `threads`: onnxruntime's intra-op threads (None: one per core)."""
+
+    def __init__(self, model: OnnxModel, threads: int | None = None) -> None:
+        from selftof.models.onnx import ONNX_INPUTS, onnx_session
+
+        self.name = "selftof"
+        self.model = model
+        self.session = onnx_session(model.path, threads)
+        self._inputs = ONNX_INPUTS
+
+    def estimate(self, frames: Sequence[FrameInput]) -> list[npt.NDArray[np.float32]]:
+        """Return one depth map per frame at the model input size; NaN for a frame whose zones
+        give no scale."""
+        if not frames:
+            return []
+        feeds = dict(zip(self._inputs, stack_frames(frames), strict=True))
+        (depth,) = self.session.run(None, feeds)
+        return [np.asarray(d, np.float32) for d in depth]

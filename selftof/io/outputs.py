@@ -45,6 +45,7 @@ __all__ = [
     "folder_recogniser",
     "json_format",
     "output_in_place",
+    "remove_partials",
     "staged_output",
 ]
 
@@ -330,6 +331,25 @@ def staged_output(
             raise _output_error(err, out) from err
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+def remove_partials(path: str | os.PathLike[str]) -> list[Path]:
+    """Remove what killed writers of `path` left: `staged_output`'s hidden `.NAME.*.partial`
+    folders beside it (a process killed outright cannot remove its own). Call it only when no
+    writer of `path` is running. Return the folders removed."""
+    out = Path(path)
+    removed = []
+    with contextlib.suppress(OSError):
+        for stage in out.parent.glob(f".{_glob_escape(out.name)}.*.partial"):
+            if stage.is_dir() and not stage.is_symlink():
+                shutil.rmtree(stage, ignore_errors=True)
+                removed.append(stage)
+    return removed
+
+
+def _glob_escape(name: str) -> str:
+    """Return `name` with glob's special characters taken literally."""
+    return "".join(f"[{c}]" if c in "*?[]" else c for c in name)
 
 
 @contextlib.contextmanager

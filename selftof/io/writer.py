@@ -40,6 +40,7 @@ __all__ = [
     "header_msg",
     "image_msg",
     "log_output",
+    "mcap_metadata",
     "pose_stamped_msg",
     "ros1_typestore",
 ]
@@ -87,6 +88,25 @@ def _mcap_marks(path: Path) -> list[str] | None:
     if summary is None:
         return None
     return [index.name for index in summary.metadata_indexes]
+
+
+def mcap_metadata(path: Path, name: str) -> dict[str, str] | None:
+    """Return the last metadata record named `name` of an MCAP file with a summary, None if
+    it has none or is no readable MCAP."""
+    from mcap.reader import SeekingReader
+
+    found: dict[str, str] | None = None
+    try:
+        with path.open("rb") as f:
+            if f.read(len(_MCAP_MAGIC)) != _MCAP_MAGIC:
+                return None
+            f.seek(0)
+            for record in SeekingReader(f).iter_metadata():
+                if record.name == name:
+                    found = dict(record.metadata)
+    except Exception:  # a cut or foreign file fails in many ways: it holds no record of ours
+        return None
+    return found
 
 
 def _ros1_callerid(producer: str) -> str:

@@ -48,6 +48,7 @@ __all__ = [
     "load_depth_model",
     "load_init_weights",
     "load_state",
+    "model_config",
     "read_depth_checkpoint",
     "resolve_model_file",
     "run_is_usable",
@@ -200,8 +201,8 @@ def resolve_model_file(path: ModelName) -> Path:
     return file
 
 
-def _model_config(file: Path, config: Any) -> ModelConfig:
-    """Return the ModelConfig a checkpoint's config dict records."""
+def model_config(file: Path, config: Any) -> ModelConfig:
+    """Return the ModelConfig a checkpoint's (or an ONNX export's) config dict records."""
     if not isinstance(config, dict) or not isinstance(config.get("model"), dict):
         raise CheckpointError(f"{file} holds no model config")
     try:
@@ -221,7 +222,7 @@ def read_depth_checkpoint(path: ModelName) -> DepthCheckpoint:
     state = data.get("model")
     if not isinstance(state, dict):
         raise CheckpointError(f"{file} holds no model config and weights")
-    config = _model_config(file, data.get("config"))
+    config = model_config(file, data.get("config"))
     n = len(DEPTH_PREFIX)
     depth_state = {k[n:]: v for k, v in state.items() if k.startswith(DEPTH_PREFIX)}
     if not depth_state:
@@ -271,7 +272,7 @@ def init_model_config(path: ModelName) -> ModelConfig:
     """
     file = resolve_model_file(path)
     data = load_checkpoint(file, mmap=True)
-    return _model_config(file, data.get("config"))
+    return model_config(file, data.get("config"))
 
 
 def init_pose_trained(file: Path) -> bool:

@@ -5,11 +5,12 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import torch
+from torch import nn
 
 from selftof.geometry import apply_scale, mms_scale, ms_scale
 from selftof.models.depth_net import DepthNet
 
-__all__ = ["MetricDepth", "metric_depth"]
+__all__ = ["FrameDepth", "MetricDepth", "metric_depth"]
 
 
 class MetricDepth(NamedTuple):
@@ -52,3 +53,32 @@ def metric_depth(
         others = torch.median(scale.detach()[~result.fallback])
         scale = torch.where(result.fallback, others, scale)
     return MetricDepth(apply_scale(depth, scale), disp, result.fallback)
+
+
+class FrameDepth(nn.Module):
+    """Metric depth of laid-out frames as enhance holds them: the DepthNet, MMS and NaN rule.
+
+    Inputs: `image` (B, H, W, 3) uint8 RGB, `zones_m` (B, R, C) float32 metres, `valid`
+    (B, R, C) bool; output (B, H, W) float32 metres, all NaN for a frame whose zones give no
+    scale (no frame borrows another's). This is the graph `selftof export --format onnx` writes.
+    `channels_last` keeps the image NHWC in memory, as the camera delivers it.
+    """
+
+    def __init__(self, net: DepthNet, channels_last: bool = False) -> None:
+        super().__init__()
+        self.net = net
+        self.channels_last = channels_last
+
+    def forward(
+        self, image: torch.Tensor, zones_m: torch.Tensor, valid: torch.Tensor
+    ) -> torch.Tensor:
+        """Return (B, H, W) metric depth, NaN for frames without a scale."""
+        # A NCHW view of NHWC memory is channels-last already; the float copy keeps that layout.
+        x = image.permute(0, 3, 1, 2).float() / 255.0
+        if not self.channels_last:
+            x = x.contiguous()
+        result = metric_depth(
+            self.net, x, zones_m[:, None], valid[:, None], fallback_scale=float("nan")
+        )
+        depth = result.depth_m[:, 0].float()
+        return torch.where(result.no_scale[:, None, None], float("nan"), depth)

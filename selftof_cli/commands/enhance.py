@@ -32,11 +32,19 @@ the model used is printed before the run starts. nearest, bilinear and guided ar
 zone upsampling baselines and need no model. Camera frames are paired with ToF frames as
 `selftof ingest` pairs them; the topic and layout options are ingest's. Depth comes at the
 model's resolution, or --output-size native (the zones' region at the camera's resolution) or
-WxH.
+WxH. --backend onnxruntime runs an ONNX graph written by `selftof export --format onnx` (the
+network and its scale recovery) with onnxruntime on the CPU, in fp32 (the onnx extra).
 
 The input is never modified; OUT is written to a temporary file and renamed when complete,
 and an existing OUT is replaced only with --force and only if selftof enhance wrote it (never
 the input, nor any other file). Details: docs/enhance.md, docs/safety.md.
+
+Several logs go into a folder with --output-dir DIR (each LOG as DIR/NAME.mcap, written
+atomically): they run in parallel processes on this machine (--jobs), or with --ray as Ray
+tasks on a cluster (the ray extra; every node must see the logs, the model and DIR at the same
+paths). A log that fails is reported and the others finish (exit 1 at the end); a rerun skips
+the logs already enhanced from the same log with the same settings (--force redoes them).
+Put --ray after the logs, or write --ray=ADDRESS. Details: docs/enhance.md.
 
 Example:
 
@@ -46,6 +54,9 @@ Example:
   selftof enhance demo.mcap -o out.mcap --method bilinear --output-size native
   selftof enhance robot.bag -o robot.enhanced.mcap --model runs/a/model.pt --points
   selftof enhance log/ -o out.mcap --model runs/a --device cuda --batch-size 32 --force
+  selftof enhance demo.mcap -o out.mcap --model a.onnx --backend onnxruntime
+  selftof enhance logs/*.mcap --output-dir enhanced/ --jobs 4
+  selftof enhance /shared/logs/*.mcap --output-dir /shared/enhanced --ray auto
 """
 
 
@@ -64,8 +75,29 @@ def _topic_options(func: Any) -> Any:
 
 
 @click.command("enhance", help=HELP)
-@click.argument("log", type=click.Path(exists=True, path_type=Path))
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="MCAP file.")
+@click.argument(
+    "logs", metavar="LOG...", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path)
+)
+@click.option("-o", "--output", type=click.Path(path_type=Path), help="MCAP file (one LOG).")
+@click.option(
+    "--output-dir",
+    type=click.Path(path_type=Path),
+    help="Folder to enhance every LOG into, as NAME.mcap (made if missing).",
+)
+@click.option(
+    "--jobs",
+    type=click.IntRange(1),
+    help="Logs enhanced at once on this machine (--output-dir) [default: one per core].",
+)
+@click.option(
+    "--ray",
+    "ray_address",
+    is_flag=False,
+    flag_value="",
+    metavar="[ADDRESS]",
+    help="Run the logs as Ray tasks (--output-dir): on the cluster at ADDRESS (auto, HOST:PORT,"
+    " ray://HOST:PORT), or RAY_ADDRESS / a local instance when none is given.",
+)
 @click.option(
     "--method",
     type=click.Choice(["selftof", "nearest", "bilinear", "guided"]),
@@ -113,6 +145,14 @@ def _topic_options(func: Any) -> Any:
     help="auto: bf16 where the hardware runs it fast (AMX CPUs, GPUs).",
 )
 @click.option(
+    "--backend",
+    type=click.Choice(["torch", "onnxruntime"]),
+    default="torch",
+    show_default=True,
+    help="Run the model with torch, or an ONNX graph (selftof export --format onnx) with "
+    "onnxruntime on the CPU.",
+)
+@click.option(
     "--threads", type=click.IntRange(1), help="CPU threads for the network [default: torch's]."
 )
 @_topic_options
@@ -137,8 +177,11 @@ def _topic_options(func: Any) -> Any:
     help="Replace OUT if it is a log selftof enhance wrote (never another file).",
 )
 def command(
-    log: Path,
-    output: Path,
+    logs: tuple[Path, ...],
+    output: Path | None,
+    output_dir: Path | None,
+    jobs: int | None,
+    ray_address: str | None,
     method: str,
     model: str | None,
     depth_topic: str,
@@ -149,6 +192,7 @@ def command(
     batch_size: int,
     device: str,
     precision: str,
+    backend: str,
     threads: int | None,
     intrinsics: str | None,
     camera_topic: str | None,
@@ -173,6 +217,15 @@ def command(
     from selftof.inference.enhance import EnhanceConfig, enhance_log
     from selftof.io.detect import NONE, TopicChoice
 
+    if output_dir is None:
+        if output is None:
+            raise UsageError("name the output: -o OUT.mcap (one log) or --output-dir DIR")
+        if len(logs) > 1:
+            raise UsageError(f"{len(logs)} logs need --output-dir DIR (-o names one output)")
+        if jobs is not None or ray_address is not None:
+            raise UsageError("--jobs and --ray are for --output-dir")
+    elif output is not None:
+        raise UsageError("give -o OUT.mcap or --output-dir DIR, not both")
     if model is not None and method != "selftof":
         raise UsageError(f"--model is for --method selftof, not {method}")
     if size is not None and method == "selftof":
@@ -202,13 +255,45 @@ def command(
         batch_size=batch_size,
         device=device,
         precision=precision,
+        backend=backend,  # type: ignore[arg-type]
         threads=threads,
         compression=compression,  # type: ignore[arg-type]
     )
 
+    if output_dir is not None:
+        _enhance_many(logs, output_dir, cfg, jobs, ray_address, force)
+        return
+
     def announce(model_line: str) -> None:
         click.echo(f"model: {model_line}", err=True)
 
+    assert output is not None
     with lazy_progress("enhancing", unit="frames") as progress:
-        summary = enhance_log(log, output, cfg, progress, force=force, announce=announce)
+        summary = enhance_log(logs[0], output, cfg, progress, force=force, announce=announce)
     click.echo(summary.to_text())
+
+
+def _enhance_many(
+    logs: tuple[Path, ...],
+    output_dir: Path,
+    cfg: Any,
+    jobs: int | None,
+    ray_address: str | None,
+    force: bool,
+) -> None:
+    """Enhance every log into the folder; a line per log as it ends; exit 1 if any failed."""
+    from selftof.errors import SelftofError
+    from selftof.inference.batch import LogResult, enhance_logs
+
+    def report(result: LogResult, done: int, total: int) -> None:
+        click.echo(f"[{done}/{total}] {result.to_text()}")
+
+    summary = enhance_logs(
+        logs, output_dir, cfg, jobs=jobs, ray_address=ray_address, force=force, report=report
+    )
+    click.echo(summary.to_text())
+    if summary.failed:
+        raise SelftofError(
+            f"{len(summary.failed)} of {len(summary.results)} logs failed (listed above); the "
+            "others are enhanced, and a rerun does only what is left"
+        )

@@ -19,6 +19,14 @@ DepthNet takes 37.5 MB. --fp32 keeps them as they are. OUT is a .pt file, writte
 an existing OUT is replaced only with --force and only if selftof export wrote it (never SOURCE,
 a training run's file or any other file).
 
+--format onnx (the default for an OUT ending in .onnx) writes one ONNX graph (opset 18,
+dynamic batch, fp32 weights inside the file) holding the DepthNet and its MMS scale recovery:
+inputs image (B, H, W, 3) uint8 RGB, zones_m (B, R, C) float32 metres (0 where invalid) and
+valid (B, R, C) bool, output depth_m (B, H, W) float32 metres, NaN for a frame with no usable
+zone. The file is checked with onnxruntime against PyTorch (within 1e-4 m, on frames with all,
+some and no valid zones) before it is put in place. `selftof enhance --backend onnxruntime
+--model OUT` runs it; needs the onnx extra (pip install 'selftof[onnx]').
+
 --manifest also writes manifest.json beside OUT (name, file, sha256, size, variant, zones,
 input size, --description): how a model is bundled as selftof's default, in
 selftof/models/default/. An existing manifest.json is replaced only with --force and only if it
@@ -29,6 +37,7 @@ Example:
 \b
   selftof export runs/star -o star.pt
   selftof export runs/star/checkpoints/last.pt -o star-fp32.pt --fp32
+  selftof export runs/star -o star.onnx --format onnx
   selftof export runs/star -o selftof/models/default/selftof-star.pt --manifest \\
       --description "SelfToF*, 8x8 zones, 256x256, simulated rooms"
 """
@@ -36,12 +45,21 @@ Example:
 
 @click.command("export", help=HELP)
 @click.argument("source", metavar="SOURCE")
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help=".pt file.")
+@click.option(
+    "-o", "--output", type=click.Path(path_type=Path), required=True, help=".pt or .onnx file."
+)
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["pt", "onnx"]),
+    help="pt (a selftof checkpoint) or onnx (the graph with scale recovery) [default: from "
+    "OUT's suffix].",
+)
 @click.option(
     "--half/--fp32",
     default=True,
     show_default=True,
-    help="Store the learned weights in fp16 (half the size) or fp32.",
+    help="Store the learned weights in fp16 (half the size) or fp32 (.pt; ONNX is fp32).",
 )
 @click.option("--manifest", is_flag=True, help="Also write the default-model manifest beside OUT.")
 @click.option("--description", default="", help="One line for the manifest [default: generated].")
@@ -50,14 +68,31 @@ Example:
     is_flag=True,
     help="Replace OUT (and manifest.json) if selftof export wrote them (never another file).",
 )
+@click.pass_context
 def command(
-    source: str, output: Path, half: bool, manifest: bool, description: str, force: bool
+    ctx: click.Context,
+    source: str,
+    output: Path,
+    fmt: str | None,
+    half: bool,
+    manifest: bool,
+    description: str,
+    force: bool,
 ) -> None:
     from selftof.errors import UsageError
     from selftof.models.export import export_depth_model
 
     if description and not manifest:
         raise UsageError("--description is for --manifest")
+    if (fmt or ("onnx" if output.suffix.lower() == ".onnx" else "pt")) == "onnx":
+        if manifest:
+            raise UsageError("--manifest bundles a .pt export; the ONNX graph is not bundled")
+        if ctx.get_parameter_source("half") is not click.core.ParameterSource.DEFAULT:
+            raise UsageError("--half/--fp32 is for .pt exports; the ONNX graph stores fp32")
+        from selftof.models.onnx import export_onnx_model
+
+        click.echo(export_onnx_model(source, output, force=force).to_text())
+        return
     summary = export_depth_model(
         source,
         output,
