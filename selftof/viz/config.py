@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, get_args
 
 from selftof.data.config import LayoutConfig, ToFConfig
 from selftof.errors import UsageError
+from selftof.viz.encode import ImageFormat
 
-__all__ = ["Colormap", "ViewConfig"]
+__all__ = ["Colormap", "DepthFormat", "ViewConfig"]
 
 Colormap = Literal["turbo", "inferno", "magma", "plasma", "viridis"]
 """Colour maps both Rerun and OpenCV know by these names."""
+DepthFormat = Literal["png", "raw"]
+"""How a recording stores depth images: 16-bit PNG in millimetres, or raw float32 metres."""
+_MAX_JPEG_QUALITY = 100
 
 
 @dataclass(frozen=True)
@@ -27,9 +31,21 @@ class ViewConfig:
     """abs-rel error shown at the top of the error colour map; larger errors saturate."""
     error_colormap: Colormap = "inferno"
     """OpenCV colour map of the abs-rel error image."""
-    max_points: int = 60_000
+    max_points: int = 10_000
     """Most 3D points per frame: the enhanced depth is subsampled on a regular pixel grid to stay
-    under it, so a long 640x480 log does not make a recording of many gigabytes."""
+    under it. Each point takes 16 bytes of the recording (position and colour, hardly
+    compressible): at 10 000 a 128x128 depth gives every second pixel in each direction (4096
+    points, 20 MB in the demo's 10 s session; 60 000 would keep every pixel, 79 MB)."""
+    image_format: ImageFormat = "jpeg"
+    """How the camera frames that the log holds raw, and the abs-rel error images, are stored:
+    JPEG at `jpeg_quality`, PNG (lossless) or raw RGB. Camera frames the log holds as JPEG or PNG
+    are stored as they are."""
+    jpeg_quality: int = 90
+    """JPEG quality of the images stored as JPEG, 1 to 100."""
+    depth_format: DepthFormat = "png"
+    """How ground-truth and enhanced depth are stored: "png", 16-bit PNG in 1 mm steps (exact to
+    half a millimetre, a quarter to a twenty-fifth of float32's size in the demo), or "raw"
+    float32 metres. The 8x8 zone depth stays float32."""
     intrinsics: tuple[float, float, float, float] | None = None
     """(fx, fy, cx, cy) of the camera in pixels, for logs without a camera info topic (or to
     override it), as `ingest` takes them."""
@@ -50,5 +66,17 @@ class ViewConfig:
             raise UsageError(f"view: abs_rel_max must be positive, got {self.abs_rel_max}")
         if self.max_points < 1:
             raise UsageError(f"view: max_points must be at least 1, got {self.max_points}")
+        if self.image_format not in get_args(ImageFormat):
+            raise UsageError(
+                f"view: image_format must be one of {', '.join(get_args(ImageFormat))}, "
+                f"got {self.image_format!r}"
+            )
+        if not 1 <= self.jpeg_quality <= _MAX_JPEG_QUALITY:
+            raise UsageError(f"view: jpeg_quality must be from 1 to 100, got {self.jpeg_quality}")
+        if self.depth_format not in get_args(DepthFormat):
+            raise UsageError(
+                f"view: depth_format must be one of {', '.join(get_args(DepthFormat))}, "
+                f"got {self.depth_format!r}"
+            )
         if self.match_window < 1:
             raise UsageError(f"view: match_window must be at least 1, got {self.match_window}")

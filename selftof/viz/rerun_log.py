@@ -6,25 +6,28 @@ Entity tree (docs/viewer.md):
 | --- | --- | --- |
 | `world` | ViewCoordinates | the world frame's axes (the camera's, RDF, when the log has no pose) |
 | `world/camera` | Transform3D | `world_T_cam`, the camera optical frame in the world |
-| `world/camera/image` | Pinhole, Image | intrinsics and RGB image (EncodedImage if compressed) |
+| `world/camera/image` | Pinhole, EncodedImage | intrinsics and RGB image (JPEG or PNG; or Image) |
 | `world/camera/image/zones` | Boxes2D | where the ToF zones fall in the image, by validity |
-| `world/camera/depth` | Pinhole, DepthImage | enhanced depth (metres) on its own pixel grid |
+| `world/camera/depth` | Pinhole, EncodedDepthImage | enhanced depth (PNG, mm) on its own grid |
 | `world/camera/points` | Points3D | enhanced depth back-projected, coloured by the RGB it sees |
 | `world/camera/tof` | Points3D | the valid zones, each at its centre ray and its depth |
 | `tof/depth` | DepthImage | the coarse (rows, cols) zone depth (metres, 0 = invalid) |
-| `gt/depth` | DepthImage | ground-truth depth (metres) |
-| `gt/abs_rel` | Image | per-pixel abs-rel error of the enhanced depth against ground truth |
+| `gt/depth` | EncodedDepthImage | ground-truth depth (16-bit PNG, mm; or DepthImage, metres) |
+| `gt/abs_rel` | EncodedImage | per-pixel abs-rel error of the enhanced depth against ground truth |
 | `metrics/abs_rel` | Scalars | its mean over the frame, as a time series |
 
 The Pinholes sit on the image entities, not on `world/camera`, so that 3D things in the camera
 frame (the point clouds) can live under the camera transform without falling into image space,
 and so that enhanced depth keeps its own pixel grid (the zone layout's crop of the camera image,
 resized) beside the camera's.
-Every function takes the `rr.RecordingStream` to log to; nothing here touches Rerun's globals.
+Images are stored compressed as `ViewConfig` says (`selftof.viz.encode`): JPEG camera and error
+images, 16-bit PNG depth. Every function takes the `rr.RecordingStream` to log to; nothing here
+touches Rerun's globals.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -44,6 +47,7 @@ from selftof.viz.depth import (
     region_boxes,
     zone_points,
 )
+from selftof.viz.encode import ImageFormat, encode_depth_png, encode_rgb
 
 __all__ = [
     "ABS_REL_SERIES",
@@ -163,9 +167,22 @@ def _log_pinhole(rec: rr.RecordingStream, entity: str, K: Intrinsics) -> None:
     )
 
 
-def log_image(rec: rr.RecordingStream, image_rgb: npt.NDArray[np.uint8]) -> None:
-    """Log the RGB camera image (H, W, 3)."""
-    rec.log(IMAGE, rr.Image(image_rgb, color_model="RGB"))
+def log_image(
+    rec: rr.RecordingStream, image_rgb: npt.NDArray[np.uint8], cfg: ViewConfig | None = None
+) -> None:
+    """Log the RGB camera image (H, W, 3), compressed as `cfg.image_format` says."""
+    cfg = cfg or ViewConfig()
+    rec.log(IMAGE, _rgb_image(image_rgb, cfg.image_format, cfg.jpeg_quality))
+
+
+def _rgb_image(
+    image_rgb: npt.NDArray[np.uint8], image_format: ImageFormat, jpeg_quality: int
+) -> rr.Image | rr.EncodedImage:
+    """Return an RGB image (H, W, 3) as an EncodedImage (JPEG or PNG), or an Image for "raw"."""
+    encoded = encode_rgb(image_rgb, image_format, jpeg_quality)
+    if encoded is None:
+        return rr.Image(image_rgb, color_model="RGB")
+    return rr.EncodedImage(contents=encoded[0], media_type=encoded[1])
 
 
 def log_encoded_image(rec: rr.RecordingStream, data: bytes, media_type: str) -> None:
@@ -173,8 +190,23 @@ def log_encoded_image(rec: rr.RecordingStream, data: bytes, media_type: str) -> 
     rec.log(IMAGE, rr.EncodedImage(contents=data, media_type=media_type))
 
 
-def _depth_image(depth_m: npt.NDArray[np.float32], cfg: ViewConfig) -> rr.DepthImage:
-    """Return a DepthImage in metres with the config's fixed colour range (0 = no depth)."""
+def _depth_image(
+    depth_m: npt.NDArray[np.float32], cfg: ViewConfig, exact: bool = False
+) -> rr.DepthImage | rr.EncodedDepthImage:
+    """Return a depth image with the config's fixed colour range (0 = no depth): a 16-bit PNG
+    (`cfg.depth_format` "png", unless `exact`) or float32 metres."""
+    lo, hi = cfg.depth_range_m
+    if cfg.depth_format == "png" and not exact:
+        blob, units_per_m = encode_depth_png(depth_m)
+        # Rerun's `meter` is depth units per metre, and the colour range is in those units.
+        return rr.EncodedDepthImage(
+            blob,
+            media_type="image/png",
+            meter=units_per_m,
+            colormap=cfg.depth_colormap,
+            depth_range=(lo * units_per_m, hi * units_per_m),
+            magnification_filter="nearest",
+        )
     clean = np.where(np.isfinite(depth_m), depth_m, 0.0).astype(np.float32)
     return rr.DepthImage(
         clean,
@@ -229,7 +261,8 @@ def log_tof(
     in which they tile the image, so the coarse view and the outlines agree with the RGB.
     """
     arranged = tof if layout is None else _arranged(tof, layout)
-    rec.log(TOF_DEPTH, _depth_image(arranged.depth_m, cfg))
+    # The zone grid is a few hundred bytes: kept exact, float32.
+    rec.log(TOF_DEPTH, _depth_image(arranged.depth_m, cfg, exact=True))
     if layout is None or K is None:
         return
     boxes = region_boxes(layout.region, layout.model_grid)
@@ -295,7 +328,19 @@ def log_enhanced_depth(
     else:
         lo, hi = cfg.depth_range_m
         colors = colorize(points[:, 2], lo, hi, cfg.depth_colormap)
-    rec.log(POINTS, rr.Points3D(points, colors=colors))
+    rec.log(
+        POINTS, rr.Points3D(points, colors=colors, radii=_cell_radius_m(points, stride, depth_K))
+    )
+
+
+def _cell_radius_m(points: npt.NDArray[np.float32], stride: int, K: Intrinsics) -> float:
+    """Return one radius (metres) for a cloud of every `stride`-th pixel: a disc that covers its
+    grid cell (spacing / sqrt 2) at the cloud's median depth, so a subsampled surface still reads
+    as a surface rather than as dots."""
+    if points.size == 0:
+        return 0.0
+    spacing_m = stride * float(np.median(points[:, 2])) / (0.5 * (K.fx + K.fy))
+    return spacing_m / math.sqrt(2.0)
 
 
 def log_ground_truth(
@@ -317,7 +362,8 @@ def log_abs_rel(
     Returns the mean over pixels where both have depth, or None where there are none.
     """
     err = abs_rel_map(pred_m, gt_depth_m)
-    rec.log(GT_ABS_REL, rr.Image(colorize(err, 0.0, cfg.abs_rel_max, cfg.error_colormap)))
+    colours = colorize(err, 0.0, cfg.abs_rel_max, cfg.error_colormap)
+    rec.log(GT_ABS_REL, _rgb_image(colours, cfg.image_format, cfg.jpeg_quality))
     finite = np.isfinite(err)
     if not finite.any():
         return None

@@ -97,6 +97,8 @@ _RERUN_WEB_PORT = 9090
 _MAX_PORT = 65535
 _MAX_TIME_S = 1e7
 """The latest --start / --end taken (115 days into a log), so nanosecond counts stay integers."""
+_FLUSH_EVERY_FRAMES = 10
+"""Camera frames logged between two waits for the recording's sink (see `_stream`)."""
 # The first bytes of a Rerun recording (`.rrd`): how `--force` recognises one it may replace.
 _RRD_MAGIC = b"RRF"
 
@@ -395,7 +397,7 @@ class _Logger:
             # A compressed image is logged as it is: a tenth of the size, the same pixels.
             log_encoded_image(self.rec, *encoded)
         else:
-            log_image(self.rec, frame.image_rgb)
+            log_image(self.rec, frame.image_rgb, self.cfg)
         self.result.camera_frames += 1
         self._remember(self.kept, frame.stamp_ns, _Frame(index, frame.image_rgb))
         for key in [k for k in self.pending if k[0] == frame.stamp_ns]:
@@ -686,9 +688,12 @@ def _stream(
             try:
                 if message.topic == topics.camera:
                     state.camera(message)
-                    # The SDK queues what it has not yet written or sent; waiting for it once
-                    # per camera frame keeps memory bounded on logs of any length.
-                    state.rec.flush()
+                    # The SDK queues what it has not yet written or sent; waiting for it every
+                    # few camera frames keeps memory bounded on logs of any length, and lets it
+                    # write those frames' rows as one chunk per entity (a chunk per row repeats
+                    # its schema: 7 of the demo recording's 59 MB when flushed every frame).
+                    if state.result.camera_frames % _FLUSH_EVERY_FRAMES == 0:
+                        state.rec.flush()
                     if progress is not None:
                         progress(state.camera_seen, total)
                 elif message.topic == topics.tof:

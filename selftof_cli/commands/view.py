@@ -29,7 +29,9 @@ the log has both. Entities and layout: docs/viewer.md.
 
 By default the native viewer opens (it needs a display). --save writes an .rrd recording instead,
 with no viewer (headless machines, CI; open it later with `rerun OUT.rrd`); --serve serves the
-web viewer and prints its address. --stride and --start/--end keep long logs small.
+web viewer and prints its address. --stride and --start/--end keep long logs small; images are
+stored compressed (--image-format, --depth-format) and the point cloud subsampled (--max-points),
+so the demo's 10 s session makes a recording of about 55 MB.
 
 Example:
 
@@ -89,9 +91,30 @@ Example:
 @click.option(
     "--max-points",
     type=click.IntRange(1),
-    default=60_000,
+    default=10_000,
     show_default=True,
-    help="Most 3D points per frame (the depth is subsampled to fit).",
+    help="Most 3D points per frame (the depth is subsampled to fit; 16 bytes a point).",
+)
+@click.option(
+    "--image-format",
+    type=click.Choice(["jpeg", "png", "raw"]),
+    default="jpeg",
+    show_default=True,
+    help="How raw camera frames and error images are stored (JPEG/PNG frames stay as they are).",
+)
+@click.option(
+    "--jpeg-quality",
+    type=click.IntRange(1, 100),
+    default=90,
+    show_default=True,
+    help="JPEG quality of --image-format jpeg.",
+)
+@click.option(
+    "--depth-format",
+    type=click.Choice(["png", "raw"]),
+    default="png",
+    show_default=True,
+    help="How depth images are stored: 16-bit PNG in 1 mm steps, or raw float32.",
 )
 @click.option(
     "--grpc-port", type=click.IntRange(1, 65535), help="gRPC port for --serve [default: 9876]."
@@ -125,6 +148,9 @@ def command(
     max_range: float,
     depth_range: str,
     max_points: int,
+    image_format: Literal["jpeg", "png", "raw"],
+    jpeg_quality: int,
+    depth_format: Literal["png", "raw"],
     grpc_port: int | None,
     web_port: int | None,
 ) -> None:
@@ -146,6 +172,9 @@ def command(
     cfg = ViewConfig(
         depth_range_m=(lo, hi),
         max_points=max_points,
+        image_format=image_format,
+        jpeg_quality=jpeg_quality,
+        depth_format=depth_format,
         intrinsics=parse_intrinsics(intrinsics),
         layout=layout_config(layout, tof_fov, transpose_zones, flip_zones_x, flip_zones_y),
         tof=tof_config(valid_status, max_range),

@@ -240,6 +240,9 @@ CASES: list[tuple[str, int, str]] = [
     ("view {log} --save v.rrd --stride 0", 2, "--stride"),
     ("view {log} --save v.rrd --depth-range 4,0", 2, "depth_range_m"),
     ("view {log} --save v.rrd --intrinsics nan,1,1,1", 2, "finite numbers"),
+    ("view {log} --save v.rrd --jpeg-quality 0", 2, "--jpeg-quality"),
+    ("view {log} --save v.rrd --image-format gif", 2, "--image-format"),
+    ("view {log} --save v.rrd --depth-format exr", 2, "--depth-format"),
     # train
     (f"train {{ds}} -o {{ds}} {TRAIN}", 2, "is the input"),
     (f"train {{ds}} -o {{ds}}/run {TRAIN}", 2, "lies inside the input"),

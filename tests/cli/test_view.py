@@ -105,14 +105,19 @@ def test_save_writes_a_recording_rerun_reads(enhanced: Path, tmp_path: Path) -> 
         env={**_headless_env(), "RERUN_ANALYTICS": "0"},
     ).stdout
     expected = {
-        "/world/camera/image": ("Image:buffer", "Pinhole:image_from_camera"),
+        # The simulated camera is raw RGB: stored as JPEG; depth as 16-bit PNG.
+        "/world/camera/image": ("EncodedImage:blob", "Pinhole:image_from_camera"),
         "/world/camera/image/zones": ("Boxes2D:half_sizes",),
         "/tof/depth": ("DepthImage:buffer",),
-        "/world/camera/depth": ("DepthImage:buffer", "DepthImage:meter", "Pinhole:resolution"),
+        "/world/camera/depth": (
+            "EncodedDepthImage:blob",
+            "EncodedDepthImage:meter",
+            "Pinhole:resolution",
+        ),
         "/world/camera/points": ("Points3D:positions", "Points3D:colors"),
         "/world/camera": ("Transform3D:translation",),
-        "/gt/depth": ("DepthImage:buffer",),
-        "/gt/abs_rel": ("Image:buffer",),
+        "/gt/depth": ("EncodedDepthImage:blob",),
+        "/gt/abs_rel": ("EncodedImage:blob",),
     }
     lines = printed.splitlines()
     for entity, columns in expected.items():
@@ -120,6 +125,25 @@ def test_save_writes_a_recording_rerun_reads(enhanced: Path, tmp_path: Path) -> 
         assert held, f"{entity} is not in the recording"
         for column in columns:
             assert column in held, f"{entity} has no {column}"
+
+
+def test_storage_options_reach_the_recording(enhanced: Path, tmp_path: Path) -> None:
+    from unit.viz.viewlogs import read_rrd
+
+    out = tmp_path / "out.rrd"
+    args = ["view", str(enhanced), "--save", str(out), "--end", "0.1"]
+    args += ["--image-format", "raw", "--depth-format", "raw", "--max-points", "50"]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    rows = read_rrd(out)
+    assert any(v is not None for v in rows["/world/camera/image"].columns["Image:buffer"])
+    assert any(v is not None for v in rows["/gt/depth"].columns["DepthImage:buffer"])
+    positions = [p for p in rows["/world/camera/points"].columns["Points3D:positions"] if p]
+    assert positions and all(len(p) <= 50 for p in positions)
+    png = CliRunner().invoke(cli, [*args[:6], "--image-format", "png", "--force"])
+    assert png.exit_code == 0, png.output
+    media = read_rrd(out)["/world/camera/image"].columns["EncodedImage:media_type"]
+    assert {m[0] for m in media if m} == {"image/png"}
 
 
 def test_stride_and_time_range(enhanced: Path, tmp_path: Path) -> None:

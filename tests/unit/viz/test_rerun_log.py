@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import rerun as rr
@@ -15,7 +16,7 @@ from selftof.data.layout import make_layout
 from selftof.types import ToFFrame
 from selftof.viz import rerun_log as rl
 from selftof.viz.config import ViewConfig
-from selftof.viz.depth import region_boxes
+from selftof.viz.depth import point_stride, region_boxes
 
 CFG = ViewConfig()
 
@@ -57,6 +58,12 @@ def _tof() -> ToFFrame:
     depth[0, 1], valid[0, 1], status[0, 1] = 0.0, False, 3  # flagged: sigma threshold
     depth[7, 0] = 3.0  # bottom-left zone farther away
     return ToFFrame(1_000, depth, valid, status=status)
+
+
+def _png(blob: object) -> np.ndarray:
+    """Return the pixels of an encoded image column value (one PNG or JPEG blob)."""
+    data = np.frombuffer(bytes(blob[0]), np.uint8)  # type: ignore[index]
+    return cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
 
 
 def _rgba(color: object) -> tuple[int, int, int]:
@@ -162,8 +169,12 @@ def test_enhanced_depth_keeps_its_grid_and_is_coloured_by_rgb(
     assert pinhole["Pinhole:image_from_camera"] == [
         [crop.fx, 0, 0, 0, crop.fy, 0, crop.cx + 0.5, crop.cy + 0.5, 1]
     ]
-    assert image["DepthImage:format"][0]["width"] == 32  # type: ignore[index]
-    assert image["DepthImage:meter"] == [1.0]
+    # Stored as a 16-bit PNG in millimetres: Rerun's meter is units per metre, and the colour
+    # range is in those units.
+    np.testing.assert_array_equal(_png(image["EncodedDepthImage:blob"]), np.full((32, 32), 2500))
+    assert image["EncodedDepthImage:meter"] == [1000.0]
+    assert image["EncodedDepthImage:depth_range"] == [[0.0, 4000.0]]
+    assert image["EncodedDepthImage:media_type"] == ["image/png"]
     points = rows["world/camera/points"][0]
     positions = np.array(points["Points3D:positions"])
     assert positions.shape == (32 * 32, 3)
@@ -190,8 +201,12 @@ def test_enhanced_depth_points_stay_under_the_budget(
     rec, path = recording
     cfg = ViewConfig(max_points=100)
     rl.log_enhanced_depth(rec, np.ones((K.height, K.width), np.float32), K, K, None, cfg)
-    positions = _read(rec, path)["world/camera/points"][0]["Points3D:positions"]
-    assert 0 < len(positions) <= 100  # type: ignore[arg-type]
+    points = _read(rec, path)["world/camera/points"][0]
+    assert 0 < len(points["Points3D:positions"]) <= 100  # type: ignore[arg-type]
+    # One radius: a disc covering its grid cell (stride pixels at 1 m) as a surface.
+    stride = point_stride(K.height, K.width, 100)
+    radius = stride / (0.5 * (K.fx + K.fy)) / 2**0.5
+    assert points["Points3D:radii"] == [pytest.approx(radius, rel=1e-6)]
 
 
 def test_abs_rel_is_an_image_and_a_series(recording: tuple[rr.RecordingStream, Path]) -> None:
@@ -204,8 +219,23 @@ def test_abs_rel_is_an_image_and_a_series(recording: tuple[rr.RecordingStream, P
     assert mean == pytest.approx(0.1, abs=1e-6)
     rows = _read(rec, path)
     assert rows["metrics/abs_rel"][0]["Scalars:scalars"] == [pytest.approx(0.1, abs=1e-6)]
-    assert rows["gt/abs_rel"][0]["Image:format"][0]["width"] == K.width  # type: ignore[index]
-    assert rows["gt/depth"][0]["DepthImage:meter"] == [1.0]
+    error = rows["gt/abs_rel"][0]
+    assert error["EncodedImage:media_type"] == ["image/jpeg"]
+    assert _png(error["EncodedImage:blob"]).shape == (K.height, K.width, 3)
+    assert rows["gt/depth"][0]["EncodedDepthImage:meter"] == [1000.0]
+
+
+def test_raw_depth_format_logs_float_metres(recording: tuple[rr.RecordingStream, Path]) -> None:
+    rec, path = recording
+    cfg = ViewConfig(depth_format="raw")
+    gt = np.full((4, 6), 1.2345, np.float32)
+    gt[0, 0] = np.nan
+    rl.log_ground_truth(rec, gt, cfg)
+    row = _read(rec, path)["gt/depth"][0]
+    assert row["DepthImage:meter"] == [1.0]
+    assert row["DepthImage:depth_range"] == [list(cfg.depth_range_m)]
+    stored = np.frombuffer(bytes(row["DepthImage:buffer"][0]), np.float32)  # type: ignore[index]
+    assert stored[0] == 0.0 and (stored[1:] == np.float32(1.2345)).all()
 
 
 def test_abs_rel_without_common_pixels_logs_no_mean(

@@ -5,6 +5,8 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 from unit.viz.viewlogs import (
     CAMERA_PERIOD_NS,
@@ -56,6 +58,11 @@ def _rgb(packed: object) -> tuple[int, int, int]:
     return (value >> 24) & 0xFF, (value >> 16) & 0xFF, (value >> 8) & 0xFF
 
 
+def _png(blob: object) -> np.ndarray:
+    """Return the pixels of a PNG blob column value (one blob)."""
+    return cv2.imdecode(np.frombuffer(bytes(blob[0]), np.uint8), cv2.IMREAD_UNCHANGED)  # type: ignore[index]
+
+
 def _frames(
     rows: dict[str, object], entity: str, column: str, timeline: str = "frame"
 ) -> list[int]:
@@ -73,8 +80,8 @@ def test_enhanced_session_has_every_entity(tmp_path: Path) -> None:
     assert result.mean_abs_rel == pytest.approx(ENHANCED_M / WALL_M - 1, abs=1e-5)
     rows = read_rrd(result.output)
     assert {e.lstrip("/") for e in rows} - {"__properties"} == EXPECTED
-    assert _frames(rows, "world/camera/image", "Image:buffer") == [0, 1, 2, 3, 4, 5]
-    times = _frames(rows, "world/camera/image", "Image:buffer", "log_time")
+    assert _frames(rows, "world/camera/image", "EncodedImage:blob") == [0, 1, 2, 3, 4, 5]
+    times = _frames(rows, "world/camera/image", "EncodedImage:blob", "log_time")
     assert times[1] - times[0] == CAMERA_PERIOD_NS and times[0] == T0_NS + 1_000_000
     translations = _values(rows, "world/camera", "Transform3D:translation")
     assert [t[0][0] for t in translations] == pytest.approx([STEP_M * i for i in range(6)])
@@ -86,6 +93,23 @@ def test_enhanced_session_has_every_entity(tmp_path: Path) -> None:
     assert sum(c[2] == 77 for c in colors) > len(colors) // 2
     # No temporary file is left beside the recording.
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.rrd", "s.mcap"]
+
+
+def test_raw_formats_keep_every_pixel_and_the_default_compresses(tmp_path: Path) -> None:
+    log = write_session(tmp_path / "s.mcap", frames=3)
+    raw = ViewConfig(image_format="raw", depth_format="raw", max_points=10**6)
+    view_log(log, _save(tmp_path, "raw.rrd"), cfg=raw)
+    view_log(log, _save(tmp_path, "small.rrd"))
+    rows = read_rrd(tmp_path / "raw.rrd")
+    assert _frames(rows, "world/camera/image", "Image:buffer") == [0, 1, 2]
+    assert _frames(rows, "gt/depth", "DepthImage:buffer") == [0, 1, 2]
+    assert _frames(rows, "gt/abs_rel", "Image:buffer") == [0, 1, 2]
+    small = read_rrd(tmp_path / "small.rrd")
+    assert _values(small, "gt/abs_rel", "EncodedImage:media_type") == [["image/jpeg"]] * 3
+    # The session's ground truth is a flat wall: its PNG holds it to the millimetre.
+    gt_mm = _png(_values(small, "gt/depth", "EncodedDepthImage:blob")[0])
+    assert gt_mm.dtype == np.uint16 and set(np.unique(gt_mm)) == {round(WALL_M * 1000)}
+    assert _values(small, "gt/depth", "EncodedDepthImage:meter") == [[1000.0]] * 3
 
 
 def test_recording_holds_a_blueprint(tmp_path: Path) -> None:
@@ -101,8 +125,8 @@ def test_stride_keeps_every_nth_frame_and_its_depth(tmp_path: Path) -> None:
     result = view_log(log, _save(tmp_path), stride=3)
     assert result.camera_frames == 3 and result.gt_frames == 3 and result.depth_frames == 3
     rows = read_rrd(tmp_path / "out.rrd")
-    assert _frames(rows, "world/camera/image", "Image:buffer") == [0, 3, 6]
-    assert _frames(rows, "gt/depth", "DepthImage:buffer") == [0, 3, 6]
+    assert _frames(rows, "world/camera/image", "EncodedImage:blob") == [0, 3, 6]
+    assert _frames(rows, "gt/depth", "EncodedDepthImage:blob") == [0, 3, 6]
     assert len(result.abs_rel_means) == 3
 
 
@@ -111,7 +135,7 @@ def test_time_range_selects_frames_by_seconds_from_the_start(tmp_path: Path) -> 
     # Camera frame i is logged i * 33.3 ms after the first message.
     result = view_log(log, _save(tmp_path), start_s=0.05, end_s=0.12)
     rows = read_rrd(tmp_path / "out.rrd")
-    assert _frames(rows, "world/camera/image", "Image:buffer") == [2, 3]
+    assert _frames(rows, "world/camera/image", "EncodedImage:blob") == [2, 3]
     assert result.camera_frames == 2 and result.gt_frames == 2
     # The Pinhole comes from camera infos logged before the range.
     assert _values(rows, "world/camera/image", "Pinhole:resolution")
@@ -146,8 +170,8 @@ def test_enhanced_depth_without_its_camera_info_is_assumed_resized(
     assert result.depth_frames == 2
     assert "assuming the depth is the camera image resized" in caplog.text
     rows = read_rrd(tmp_path / "out.rrd")
-    fmt = _values(rows, "world/camera/depth", "DepthImage:format")[0]
-    assert fmt[0]["width"] == 32  # type: ignore[index]
+    blob = _values(rows, "world/camera/depth", "EncodedDepthImage:blob")[0]
+    assert _png(blob).shape == (32, 32)
     # The camera's intrinsics scaled to the depth's size stand in for the missing ones.
     assert _values(rows, "world/camera/depth", "Pinhole:resolution")[0] == [[32.0, 32.0]]
 
