@@ -2,7 +2,8 @@
 
 `PassthroughReader(path).records()` yields the log as MCAP-shaped records: schemas, channels,
 metadata, attachments, and messages in log-time order with their log time, publish time, sequence
-number and bytes unchanged. It opens the same inputs as `selftof.io.reader.open_log`:
+number and bytes unchanged. It opens the same inputs as `selftof.io.reader.open_log`, through
+the same storage layer (`selftof.io.source`); this module only copies:
 
 - MCAP files (and bag folders or folders of split MCAP files): every record is taken as stored.
   Schemas, channels, metadata and attachments come first (from the summary), then the messages.
@@ -29,11 +30,11 @@ from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from types import TracebackType
-from typing import Any, BinaryIO
+from typing import Any
 
 from selftof.io.errors import LogError
 from selftof.io.msgdefs import TOF_ZONES_MSG, TOF_ZONES_TYPE, typestore
-from selftof.io.reader import Salvage, _folder_files, _sniff
+from selftof.io.source import McapFile, Salvage, log_files, open_bag
 
 __all__ = [
     "PassthroughReader",
@@ -111,54 +112,41 @@ def _merge_key(record: RawRecord) -> int:
 
 
 class _McapFile:
-    """One MCAP file: through its summary, or scanned up to the damage when it has none."""
+    """One MCAP file's records: through its summary, or scanned up to the damage."""
 
     def __init__(self, path: Path) -> None:
-        from mcap.exceptions import McapError
-        from mcap.reader import SeekingReader
-
         self.path = path
-        self._file: BinaryIO = path.open("rb")
-        self._size = os.fstat(self._file.fileno()).st_size
-        self.salvage: Salvage | None = None
-        self._damage: str | None = None
-        try:
-            self._reader = SeekingReader(self._file, record_size_limit=self._size)
-        except McapError as err:
-            self._file.close()
-            raise LogError(f"{path} is not a readable MCAP file: {err}") from err
-        self._summary: Any = None
-        try:
-            self._summary = self._reader.get_summary()
-        except Exception as err:  # a cut file fails in many ways: bad lengths, no footer, EOF
-            self._damage = f"no valid footer: {type(err).__name__}"
-        if self._summary is not None and not self._summary.chunk_indexes:
-            self._summary = None  # unchunked or empty: a scan reads it in file order
+        self._mcap = McapFile(path)
+
+    @property
+    def salvage(self) -> Salvage | None:
+        """Return what a scan recovered from a damaged or unfinished file."""
+        return self._mcap.salvage
 
     def close(self) -> None:
-        self._file.close()
+        self._mcap.close()
 
     def prologue(self) -> Iterator[RawRecord]:
         """Yield the schemas, channels, metadata and attachments the summary lists."""
-        if self._summary is None:
+        summary = self._mcap.summary
+        if summary is None:
             return
-        summary = self._summary
         schemas = {i: _schema(s) for i, s in sorted(summary.schemas.items())}
         yield from schemas.values()
         for _, channel in sorted(summary.channels.items()):
             yield _channel(channel, schemas.get(channel.schema_id))
-        for record in self._reader.iter_metadata():
+        for record in self._mcap.reader.iter_metadata():
             yield RawMetadata(record.name, tuple(record.metadata.items()))
-        for att in self._reader.iter_attachments():
+        for att in self._mcap.reader.iter_attachments():
             yield RawAttachment(att.name, att.media_type, att.data, att.log_time, att.create_time)
 
     def body(self) -> Iterator[RawRecord]:
         """Yield the messages in log-time order (or, scanning, every record in file order)."""
-        if self._summary is None:
+        if self._mcap.summary is None:
             yield from self._scan()
             return
         channels: dict[int, RawChannel] = {}
-        stream = self._reader.iter_messages(log_time_order=True)
+        stream = self._mcap.reader.iter_messages(log_time_order=True)
         try:
             for schema, channel, message in stream:
                 raw = channels.get(channel.id)
@@ -179,65 +167,32 @@ class _McapFile:
 
     def _scan(self) -> Iterator[RawRecord]:
         """Yield every complete record up to the damage; messages of a chunk in log-time order."""
-        from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
-        from mcap.stream_reader import StreamReader, breakup_chunk
+        from mcap.records import Attachment, Channel, Message, Metadata, Schema
 
         schemas: dict[int, RawSchema] = {}
         channels: dict[int, RawChannel] = {}
-        self._file.seek(0)
-        records = StreamReader(self._file, emit_chunks=True, record_size_limit=self._size).records
-        recovered = 0
-        reason = self._damage or "no footer"
-        good_offset = 0
-        finished = False
-        while not finished:
-            try:
-                record = next(records)
-                if isinstance(record, Chunk):
-                    inner = sorted(
-                        breakup_chunk(record),
-                        key=lambda r: (1, r.log_time) if isinstance(r, Message) else (0, 0),
-                    )
-                else:
-                    inner = [record]
-            except StopIteration:
-                finished = True
-                break
-            except Exception as err:  # cut record, bad length, failed decompression
-                reason = f"{type(err).__name__} after byte {good_offset}"
-                break
-            good_offset = self._file.tell()
-            for item in inner:
-                if isinstance(item, Schema):
-                    schemas[item.id] = _schema(item)
-                    yield schemas[item.id]
-                elif isinstance(item, Channel):
-                    channels[item.id] = _channel(item, schemas.get(item.schema_id))
-                    yield channels[item.id]
-                elif isinstance(item, Message):
-                    channel = channels.get(item.channel_id)
-                    if channel is None:
-                        continue
-                    recovered += 1
-                    yield RawMessage(
-                        channel,
-                        item.log_time,
-                        item.publish_time,
-                        item.sequence,
-                        item.data,
-                        item.data,
-                    )
-                elif isinstance(item, Metadata):
-                    yield RawMetadata(item.name, tuple(item.metadata.items()))
-                elif isinstance(item, Attachment):
-                    yield RawAttachment(
-                        item.name, item.media_type, item.data, item.log_time, item.create_time
-                    )
-                elif isinstance(item, Footer):
-                    finished = True
-        if finished and self._damage is None:
-            return
-        self.salvage = Salvage(self.path, recovered, good_offset, self._size, reason)
+        for item in self._mcap.scan():
+            if isinstance(item, Schema):
+                schemas[item.id] = _schema(item)
+                yield schemas[item.id]
+            elif isinstance(item, Channel):
+                channels[item.id] = _channel(item, schemas.get(item.schema_id))
+                yield channels[item.id]
+            elif isinstance(item, Message):
+                yield RawMessage(
+                    channels[item.channel_id],
+                    item.log_time,
+                    item.publish_time,
+                    item.sequence,
+                    item.data,
+                    item.data,
+                )
+            elif isinstance(item, Metadata):
+                yield RawMetadata(item.name, tuple(item.metadata.items()))
+            elif isinstance(item, Attachment):
+                yield RawAttachment(
+                    item.name, item.media_type, item.data, item.log_time, item.create_time
+                )
 
 
 def _schema(schema: Any) -> RawSchema:
@@ -254,16 +209,9 @@ class _BagFiles:
     """ROS 1 bags or ROS 2 sqlite3 storage (or a compressed bag folder), through rosbags."""
 
     def __init__(self, paths: list[Path]) -> None:
-        from rosbags.highlevel import AnyReader
-
         self.paths = paths
         self.salvage: Salvage | None = None
-        try:
-            self._reader = AnyReader(paths, default_typestore=typestore())
-            self._reader.open()
-        except Exception as err:  # rosbags raises its own errors, sqlite's and yaml's
-            names = ", ".join(str(p) for p in paths)
-            raise LogError(f"cannot open {names}: {err}") from err
+        self._reader = open_bag(paths)
         self._store = typestore() if self._reader.is2 else _ros2_store_for(self._reader)
         self._channels: dict[int, RawChannel] = {}
         self._convert: dict[int, Callable[[bytes], bytes]] = {}
@@ -345,28 +293,15 @@ class PassthroughReader:
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
-        if not self.path.exists():
-            raise LogError(f"{self.path} does not exist")
-        if self.path.is_dir():
-            files, compressed = _folder_files(self.path)
-            if not files:
-                raise LogError(f"{self.path} holds no .mcap, .db3 or .bag files")
-            kinds = {"compressed"} if compressed else {_sniff(f) for f in files}
-        else:
-            files = [self.path]
-            kinds = {_sniff(self.path)}
-        if len(kinds) > 1:
-            raise LogError(f"{self.path} mixes storage kinds ({', '.join(sorted(kinds))})")
-        self.kind = kinds.pop()
+        storage = log_files(self.path)
+        self.kind = storage.kind
         """mcap, bag (ROS 1), sqlite3 or compressed (a compressed ROS 2 bag folder)."""
         self._sources: list[_Source] = []
         try:
             if self.kind == "mcap":
-                self._sources.extend(_McapFile(f) for f in files)
-            elif self.kind == "compressed":
-                self._sources.append(_BagFiles([self.path]))
+                self._sources.extend(_McapFile(f) for f in storage.files)
             else:
-                self._sources.append(_BagFiles(files))
+                self._sources.append(_BagFiles(storage.files))
         except BaseException:
             self.close()
             raise

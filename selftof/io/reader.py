@@ -16,6 +16,9 @@ nobody asks about are never deserialised.
   disagrees with the storage file (tests/unit/io/test_reader.py), while the files yield all.
   Compressed bag folders, whose files need metadata.yaml to be read, go through `AnyReader`.
   A folder with no metadata.yaml (split MCAP files) is read as the merge of its files.
+
+Which files a log is, when an MCAP summary is used and how a damaged file is scanned live in
+`selftof.io.source`, which `selftof.io.passthrough` (the copier) shares; this module decodes.
 """
 
 from __future__ import annotations
@@ -29,17 +32,14 @@ from collections.abc import Callable, Collection, Generator, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace, TracebackType
-from typing import Any, BinaryIO
+from typing import Any
 
 from selftof.io.errors import DecodeError, LogError
+from selftof.io.source import McapFile, Salvage, log_files, open_bag
 
 __all__ = ["LogMessage", "LogReader", "Salvage", "TopicInfo", "open_log"]
 
 log = logging.getLogger(__name__)
-
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
-_BAG_MAGIC = b"#ROSBAG V2.0"
-_SQLITE_MAGIC = b"SQLite format 3\x00"
 
 Decoder = Callable[[bytes], Any]
 
@@ -81,30 +81,6 @@ class LogMessage:
                 f"cannot decode the {self.schema} message on {self.topic} "
                 f"at log time {self.log_time_ns} ns: {err}"
             ) from err
-
-
-@dataclass(frozen=True)
-class Salvage:
-    """What was recovered from a damaged or unfinished MCAP file."""
-
-    path: Path
-    messages: int
-    bytes_read: int
-    file_size: int
-    reason: str
-
-    @property
-    def fraction(self) -> float:
-        """Return the part of the damaged file that held complete records, in [0, 1]."""
-        return self.bytes_read / self.file_size if self.file_size else 0.0
-
-    def describe(self) -> str:
-        """Return a one-line account of the salvage."""
-        return (
-            f"{self.path.name} is truncated or unfinished ({self.reason}); recovered "
-            f"{self.messages} messages, every complete record in the first {self.bytes_read} "
-            f"of its {self.file_size} bytes ({100 * self.fraction:.0f}%)"
-        )
 
 
 def _failing(message: str) -> Decoder:
@@ -152,34 +128,17 @@ class _McapSource(_Source):
     """One MCAP file, indexed through its summary or, without one, scanned record by record."""
 
     def __init__(self, path: Path) -> None:
-        from mcap.exceptions import McapError
-        from mcap.reader import SeekingReader
         from mcap_ros2.decoder import DecoderFactory
 
         self.path = path
-        self._file: BinaryIO = path.open("rb")
-        self._size = os.fstat(self._file.fileno()).st_size
+        self._mcap = McapFile(path)
         self._ros2 = DecoderFactory()
         self._decoders: dict[int, Decoder] = {}
         self._scan_topics: list[TopicInfo] | None = None
         self._scan_channels: dict[int, tuple[Any, Any]] = {}
-        self.damage: str | None = None
-        try:
-            self._reader = SeekingReader(self._file, record_size_limit=self._size)
-        except McapError as err:
-            self._file.close()
-            raise LogError(f"{path} is not a readable MCAP file: {err}") from err
-        try:
-            self._summary = self._reader.get_summary()
-        except Exception as err:  # a cut file fails in many ways: bad lengths, no footer, EOF
-            self._summary = None
-            self.damage = f"no valid footer: {type(err).__name__}"
-        if self._summary is not None and self._summary.statistics is None:
-            # No statistics record: counts would be unknown; a scan gives them.
-            self._summary = None
 
     def close(self) -> None:
-        self._file.close()
+        self._mcap.close()
 
     def _decoder(self, channel: Any, schema: Any) -> Decoder:
         """Return (and cache) the decoder of one channel."""
@@ -214,7 +173,7 @@ class _McapSource(_Source):
         return _failing(f"{what}: unsupported message encoding")
 
     def topics(self) -> list[TopicInfo]:
-        if self._summary is None:
+        if self._mcap.summary is None:
             if self._scan_topics is None:
                 counts: dict[str, int] = {}
                 infos: dict[str, tuple[str, str]] = {}
@@ -228,7 +187,7 @@ class _McapSource(_Source):
                     for name, (schema, encoding) in infos.items()
                 ]
             return list(self._scan_topics)
-        summary = self._summary
+        summary = self._mcap.summary
         per_channel: dict[int, int] = (
             summary.statistics.channel_message_counts if summary.statistics else {}
         )
@@ -244,14 +203,14 @@ class _McapSource(_Source):
 
     def messages(self, topics: Collection[str] | None) -> Iterator[LogMessage]:
         wanted = None if topics is None else set(topics)
-        if self._summary is None:
+        if self._mcap.summary is None:
             for channel, schema, message in self._scan(count_only=False):
                 if wanted is None or channel.topic in wanted:
                     yield self._record(channel, schema, message)
             return
         if wanted is not None and not wanted:
             return
-        stream = self._reader.iter_messages(
+        stream = self._mcap.reader.iter_messages(
             topics=None if wanted is None else sorted(wanted), log_time_order=True
         )
         try:
@@ -272,53 +231,22 @@ class _McapSource(_Source):
         Messages within a chunk come out in log-time order; chunks in file order (the order a
         writer produces them, which is time order for recordings).
         """
-        from mcap.records import Channel, Chunk, Footer, Message, Schema
-        from mcap.stream_reader import StreamReader, breakup_chunk
+        from mcap.records import Channel, Message, Schema
 
         schemas: dict[int, Any] = {}
         channels: dict[int, Any] = {}
         self._scan_channels.clear()
-        self._file.seek(0)
-        records = StreamReader(self._file, emit_chunks=True, record_size_limit=self._size).records
-        recovered = 0
-        reason = self.damage or "no footer"
-        good_offset = 0
-        finished = False
-        while True:
-            try:
-                record = next(records)
-                if isinstance(record, Chunk):
-                    inner = sorted(
-                        breakup_chunk(record),
-                        key=lambda r: (0, 0) if not isinstance(r, Message) else (1, r.log_time),
-                    )
-                else:
-                    inner = [record]
-            except StopIteration:
-                finished = True
-                break
-            except Exception as err:  # cut record, bad length, failed decompression
-                reason = f"{type(err).__name__} after byte {good_offset}"
-                break
-            good_offset = self._file.tell()
-            for item in inner:
-                if isinstance(item, Schema):
-                    schemas[item.id] = item
-                elif isinstance(item, Channel):
-                    channels[item.id] = item
-                    self._scan_channels[item.id] = (item, schemas.get(item.schema_id))
-                elif isinstance(item, Message):
-                    channel = channels.get(item.channel_id)
-                    if channel is None:
-                        continue
-                    recovered += 1
-                    yield channel, schemas.get(channel.schema_id), item
-                elif isinstance(item, Footer):
-                    finished = True
-        if finished and self.damage is None:
-            return
-        self.salvage = Salvage(self.path, recovered, good_offset, self._size, reason)
-        if not count_only:
+        for item in self._mcap.scan():
+            if isinstance(item, Schema):
+                schemas[item.id] = item
+            elif isinstance(item, Channel):
+                channels[item.id] = item
+                self._scan_channels[item.id] = (item, schemas.get(item.schema_id))
+            elif isinstance(item, Message):
+                channel = channels[item.channel_id]
+                yield channel, schemas.get(channel.schema_id), item
+        self.salvage = self._mcap.salvage
+        if self.salvage is not None and not count_only:
             log.warning("%s; reading on", self.salvage.describe())
 
 
@@ -346,17 +274,8 @@ class _RosbagsSource(_Source):
     """ROS 1 bags or ROS 2 storage files (or a compressed bag folder) through rosbags."""
 
     def __init__(self, paths: list[Path]) -> None:
-        from rosbags.highlevel import AnyReader
-
-        from selftof.io.msgdefs import typestore
-
         self.paths = paths
-        try:
-            self._reader = AnyReader(paths, default_typestore=typestore())
-            self._reader.open()
-        except Exception as err:  # rosbags raises its own errors, sqlite's and yaml's
-            names = ", ".join(str(p) for p in paths)
-            raise LogError(f"cannot open {names}: {err}") from err
+        self._reader = open_bag(paths)
         self._encoding = "cdr" if self._reader.is2 else "ros1"
 
     def close(self) -> None:
@@ -470,69 +389,17 @@ class LogReader:
         return [s.salvage for s in self._sources if s.salvage is not None]
 
 
-def _sniff(path: Path) -> str:
-    """Return the kind of a log file from its first bytes: mcap, bag or sqlite3."""
-    if not path.is_file():
-        raise LogError(f"{path} is not a regular file (a device, a pipe or a socket)")
-    try:
-        with path.open("rb") as f:
-            head = f.read(16)
-    except OSError as err:
-        raise LogError(f"cannot read {path}: {err.strerror or err}") from err
-    if head.startswith(_MCAP_MAGIC):
-        return "mcap"
-    if head.startswith(_BAG_MAGIC):
-        return "bag"
-    if head.startswith(_SQLITE_MAGIC):
-        return "sqlite3"
-    raise LogError(f"{path} is not an MCAP file, a ROS 1 bag or a ROS 2 sqlite3 file")
-
-
-def _folder_files(path: Path) -> tuple[list[Path], bool]:
-    """Return the storage files of a bag folder and whether they are compressed."""
-    meta = path / "metadata.yaml"
-    if meta.is_file():
-        from ruamel.yaml import YAML
-
-        try:
-            info = YAML(typ="safe").load(meta.read_text())["rosbag2_bagfile_information"]
-        except Exception as err:  # yaml errors, missing keys, a non-mapping document
-            raise LogError(f"{meta} is not a rosbag2 metadata file: {err}") from err
-        compressed = bool(info.get("compression_format") or info.get("compression_mode"))
-        names = info.get("relative_file_paths") or []
-        files = [path / n for n in names if (path / n).is_file()]
-        if files:
-            return files, compressed
-    files = sorted(
-        p for p in path.iterdir() if p.is_file() and p.suffix in (".mcap", ".db3", ".bag")
-    )
-    return files, False
-
-
 def open_log(path: str | os.PathLike[str]) -> LogReader:
     """Open an MCAP file, a ROS 1 bag, a ROS 2 bag folder or a folder of split MCAP files."""
     path = Path(path)
-    if not path.exists():
-        raise LogError(f"{path} does not exist")
-    if path.is_dir():
-        files, compressed = _folder_files(path)
-        if not files:
-            raise LogError(f"{path} holds no .mcap, .db3 or .bag files")
-        if compressed:
-            return LogReader(path, [_RosbagsSource([path])])
-        kinds = {_sniff(f) for f in files}
-    else:
-        files = [path]
-        kinds = {_sniff(path)}
-    if len(kinds) > 1:
-        raise LogError(f"{path} mixes storage kinds ({', '.join(sorted(kinds))})")
+    storage = log_files(path)
     sources: list[_Source] = []
     try:
-        if kinds == {"mcap"}:
-            for f in files:
+        if storage.kind == "mcap":
+            for f in storage.files:
                 sources.append(_McapSource(f))
         else:
-            sources.append(_RosbagsSource(files))
+            sources.append(_RosbagsSource(storage.files))
     except BaseException as err:
         for source in sources:
             source.close()
