@@ -192,11 +192,14 @@ def guided_filter(guide: torch.Tensor, src: torch.Tensor, radius: int, eps: floa
         means = box_filter(stack, radius)
         mean_i, mean_p = means[:, 0:3], means[:, 3:4]
         cov_ip = means[:, 4:7] - mean_i * mean_p
-        sigma = torch.empty(batch, height, width, 3, 3, dtype=g.dtype, device=g.device)
-        for k, (i, j) in enumerate(pairs):
-            value = means[:, 7 + k] - mean_i[:, i] * mean_i[:, j]
-            sigma[..., i, j] = value
-            sigma[..., j, i] = value
+        cov = {
+            pair: means[:, 7 + k] - mean_i[:, pair[0]] * mean_i[:, pair[1]]
+            for k, pair in enumerate(pairs)
+        }
+        # Stacked rather than written into place: the same values, and no scatter per entry
+        # in an exported graph.
+        entries = [cov[(min(i, j), max(i, j))] for i in range(3) for j in range(3)]
+        sigma = torch.stack(entries, dim=-1).reshape(batch, height, width, 3, 3)
         sigma = sigma + eps * torch.eye(3, dtype=g.dtype, device=g.device)
         rhs = cov_ip.permute(0, 2, 3, 1).unsqueeze(-1)  # (B, H, W, 3, 1)
         a = torch.linalg.solve(sigma, rhs).squeeze(-1).permute(0, 3, 1, 2)  # (B, 3, H, W)
