@@ -5,8 +5,10 @@ Writes synthetic enhanced logs of each length (30 Hz 640x480 rgb8 camera + camer
 ToF zones; random pixels, so nothing compresses away), then runs `view_log` on each in a fresh
 process and prints its wall time, frames per second, the `.rrd` size per frame and the process's
 peak resident memory. Memory should not grow with the length (issue 9: "memory stays bounded").
+`--raw` stores every image raw and every point (`--image-format raw --depth-format raw
+--max-points 60000`), as `view` did before it compressed.
 
-    .venv/bin/python benchmarks/view.py --frames 100 400
+    .venv/bin/python benchmarks/view.py --frames 100 400 [--raw]
 """
 
 from __future__ import annotations
@@ -32,9 +34,12 @@ FRAME = "camera_color_optical_frame"
 _CHILD = """
 import resource, sys, time
 from pathlib import Path
+from selftof.viz.config import ViewConfig
 from selftof.viz.view import ViewOutput, view_log
+raw = ViewConfig(image_format="raw", depth_format="raw", max_points=60_000)
+cfg = raw if sys.argv[3] == "raw" else ViewConfig()
 start = time.perf_counter()
-result = view_log(Path(sys.argv[1]), ViewOutput("save", Path(sys.argv[2])))
+result = view_log(Path(sys.argv[1]), ViewOutput("save", Path(sys.argv[2])), cfg=cfg)
 print(result.camera_frames, time.perf_counter() - start,
       resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
@@ -76,6 +81,7 @@ def write_log(path: Path, frames: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, nargs="+", default=[100, 400])
+    parser.add_argument("--raw", action="store_true", help="store images raw, every point")
     args = parser.parse_args()
     print(f"{'frames':>7} {'seconds':>8} {'frames/s':>9} {'MB/frame':>9} {'peak RSS MB':>12}")
     with tempfile.TemporaryDirectory() as tmp:
@@ -83,7 +89,7 @@ def main() -> None:
             log, out = Path(tmp) / f"log{frames}.mcap", Path(tmp) / f"log{frames}.rrd"
             write_log(log, frames)
             run = subprocess.run(
-                [sys.executable, "-c", _CHILD, str(log), str(out)],
+                [sys.executable, "-c", _CHILD, str(log), str(out), "raw" if args.raw else "-"],
                 capture_output=True,
                 text=True,
                 check=True,

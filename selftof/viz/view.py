@@ -99,6 +99,8 @@ _MAX_TIME_S = 1e7
 """The latest --start / --end taken (115 days into a log), so nanosecond counts stay integers."""
 _FLUSH_EVERY_FRAMES = 10
 """Camera frames logged between two waits for the recording's sink (see `_stream`)."""
+_SAVE_FLUSH_TICK_S = 3600.0
+"""The batcher's time-based flush of a saved recording: in effect never (see `_open_recording`)."""
 # The first bytes of a Rerun recording (`.rrd`): how `--force` recognises one it may replace.
 _RRD_MAGIC = b"RRF"
 
@@ -530,7 +532,13 @@ def _open_recording(
 ) -> tuple[rr.RecordingStream, str | None]:
     """Start a recording on its sink (`save_to`, the staged `.rrd` file, for mode "save");
     return it and the web URL."""
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=str(uuid.uuid4()))
+    # A saved recording is cut into chunks where `_stream` flushes (or at the batcher's 2 MiB),
+    # not every 200 ms of wall time as for a live viewer: a chunk repeats its schema, so a slow
+    # machine would otherwise write a larger file of the same frames.
+    batcher = (
+        rr.ChunkBatcherConfig(flush_tick=_SAVE_FLUSH_TICK_S) if output.mode == "save" else None
+    )
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=str(uuid.uuid4()), batcher_config=batcher)
     # The SDK stamps every row with the wall clock on a `log_time` timeline of its own; that
     # timeline is the log's time here.
     rec.set_log_time_enabled(False)
@@ -691,7 +699,7 @@ def _stream(
                     # The SDK queues what it has not yet written or sent; waiting for it every
                     # few camera frames keeps memory bounded on logs of any length, and lets it
                     # write those frames' rows as one chunk per entity (a chunk per row repeats
-                    # its schema: 7 of the demo recording's 59 MB when flushed every frame).
+                    # its schema: 6 of the demo recording's 59 MB when flushed every frame).
                     if state.result.camera_frames % _FLUSH_EVERY_FRAMES == 0:
                         state.rec.flush()
                     if progress is not None:

@@ -31,7 +31,7 @@ By default the native viewer opens (it needs a display). --save writes an .rrd r
 with no viewer (headless machines, CI; open it later with `rerun OUT.rrd`); --serve serves the
 web viewer and prints its address. --stride and --start/--end keep long logs small; images are
 stored compressed (--image-format, --depth-format) and the point cloud subsampled (--max-points),
-so the demo's 10 s session makes a recording of about 55 MB.
+so the demo's 10 s session makes a recording of about 52 MB.
 
 Example:
 
