@@ -4,13 +4,17 @@ The file is a selftof checkpoint (`selftof.io.checkpoint`: one `torch.save` of p
 with `weights_only=True`, format version checked) holding only what inference needs: the
 DepthNet's weights, the training config (model config and input size included), the step, and
 its provenance (source file, its sha256, kind and selftof version). `load_depth_model` reads it
-like any checkpoint; `selftof train --init` starts from it (with a fresh PoseNet,
-`selftof.models.loading.load_init_weights`).
+like any checkpoint; `selftof train --init` starts from it (`load_init_weights`).
+
+A PoseNet goes with the DepthNet when one was trained: the source's own (a self-supervised or
+supervised_pose run), or another checkpoint's (`pose_source`, e.g. a supervised_pose run beside
+a supervised DepthNet; its model config must build the same PoseNet). The file then says
+`pose_trained`, and a fine-tune from it starts with those poses instead of a blind PoseNet.
 
 In half precision the learned parameters are stored as fp16 and cast back to fp32 on load;
 BatchNorm running statistics stay fp32 (they are few, and a variance below fp16's normal range
 would lose its digits). A SelfToF* DepthNet (18.7 M parameters) then takes about 37.5 MB; its
-PoseNet would add 33 MB more, which is why the file holds the DepthNet alone.
+PoseNet adds about 33 MB.
 """
 
 from __future__ import annotations
@@ -36,11 +40,15 @@ from selftof.models.bundled import (
 from selftof.models.depth_net import build_depth_net
 from selftof.models.loading import (
     DEPTH_PREFIX,
+    POSE_PREFIX,
     ModelName,
+    init_pose_trained,
     load_depth_model,
     load_state,
     read_depth_checkpoint,
+    resolve_model_file,
 )
+from selftof.models.pose_net import build_pose_net
 
 __all__ = [
     "EXPORT_KIND",
@@ -78,6 +86,8 @@ class ExportSummary:
     """(height, width) the model was trained at."""
     step: int
     manifest: Path | None = None
+    pose_source: Path | None = None
+    """The checkpoint whose trained PoseNet the file also holds (None: DepthNet only)."""
 
     def to_text(self) -> str:
         """Return a few readable lines: what was written, from what."""
@@ -87,6 +97,9 @@ class ExportSummary:
             f"{self.variant} DepthNet, {self.parameters / 1e6:.1f} M parameters in "
             f"{self.precision}, {width}x{height} px input, step {self.step}",
             f"from {self.source} (sha256 {self.source_sha256[:SHA_SHOWN]})",
+            f"PoseNet (trained) from {self.pose_source}"
+            if self.pose_source is not None
+            else "no trained PoseNet (a fine-tune from it starts one fresh)",
         ]
         if self.manifest is not None:
             lines.append(f"manifest: {self.manifest}")
@@ -117,6 +130,8 @@ def export_depth_model(
     force: bool = False,
     bundle: bool = False,
     description: str = "",
+    pose: bool = True,
+    pose_source: ModelName | None = None,
 ) -> ExportSummary:
     """Write the DepthNet of `source` (a run, a checkpoint or `default`) to `out` for inference.
 
@@ -132,23 +147,25 @@ def export_depth_model(
         raise UsageError("the description is one line")
     ckpt = read_depth_checkpoint(source)
     out = Path(out)
-    inputs = (ckpt.path, None if is_default_name(source) else source)
+    pose_input = None if pose_source is None or is_default_name(pose_source) else pose_source
+    inputs = (ckpt.path, None if is_default_name(source) else source, pose_input)
     check_output(out, EXPORT_OUTPUT, inputs=inputs, force=force)
     if bundle:  # checked before anything is written
         check_output(out.parent / MANIFEST_FILE, MANIFEST_OUTPUT, inputs=inputs, force=force)
     net = build_depth_net(ckpt.config)
     load_state(net, ckpt.depth_state, ckpt.path, "DepthNet")
-    learned = {name for name, _ in net.named_parameters()}
-    state: dict[str, torch.Tensor] = {}
-    for key, value in net.state_dict().items():
-        value = value.detach().contiguous()
-        if precision == "fp16" and key in learned:
-            value = value.to(torch.float16)
-            if not bool(torch.isfinite(value).all()):
-                raise CheckpointError(
-                    f"{ckpt.path}: {key} does not fit half precision; export with fp32"
-                )
-        state[DEPTH_PREFIX + key] = value.clone()
+    state = _stored_state(net, DEPTH_PREFIX, precision, ckpt.path)
+    pose_file = _pose_file(ckpt.path, pose, pose_source)
+    if pose_file is not None:
+        pose_net = build_pose_net(ckpt.config)
+        pose_data = load_checkpoint(pose_file)
+        pose_state = {
+            k[len(POSE_PREFIX) :]: v
+            for k, v in pose_data.get("model", {}).items()
+            if k.startswith(POSE_PREFIX)
+        }
+        load_state(pose_net, pose_state, pose_file, "PoseNet")
+        state.update(_stored_state(pose_net, POSE_PREFIX, precision, pose_file))
     data = ckpt.data
     provenance = {
         "source": str(ckpt.path),
@@ -161,8 +178,11 @@ def export_depth_model(
     earlier = data.get("provenance")
     if isinstance(earlier, dict):
         provenance["source_provenance"] = earlier
+    if pose_file is not None:
+        provenance["pose_source"] = str(pose_file)
+        provenance["pose_source_sha256"] = file_sha256(pose_file)
     with staged_output(out, EXPORT_OUTPUT, inputs=inputs, force=force) as target:
-        _save_export(target, data, state, provenance)
+        _save_export(target, data, state, provenance, pose_file is not None)
     manifest = bundle_manifest(out, description, force=force) if bundle else None
     return ExportSummary(
         output=out,
@@ -176,11 +196,49 @@ def export_depth_model(
         input_size=ckpt.input_size,
         step=int(data.get("step", 0)),
         manifest=manifest,
+        pose_source=pose_file,
     )
 
 
+def _pose_file(source: Path, pose: bool, pose_source: ModelName | None) -> Path | None:
+    """Return the checkpoint whose trained PoseNet goes into the export, or None."""
+    if pose_source is not None:
+        if not pose:
+            raise UsageError("a PoseNet source was given with the PoseNet left out")
+        file = resolve_model_file(pose_source)
+        if not init_pose_trained(file):
+            raise CheckpointError(
+                f"{file} holds no trained PoseNet (train one with objective=supervised_pose or "
+                "self-supervised)"
+            )
+        return file
+    return source if pose and init_pose_trained(source) else None
+
+
+def _stored_state(
+    net: torch.nn.Module, prefix: str, precision: WeightsPrecision, path: Path
+) -> dict[str, torch.Tensor]:
+    """Return a net's state as stored: learned parameters in `precision`, buffers as they are."""
+    learned = {name for name, _ in net.named_parameters()}
+    state: dict[str, torch.Tensor] = {}
+    for key, value in net.state_dict().items():
+        value = value.detach().contiguous()
+        if precision == "fp16" and key in learned:
+            value = value.to(torch.float16)
+            if not bool(torch.isfinite(value).all()):
+                raise CheckpointError(
+                    f"{path}: {key} does not fit half precision; export with fp32"
+                )
+        state[prefix + key] = value.clone()
+    return state
+
+
 def _save_export(
-    path: Path, data: dict[str, Any], state: dict[str, torch.Tensor], provenance: dict[str, Any]
+    path: Path,
+    data: dict[str, Any],
+    state: dict[str, torch.Tensor],
+    provenance: dict[str, Any],
+    pose_trained: bool,
 ) -> None:
     """Write the export file itself."""
     save_checkpoint(
@@ -192,6 +250,7 @@ def _save_export(
             "step": int(data.get("step", 0)),
             "epoch": int(data.get("epoch", 0)),
             "provenance": provenance,
+            "pose_trained": pose_trained,
         },
     )
 

@@ -280,6 +280,8 @@ def init_pose_trained(file: Path) -> bool:
     DepthNet-only file, nor for a supervised run's (frozen as initialised). Memory-mapped, as
     `init_model_config` reads it."""
     data = load_checkpoint(file, mmap=True)
+    if "pose_trained" in data:  # an export says so
+        return bool(data["pose_trained"])
     cfg = data.get("config")
     supervised = isinstance(cfg, dict) and cfg.get("objective") == "supervised"
     has_pose = any(k.startswith(POSE_PREFIX) for k in data.get("model", {}))

@@ -19,12 +19,14 @@ from selftof.models.config import ModelConfig, model_preset
 from selftof.train.variants import variant as find_variant
 
 __all__ = [
+    "FINETUNE",
     "FRESH_POSE_FINETUNE",
+    "TRAINED_POSE_FINETUNE",
     "TRAIN_PRESETS",
     "OptimConfig",
     "TrainConfig",
     "apply_variant",
-    "fresh_pose_finetune",
+    "finetune_settings",
     "train_preset",
 ]
 
@@ -124,6 +126,15 @@ class TrainConfig:
     """Probability that a sample's images get a photometric augmentation (colour jitter, blur,
     sensor noise, JPEG; `selftof.train.augment.photometric`), so a model trained on simulated
     images meets images unlike the simulator's; 0: off (the paper has none besides flips)."""
+    keep_best: Literal["auto", "on", "off"] = "auto"
+    """Keep the weights best by the zone hold-out on the validation frames
+    (`selftof.train.selection`): measured at the start and at every validation, and `model.pt`
+    is the best of them, which may be the starting weights; auto: on for a run started with
+    `--init` (a fine-tune), off otherwise. The last checkpoint stays the last weights (resume)."""
+    val_every_steps: int = 0
+    """Validate (and measure the hold-out) at an epoch end only when this many steps have passed
+    since the last validation (0: at every epoch end); fine-tunes on a short session have epochs
+    of a few steps."""
 
     @property
     def sample_kind(self) -> Literal["triplets", "frames"]:
@@ -160,12 +171,16 @@ class TrainConfig:
             )
         if not 0.0 <= self.hflip_p <= 1.0:
             raise UsageError(f"hflip_p must be in [0, 1], got {self.hflip_p}")
+        if self.keep_best not in ("auto", "on", "off"):
+            raise UsageError(f"keep_best must be auto, on or off, got {self.keep_best!r}")
+        if self.val_every_steps < 0:
+            raise UsageError(f"val_every_steps must be >= 0, got {self.val_every_steps}")
         if not 0.0 <= self.photometric_aug <= 1.0:
             raise UsageError(f"photometric_aug must be in [0, 1], got {self.photometric_aug}")
         if self.samples == "frames" and self.objective != "supervised":
             raise UsageError(
                 "samples=frames trains on single frames, which only objective=supervised can "
-                "learn from; self-supervision and supervised_pose need triplets"
+                "learn from; self-supervision needs triplets, as supervised_pose does"
             )
 
 
@@ -229,10 +244,32 @@ to the zones. Measured with benchmarks/default_model.py --recipe on a new room (
 without the zone tie (the paper's weight 0.01) the same steps made abs_rel 2-3x worse."""
 
 
-def fresh_pose_finetune(cfg: TrainConfig, keep: set[str]) -> tuple[TrainConfig, list[str]]:
-    """Return `cfg` with FRESH_POSE_FINETUNE's settings, except the keys in `keep` (set by the
-    user), and the `key=value` texts applied. A supervised config is returned as it is."""
-    if cfg.objective != "self_supervised":
-        return cfg, []
-    applied = [f"{k}={v}" for k, v in FRESH_POSE_FINETUNE.items() if k not in keep]
+FINETUNE: dict[str, str] = {
+    "keep_best": "on",
+    "val_every_steps": "25",
+}
+"""What every fine-tune (`--init`) gets: the weights best by the zone hold-out are kept, measured
+every 25 steps (a short session's epochs are a few steps; a measurement costs a few)."""
+
+TRAINED_POSE_FINETUNE: dict[str, str] = {
+    "optim.freeze_depth_steps": "0",
+    "optim.depth_lr_scale": "0.1",
+    "loss.depth_consistency_weight": "1.0",
+}
+"""The fine-tuning settings beside a trained PoseNet (the bundled default ships one): no hold,
+since its poses are good from the first step; the DepthNet still learns slowly and tied to the
+zones. Measured on validation room 81 (docs/model-card.md, "Fine-tuning")."""
+
+
+def finetune_settings(
+    cfg: TrainConfig, keep: set[str], pose_trained: bool
+) -> tuple[TrainConfig, list[str]]:
+    """Return `cfg` with the fine-tuning settings of an `--init` run, except the keys in `keep`
+    (set by the user), and the `key=value` texts applied: FINETUNE, and for the self-supervised
+    objective TRAINED_POSE_FINETUNE or FRESH_POSE_FINETUNE by whether the init checkpoint's
+    PoseNet was trained."""
+    settings = dict(FINETUNE)
+    if cfg.objective == "self_supervised":
+        settings.update(TRAINED_POSE_FINETUNE if pose_trained else FRESH_POSE_FINETUNE)
+    applied = [f"{k}={v}" for k, v in settings.items() if k not in keep]
     return apply_overrides(cfg, applied), applied

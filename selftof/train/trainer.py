@@ -51,6 +51,7 @@ from selftof.train.config import TrainConfig
 from selftof.train.distributed import DistInfo, init_distributed, shutdown_distributed
 from selftof.train.errors import TrainError
 from selftof.train.metrics_log import MetricsLog
+from selftof.train.selection import BestKeeper, SignalPoint
 from selftof.train.system import SOURCE_OFFSETS, SelfToFSystem
 
 __all__ = [
@@ -93,6 +94,10 @@ class TrainSummary:
     last_val: dict[str, float] | None
     tensorboard: bool
     seconds: float
+    selection: dict[str, Any] | None = None
+    """The ground-truth-free signals at the start, best and last validation
+    (`BestKeeper.report`), and whether `model_file` holds the best weights; None when the run
+    had no validation frames."""
 
 
 class _Augmented(Dataset[dict[str, Any]]):
@@ -456,6 +461,39 @@ def _validate_pose(
     return {**summary, "translation_m": float(np.mean(error_m)), "count": float(known.sum())}
 
 
+def _final_validation(
+    system: SelfToFSystem,
+    val_loader: DataLoader[dict[str, Any]] | None,
+    cfg: TrainConfig,
+    device: torch.device,
+    autocast: torch.dtype | None,
+    keeper: BestKeeper | None,
+    last_val: dict[str, float] | None,
+    step: int,
+) -> dict[str, float] | None:
+    """Validate once more at the end when no validation has run yet, and measure the signals
+    when the last measurement is older than the last step (a run keeping its best weights)."""
+    if val_loader is None:
+        return last_val
+    measured = keeper is not None and keeper.points and keeper.points[-1].step == step
+    if keeper is not None and not measured:
+        last_val = _validate(system, val_loader, cfg, device, autocast)
+        return {**(last_val or {}), **_signal_values(keeper.measure(step))}
+    if last_val is None:
+        return _validate(system, val_loader, cfg, device, autocast)
+    return last_val
+
+
+def _signal_values(point: SignalPoint) -> dict[str, float]:
+    """The measurable ground-truth-free signals of a point, for the metrics log."""
+    values = {
+        "holdout_abs_rel": point.holdout_abs_rel,
+        "holdout_mae_m": point.holdout_mae_m,
+        "photometric_val": point.photometric,
+    }
+    return {k: v for k, v in values.items() if v is not None}
+
+
 def train(
     datasets: Sequence[DatasetSource],
     run_dir: Path,
@@ -609,6 +647,22 @@ def _train(
                 {"datasets": [str(p) for p in datasets if isinstance(p, Path)]},
             )
     metrics = MetricsLog(run_dir) if dist.is_main else None
+    keeper: BestKeeper | None = None
+    if val_loader is not None and cfg.objective != "supervised_pose":
+        keep = cfg.keep_best == "on" or (cfg.keep_best == "auto" and init is not None)
+        keeper = BestKeeper(
+            system,
+            val_loader,
+            lambda b: _to_device(b, device, (cfg.height, cfg.width), False),
+            cfg.val_max_frames,
+            autocast,
+            keep=keep and not resume,
+        )
+        if not resume and (keep or init is not None):
+            start = keeper.measure(step)
+            if metrics is not None:
+                metrics.write("signal", step, epoch, _signal_values(start))
+    last_val_step = step
 
     def save(epoch_now: int) -> Path | None:
         if not dist.is_main:
@@ -697,8 +751,13 @@ def _train(
                             metrics.write("epoch", step, epoch, means)
                         sums.clear()
                         window_start, window_steps = time.monotonic(), 0
-                        if val_loader is not None:
+                        due = step - last_val_step >= cfg.val_every_steps
+                        if val_loader is not None and due:
+                            last_val_step = step
                             last_val = _validate(system, val_loader, cfg, device, autocast)
+                            if keeper is not None:
+                                signals = _signal_values(keeper.measure(step))
+                                last_val = {**(last_val or {}), **signals}
                             if last_val is not None and metrics is not None:
                                 metrics.write("val", step, epoch, last_val)
                         if time.monotonic() - last_save_s >= EPOCH_SAVE_MIN_S:
@@ -706,23 +765,29 @@ def _train(
                     if interrupted or step >= total_steps:
                         break
             save_now()
+            if dist.is_main and not interrupted:
+                last_val = _final_validation(
+                    system, val_loader, cfg, device, autocast, keeper, last_val, step
+                )
+                if last_val is not None and metrics is not None and keeper is not None:
+                    metrics.write("val", step, epoch, last_val)
     finally:
         if metrics is not None:
             metrics.close()
     model_file: Path | None = None
     if dist.is_main and not interrupted:
-        model_file = save_checkpoint(
-            run_dir / MODEL_FILE,
-            {
-                "kind": "model",
-                "config": to_dict(cfg),
-                "model": system.state_dict(),
-                "step": step,
-                "epoch": epoch,
-            },
-        )
-    if dist.is_main and val_loader is not None and last_val is None and not interrupted:
-        last_val = _validate(system, val_loader, cfg, device, autocast)
+        best = keeper.best_state() if keeper is not None else None
+        chosen = keeper.best if keeper is not None and best is not None else None
+        record: dict[str, Any] = {
+            "kind": "model",
+            "config": to_dict(cfg),
+            "model": best if best is not None else system.state_dict(),
+            "step": chosen.step if chosen is not None else step,
+            "epoch": epoch,
+        }
+        if keeper is not None and keeper.report() is not None:
+            record["selection"] = keeper.report()
+        model_file = save_checkpoint(run_dir / MODEL_FILE, record)
     return TrainSummary(
         run_dir=run_dir,
         steps=step,
@@ -733,4 +798,5 @@ def _train(
         last_val=last_val,
         tensorboard=bool(metrics and metrics.tensorboard),
         seconds=time.monotonic() - start_time,
+        selection=keeper.report() if keeper is not None else None,
     )

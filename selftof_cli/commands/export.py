@@ -11,8 +11,12 @@ Write the DepthNet of SOURCE (a run directory from `selftof train`, a checkpoint
 export, or `default`) as a slim inference file: the DepthNet's weights, the training config
 (model config and input size included), the step and its provenance (source file, its sha256,
 kind and selftof version). `selftof enhance --model OUT`, `selftof evaluate --model OUT` and
-`selftof train --init OUT` read it like any checkpoint; having no PoseNet, a fine-tuning run
-starts its PoseNet fresh, as a new run does.
+`selftof train --init OUT` read it like any checkpoint.
+
+A trained PoseNet goes along (about 33 MB more in fp16): SOURCE's own when it trained one
+(self-supervised or objective=supervised_pose), or that of --pose-from CKPT (a supervised_pose
+run beside a supervised DepthNet); a fine-tune from OUT then starts with good poses. --no-pose
+leaves it out, and a fine-tune starts its PoseNet fresh, as a new run does.
 
 --half (the default) stores the learned weights in fp16, cast back to fp32 on load: a SelfToF*
 DepthNet takes 37.5 MB. --fp32 keeps them as they are. OUT is a .pt file, written atomically;
@@ -38,6 +42,7 @@ Example:
   selftof export runs/star -o star.pt
   selftof export runs/star/checkpoints/last.pt -o star-fp32.pt --fp32
   selftof export runs/star -o star.onnx --format onnx
+  selftof export runs/sup -o sup-pose.pt --pose-from runs/pose   # DepthNet + trained PoseNet
   selftof export runs/star -o selftof/models/default/selftof-star.pt --manifest \\
       --description "SelfToF*, 8x8 zones, 256x256, simulated rooms"
 """
@@ -61,6 +66,18 @@ Example:
     show_default=True,
     help="Store the learned weights in fp16 (half the size) or fp32 (.pt; ONNX is fp32).",
 )
+@click.option(
+    "--pose/--no-pose",
+    default=True,
+    show_default=True,
+    help="Include a trained PoseNet (.pt): SOURCE's, or --pose-from's.",
+)
+@click.option(
+    "--pose-from",
+    "pose_from",
+    metavar="CKPT",
+    help="Take the trained PoseNet from this run or checkpoint (.pt exports).",
+)
 @click.option("--manifest", is_flag=True, help="Also write the default-model manifest beside OUT.")
 @click.option("--description", default="", help="One line for the manifest [default: generated].")
 @click.option(
@@ -75,6 +92,8 @@ def command(
     output: Path,
     fmt: str | None,
     half: bool,
+    pose: bool,
+    pose_from: str | None,
     manifest: bool,
     description: str,
     force: bool,
@@ -87,6 +106,8 @@ def command(
     if (fmt or ("onnx" if output.suffix.lower() == ".onnx" else "pt")) == "onnx":
         if manifest:
             raise UsageError("--manifest bundles a .pt export; the ONNX graph is not bundled")
+        if pose_from is not None:
+            raise UsageError("--pose-from is for .pt exports; the ONNX graph is the DepthNet")
         if ctx.get_parameter_source("half") is not click.core.ParameterSource.DEFAULT:
             raise UsageError("--half/--fp32 is for .pt exports; the ONNX graph stores fp32")
         from selftof.models.onnx import export_onnx_model
@@ -100,5 +121,7 @@ def command(
         force=force,
         bundle=manifest,
         description=description,
+        pose=pose,
+        pose_source=pose_from,
     )
     click.echo(summary.to_text())

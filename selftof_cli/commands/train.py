@@ -207,7 +207,7 @@ def command(
         init_pose_trained,
         resolve_model_file,
     )
-    from selftof.train.config import fresh_pose_finetune, train_preset
+    from selftof.train.config import finetune_settings, train_preset
     from selftof.train.trainer import StepReport, load_run_datasets, load_train_config, train
 
     changes: dict[str, Any] = {}
@@ -253,12 +253,14 @@ def command(
     inputs = (*datasets, init_file, cfg.pretrained if cfg.pretrained != "imagenet" else None)
     if resume is None:
         check_output(run_dir, RUN_OUTPUT, inputs=inputs, force=force)
-    if init_file is not None and resume is None and not init_pose_trained(init_file):
+    if init_file is not None and resume is None:
         user_keys = {o.partition("=")[0].strip() for o in overrides}
-        cfg, applied = fresh_pose_finetune(cfg, user_keys)
+        pose_trained = init_pose_trained(init_file)
+        cfg, applied = finetune_settings(cfg, user_keys, pose_trained)
         if applied:
+            pose = "a trained" if pose_trained else "an untrained"
             click.echo(
-                f"fine-tuning a trained DepthNet with an untrained PoseNet: {' '.join(applied)} "
+                f"fine-tuning from {init} with {pose} PoseNet: {' '.join(applied)} "
                 "(change with --set)",
                 err=True,
             )
@@ -309,13 +311,15 @@ def command(
     click.echo(
         f"trained {summary.steps} steps ({summary.epochs_done} epochs) in {summary.seconds:.0f} s"
     )
+    if summary.selection:
+        _echo_selection(summary.selection)
     if summary.last_val and "rot_deg" in summary.last_val:
         v = summary.last_val
         click.echo(
             f"validation ({int(v['count'])} pairs): rotation {v['rot_deg']:.2f} deg, translation "
             f"direction {v['tr_deg']:.1f} deg, translation {1000 * v['translation_m']:.1f} mm"
         )
-    elif summary.last_val:
+    elif summary.last_val and "abs_rel" in summary.last_val:
         v = summary.last_val
         click.echo(
             f"validation (MMS-scaled, {int(v['count'])} frames): abs_rel {v['abs_rel']:.4f} "
@@ -327,3 +331,37 @@ def command(
         f"metrics: {run_dir / 'metrics.jsonl'}"
         + (" (+ tensorboard/)" if summary.tensorboard else "")
     )
+
+
+def _signal_text(point: dict[str, Any]) -> str:
+    """One point of the ground-truth-free signals, as text."""
+    parts = []
+    if point.get("holdout_abs_rel") is not None:
+        parts.append(f"zone hold-out abs_rel {point['holdout_abs_rel']:.4f}")
+    if point.get("photometric") is not None:
+        parts.append(f"val photometric {point['photometric']:.4f}")
+    return ", ".join(parts) or "not measurable"
+
+
+def _echo_selection(selection: dict[str, Any]) -> None:
+    """Say what the ground-truth-free signals did over the run, and which weights model.pt has."""
+    start, best, last = selection["start"], selection["best"], selection["last"]
+    click.echo(f"start (step {start['step']}): {_signal_text(start)}")
+    click.echo(f"end (step {last['step']}): {_signal_text(last)}")
+    if not selection["kept"] or best is None:
+        return
+    click.echo(f"kept the best by the zone hold-out, step {best['step']}: {_signal_text(best)}")
+    first, final = start.get("holdout_abs_rel"), last.get("holdout_abs_rel")
+    if first is not None and final is not None and final > first:
+        click.echo(
+            f"warning: the fine-tune made the zone hold-out worse ({first:.4f} -> {final:.4f})"
+            + ("; model.pt holds the starting weights" if best["step"] == start["step"] else ""),
+            err=True,
+        )
+    photo_first, photo_last = start.get("photometric"), last.get("photometric")
+    if photo_first is not None and photo_last is not None and photo_last > photo_first:
+        click.echo(
+            f"warning: the validation photometric loss rose ({photo_first:.4f} -> "
+            f"{photo_last:.4f})",
+            err=True,
+        )

@@ -32,13 +32,13 @@ def _fine_tune_default(
 def test_init_default_fine_tunes_the_bundled_network(
     tiny_dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    # The DepthNet trains from step 1 here (the fine-tuning default would hold it 40 steps).
-    hold = ["--set", "optim.freeze_depth_steps=0"]
+    # The DepthNet trains from step 1 here (the fine-tuning default would hold it 40 steps), and
+    # model.pt is the last weights (the default keeps the best, which may be the start).
+    hold = ["--set", "optim.freeze_depth_steps=0", "--set", "keep_best=off"]
     file, run, result = _fine_tune_default(tiny_dataset, tmp_path, monkeypatch, *hold)
-    # The other fine-tuning default still applies, and is said.
-    assert "untrained PoseNet: optim.depth_lr_scale=0.1 loss.depth_consistency_weight=1.0" in (
-        result.output
-    )
+    # The other fine-tuning defaults still apply, and are said.
+    said = "untrained PoseNet: val_every_steps=25 optim.depth_lr_scale=0.1 "
+    assert said + "loss.depth_consistency_weight=1.0" in result.output
     saved = json.loads((run / "config.json").read_text())
     assert saved["optim"]["freeze_depth_steps"] == 0 and saved["optim"]["depth_lr_scale"] == 0.1
     # The network is the bundled one (SelfToF*), though --variant's default is selftof.

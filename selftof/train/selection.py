@@ -1,0 +1,185 @@
+"""Ground-truth-free validation signals, and keeping the best weights of a fine-tune by them.
+
+Two signals on the validation frames, neither reading ground truth:
+
+- the zone hold-out (`selftof.evaluation.holdout`): a seeded quarter of each target frame's valid
+  zones hidden from the DepthNet, its MMS-scaled depth over them against the sensor's readings
+  (abs_rel and metres);
+- the validation photometric loss (self-supervised runs): the training objective's
+  reprojection term on the validation triplets.
+
+`BestKeeper` measures them at the start of a run and at each validation, and keeps a copy of the
+weights that scored best on the zone hold-out, so a fine-tune (`selftof train --init ...`) ends
+with the best weights it passed through, which may be the ones it started from.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch.utils.data import DataLoader
+
+from selftof.evaluation.holdout import HoldoutConfig, HoldoutScore, hidden_zones
+from selftof.models.predict import metric_depth
+from selftof.train.system import SelfToFSystem
+
+__all__ = ["BestKeeper", "SignalPoint", "holdout_signal", "photometric_signal"]
+
+
+@dataclass(frozen=True)
+class SignalPoint:
+    """The signals at one step (None: not measurable on this run's validation data)."""
+
+    step: int
+    holdout_abs_rel: float | None
+    holdout_mae_m: float | None
+    photometric: float | None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return a JSON-ready dict."""
+        return {
+            "step": self.step,
+            "holdout_abs_rel": self.holdout_abs_rel,
+            "holdout_mae_m": self.holdout_mae_m,
+            "photometric": self.photometric,
+        }
+
+
+def _frames_done(count: int, limit: int) -> bool:
+    return bool(limit) and count >= limit
+
+
+def holdout_signal(
+    system: SelfToFSystem,
+    batches: DataLoader[dict[str, Any]],
+    prepare: Any,
+    max_frames: int,
+    autocast: torch.dtype | None,
+    cfg: HoldoutConfig | None = None,
+) -> dict[str, float] | None:
+    """Return the zone hold-out summary (`HoldoutScore.summary`) of the DepthNet on the target
+    frames of `batches` (`prepare(batch)` moves and resizes one), at most `max_frames` (0: all).
+    Seeded by each sample's `index`, so every call hides the same zones."""
+    cfg = cfg or HoldoutConfig()
+    score = HoldoutScore()
+    frames = 0
+    was_training = system.training
+    system.eval()
+    with torch.no_grad():
+        for raw in batches:
+            batch = prepare(raw)
+            mid = batch["images"].shape[1] // 2
+            zones = batch["tof_depth_m"][:, mid]
+            valid = batch["tof_valid"][:, mid]
+            hidden_np = hidden_zones(valid.cpu().numpy(), raw["index"].numpy(), cfg.share, cfg.seed)
+            hidden = torch.from_numpy(hidden_np).to(valid.device)
+            shown = valid & ~hidden
+            seen = torch.where(shown, zones, torch.zeros_like(zones))
+            device = batch["images"].device
+            with torch.autocast(
+                device.type, dtype=autocast or torch.float32, enabled=bool(autocast)
+            ):
+                depth_m, _, _ = metric_depth(
+                    system.depth_net, batch["images"][:, mid], seen[:, None], shown[:, None]
+                )
+            score.add(depth_m[:, 0].float().cpu().numpy(), zones.cpu().numpy(), hidden_np, cfg)
+            frames += len(zones)
+            if _frames_done(frames, max_frames):
+                break
+    system.train(was_training)
+    return score.summary()
+
+
+def photometric_signal(
+    system: SelfToFSystem,
+    batches: DataLoader[dict[str, Any]],
+    prepare: Any,
+    max_frames: int,
+    autocast: torch.dtype | None,
+) -> float | None:
+    """Return the mean photometric loss term on the validation triplets (self-supervised runs;
+    None for other objectives or without triplets)."""
+    if system.objective != "self_supervised":
+        return None
+    total, count = 0.0, 0
+    was_training = system.training
+    system.eval()
+    with torch.no_grad():
+        for raw in batches:
+            batch = prepare(raw)
+            if batch["images"].shape[1] != 3:
+                return None
+            device = batch["images"].device
+            with torch.autocast(
+                device.type, dtype=autocast or torch.float32, enabled=bool(autocast)
+            ):
+                terms = system(batch)
+            n = batch["images"].shape[0]
+            total += float(terms["photometric"]) * n
+            count += n
+            if _frames_done(count, max_frames):
+                break
+    system.train(was_training)
+    return total / count if count else None
+
+
+class BestKeeper:
+    """Measure the signals at each validation; keep the weights best by the zone hold-out."""
+
+    def __init__(
+        self,
+        system: SelfToFSystem,
+        batches: DataLoader[dict[str, Any]],
+        prepare: Any,
+        max_frames: int,
+        autocast: torch.dtype | None,
+        keep: bool,
+    ) -> None:
+        self.system = system
+        self.batches = batches
+        self.prepare = prepare
+        self.max_frames = max_frames
+        self.autocast = autocast
+        self.keep = keep
+        self.points: list[SignalPoint] = []
+        self.best: SignalPoint | None = None
+        self._best_state: dict[str, torch.Tensor] | None = None
+
+    def measure(self, step: int) -> SignalPoint:
+        """Measure both signals now; keep the weights if they are the best so far."""
+        holdout = holdout_signal(
+            self.system, self.batches, self.prepare, self.max_frames, self.autocast
+        )
+        point = SignalPoint(
+            step,
+            holdout["abs_rel"] if holdout else None,
+            holdout["mae_m"] if holdout else None,
+            photometric_signal(
+                self.system, self.batches, self.prepare, self.max_frames, self.autocast
+            ),
+        )
+        self.points.append(point)
+        if self.keep and point.holdout_abs_rel is not None:
+            best = self.best.holdout_abs_rel if self.best is not None else None
+            if best is None or point.holdout_abs_rel < best:
+                self.best = point
+                self._best_state = copy.deepcopy(self.system.state_dict())
+        return point
+
+    def best_state(self) -> dict[str, torch.Tensor] | None:
+        """Return the kept weights (None when not keeping, or nothing was measurable)."""
+        return self._best_state
+
+    def report(self) -> dict[str, Any] | None:
+        """Return {"start", "best", "last", "kept"} points (None before any measurement)."""
+        if not self.points:
+            return None
+        return {
+            "start": self.points[0].to_dict(),
+            "best": self.best.to_dict() if self.best is not None else None,
+            "last": self.points[-1].to_dict(),
+            "kept": self.keep and self.best is not None,
+        }
