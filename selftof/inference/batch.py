@@ -212,6 +212,8 @@ def enhance_logs(
     told of each log as it ends.
     """
     start = time.monotonic()
+    if ray_address is not None:
+        _ray()  # a missing extra is said before anything is made
     cfg = _absolute(cfg or EnhanceConfig())
     planned = plan_jobs(logs, out_dir)
     folder = planned[0].output.parent

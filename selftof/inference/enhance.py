@@ -383,22 +383,10 @@ def _estimation(
             "enhance needs a SelfToF / SelfToF* model"
         )
     layout = _model_layout(model.path, model.config, model.input_size, layout_for)
-    height, width = model.input_size
     dtype = autocast_dtype(cfg.precision, device)
     channels_last = dtype is not None or device.type == "cuda"
     estimator = ModelEstimator(model, device, dtype, channels_last)
-    record = {
-        "model": described,
-        "model_bundled": model.bundled or "",
-        "model_path": str(model.path),
-        "model_sha256": model.sha256,
-        "model_weights": model.weights_precision,
-        "model_provenance": json.dumps(model.provenance),
-        "model_step": str(model.step),
-        "model_preset": model.config.name,
-        "model_config": json.dumps(to_dict(model.config)),
-        "model_input_size": f"{width}x{height}",
-    }
+    record = _model_record(model, described, {"model_bundled": model.bundled or ""})
     precision = "fp32" if dtype is None else str(dtype).removeprefix("torch.")
     out_layout = _output_layout(layout, parse_output_size(cfg.output_size))
     return _Estimation(
@@ -412,6 +400,24 @@ def _estimation(
         record,
         described,
     )
+
+
+def _model_record(model: Any, described: str, extra: dict[str, str]) -> dict[str, str]:
+    """Return the provenance entries of a loaded model (a checkpoint's or an ONNX graph's),
+    `extra` after the first."""
+    height, width = model.input_size
+    return {
+        "model": described,
+        **extra,
+        "model_path": str(model.path),
+        "model_sha256": model.sha256,
+        "model_weights": model.weights_precision,
+        "model_provenance": json.dumps(model.provenance),
+        "model_step": str(model.step),
+        "model_preset": model.config.name,
+        "model_config": json.dumps(to_dict(model.config)),
+        "model_input_size": f"{width}x{height}",
+    }
 
 
 def _model_layout(
@@ -455,19 +461,9 @@ def _onnx_estimation(
     if announce is not None:
         announce(described)
     layout = _model_layout(model.path, model.config, model.input_size, layout_for)
-    height, width = model.input_size
     estimator = OnnxEstimator(model, cfg.threads)
     record = {
-        "model": described,
-        "model_backend": cfg.backend,
-        "model_path": str(model.path),
-        "model_sha256": model.sha256,
-        "model_weights": model.weights_precision,
-        "model_provenance": json.dumps(model.provenance),
-        "model_step": str(model.step),
-        "model_preset": model.config.name,
-        "model_config": json.dumps(to_dict(model.config)),
-        "model_input_size": f"{width}x{height}",
+        **_model_record(model, described, {"model_backend": cfg.backend}),
         "model_opset": str(model.opset),
     }
     out_layout = _output_layout(layout, parse_output_size(cfg.output_size))

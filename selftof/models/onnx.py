@@ -225,6 +225,9 @@ def onnx_session(path: str | os.PathLike[str], threads: int | None = None) -> An
     ort = _require("onnxruntime")
     options = ort.SessionOptions()
     options.log_severity_level = 3
+    # Waiting threads sleep, as the selftof command has OpenMP's do (OMP_WAIT_POLICY=PASSIVE):
+    # spinning ones take the cores from the reader and writer threads and from other jobs.
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     if threads is not None:
         options.intra_op_num_threads = threads
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])

@@ -104,6 +104,17 @@ def read_mcap(path: Path) -> McapContent:
         )
 
 
+def small_config(method: str = "bilinear", size: int = 64, **changes: object) -> Any:
+    """Return an EnhanceConfig working at `size` x `size` (fast), with changes."""
+    from selftof.inference.enhance import EnhanceConfig
+
+    cfg = EnhanceConfig(method=method)
+    ingest = dataclasses.replace(
+        cfg.ingest, layout=dataclasses.replace(cfg.ingest.layout, width=size, height=size)
+    )
+    return dataclasses.replace(cfg, ingest=ingest, **changes)  # type: ignore[arg-type]
+
+
 def tiny_checkpoint(path: Path, variant: str = "selftof", size: int = 64) -> Path:
     """Write a checkpoint of a freshly initialised DepthNet as a training run saves it."""
     import torch

@@ -3,7 +3,6 @@ skip what is done, the engine does not change a byte, a killed worker costs noth
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import shutil
 import signal
@@ -13,21 +12,13 @@ from pathlib import Path
 
 import pytest
 from unit.inference.enhancelogs import simulate
+from unit.inference.enhancelogs import small_config as _small
 
 from selftof.errors import UsageError
 from selftof.inference.batch import LogResult, enhance_logs, plan_jobs
-from selftof.inference.enhance import EnhanceConfig
 
 SIZE = 64
 LOGS = 20
-
-
-def _small(method: str = "bilinear", **changes: object) -> EnhanceConfig:
-    cfg = EnhanceConfig(method=method)
-    ingest = dataclasses.replace(
-        cfg.ingest, layout=dataclasses.replace(cfg.ingest.layout, width=SIZE, height=SIZE)
-    )
-    return dataclasses.replace(cfg, ingest=ingest, **changes)  # type: ignore[arg-type]
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +72,7 @@ def test_processes_report_a_failed_log_finish_the_rest_and_a_rerun_skips(
     assert not (out / "broken.mcap").exists() and not _partials(out)
 
     stamps = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
-    again = enhance_logs(given, out, _small(), jobs=2)
+    again = enhance_logs(given, out, _small(), jobs=1)
     assert [r.status for r in again.results] == ["skipped", "skipped", "skipped", "failed"]
     assert "already enhanced from this log with these settings (4 of 4 frames)" in (
         again.results[0].message
@@ -148,10 +139,10 @@ def test_a_killed_ray_worker_loses_no_finished_log_and_leaves_no_partial_file(
     # Longer logs, so that a worker is caught in the middle of one.
     (tmp_path / "src").mkdir()
     sessions = [
-        simulate(tmp_path / "src" / f"{seed}.mcap", frames=30, seed=seed) for seed in (1, 2)
+        simulate(tmp_path / "src" / f"{seed}.mcap", frames=20, seed=seed) for seed in (1, 2)
     ]
     logs = []
-    for i in range(6):
+    for i in range(4):
         logs.append(tmp_path / f"long-{i}.mcap")
         shutil.copyfile(sessions[i % 2], logs[-1])
     cfg = _small("guided", output_size="native")

@@ -24,6 +24,7 @@ from unit.inference.enhancelogs import (
     simulate,
     tiny_checkpoint,
 )
+from unit.inference.enhancelogs import small_config as _small
 from unit.io import logmaker as lm
 from unit.models.defaultkit import MODEL_NAME, bundle_tiny_default, unbundled_dir, use_default_dir
 
@@ -35,15 +36,6 @@ from selftof.io.decode import decode_depth, decode_intrinsics, message_stamp_ns
 from selftof.io.reader import open_log
 
 SIZE = 64
-
-
-def _small(method: str = "bilinear", **changes: object) -> EnhanceConfig:
-    """Return a config working at 64x64 (fast), with changes."""
-    cfg = EnhanceConfig(method=method)
-    ingest = dataclasses.replace(
-        cfg.ingest, layout=dataclasses.replace(cfg.ingest.layout, width=SIZE, height=SIZE)
-    )
-    return dataclasses.replace(cfg, ingest=ingest, **changes)  # type: ignore[arg-type]
 
 
 def _header(msg: object) -> tuple[int, str]:
