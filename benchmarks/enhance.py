@@ -11,7 +11,10 @@ times, taking turns, best of `--repeat`:
   the network, resample, write and compress the copy), wall time from the call to the renamed
   file, and in steady state (from the first batch out to the last).
 
-The aim (issue 7) is end-to-end frames/s >= 0.8 x model-only frames/s on the same machine.
+The aim is end-to-end frames/s >= 0.9 x model-only frames/s on the same machine.
+`--backend onnxruntime` times the model exported as an ONNX graph (`selftof export --format
+onnx`) instead; `--compare-backends` also times the network alone with torch in fp32 and with
+onnxruntime, taking turns, and says which is faster on this machine.
 Like the `selftof` command, the script lets OpenMP threads sleep while they wait
 (OMP_WAIT_POLICY=PASSIVE) unless the environment says otherwise.
 Then it compares the depth of a bf16 run with an fp32 run (relative difference) and both with
@@ -38,7 +41,7 @@ import torch
 from selftof.config import to_dict
 from selftof.device import autocast_dtype, resolve_device
 from selftof.inference.enhance import EnhanceConfig, enhance_log
-from selftof.inference.estimate import FrameInput, ModelEstimator
+from selftof.inference.estimate import FrameInput, ModelEstimator, OnnxEstimator
 from selftof.io.checkpoint import save_checkpoint
 from selftof.io.decode import decode_depth, decode_intrinsics
 from selftof.io.reader import open_log
@@ -119,14 +122,34 @@ def fresh_model(work: Path, size: int) -> Path:
     return path
 
 
+def onnx_model(model: str, work: Path) -> str:
+    """Export `model` as an ONNX graph into `work` once (`selftof export --format onnx`)."""
+    from selftof.models.onnx import export_onnx_model
+
+    path = work / f"{Path(model).stem}.onnx"
+    if not path.exists():
+        print(f"exporting {model} to {path} ...", flush=True)
+        print(export_onnx_model(model, path).to_text().splitlines()[2], flush=True)
+    return str(path)
+
+
 def model_only(cfg: EnhanceConfig, frames: int) -> tuple[float, float]:
     """Return (wall s, CPU s) of `frames` frames through the estimator enhance builds."""
     assert cfg.model is not None
     device = resolve_device(cfg.device)
-    model = load_depth_model(cfg.model, device)
-    dtype = autocast_dtype(cfg.precision, device)
-    estimator = ModelEstimator(model, device, dtype, dtype is not None or device.type == "cuda")
-    height, width = model.input_size
+    estimator: ModelEstimator | OnnxEstimator
+    if cfg.backend == "onnxruntime":
+        from selftof.models.onnx import read_onnx_model
+
+        described = read_onnx_model(cfg.model)
+        estimator = OnnxEstimator(described, cfg.threads)
+        height, width = described.input_size
+    else:
+        model = load_depth_model(cfg.model, device)
+        dtype = autocast_dtype(cfg.precision, device)
+        channels_last = dtype is not None or device.type == "cuda"
+        estimator = ModelEstimator(model, device, dtype, channels_last)
+        height, width = model.input_size
     rng = np.random.default_rng(0)
     batch = [
         FrameInput(
@@ -192,6 +215,26 @@ def depth_frames(path: Path) -> tuple[list[np.ndarray], list[float]]:
     return images, abs_rel
 
 
+def compare_backends(
+    cfg: EnhanceConfig, model: str, exported: str, frames: int, repeat: int
+) -> None:
+    """Print the network alone with torch in fp32 and with onnxruntime, best of `repeat`."""
+    sides = {
+        "torch fp32": dataclasses.replace(cfg, model=model, backend="torch", precision="fp32"),
+        "onnxruntime fp32": dataclasses.replace(cfg, model=exported, backend="onnxruntime"),
+    }
+    best = dict.fromkeys(sides, float("inf"))
+    for _ in range(repeat):
+        for name, side in sides.items():
+            best[name] = min(best[name], model_only(side, frames)[0])
+    print(f"\nnetwork alone, {frames} frames, batch {cfg.batch_size}, best of {repeat}:")
+    for name, wall in best.items():
+        print(f"  {name:<18}{frames / wall:>8.1f} frames/s")
+    fast = min(best, key=best.__getitem__)
+    slow = max(best, key=best.__getitem__)
+    print(f"  faster here: {fast} ({best[slow] / best[fast]:.2f}x {slow})")
+
+
 def main() -> None:
     """Print the throughput table and the bf16 vs fp32 comparison."""
     parser = argparse.ArgumentParser(description="Enhancement throughput vs the network alone.")
@@ -210,6 +253,17 @@ def main() -> None:
     parser.add_argument("--output-size", default="model")
     parser.add_argument("--compression", default="zstd", help="output chunk compression")
     parser.add_argument("--threads", type=int, help="torch threads [default: torch's]")
+    parser.add_argument(
+        "--backend",
+        default="torch",
+        choices=["torch", "onnxruntime"],
+        help="what runs the model (onnxruntime: the model exported as an ONNX graph first)",
+    )
+    parser.add_argument(
+        "--compare-backends",
+        action="store_true",
+        help="also time the network alone with torch (fp32) and onnxruntime, taking turns",
+    )
     parser.add_argument("--no-accuracy", action="store_true", help="skip bf16 vs fp32")
     parser.add_argument("--repeat", type=int, default=2, help="timed runs of each, best kept")
     parser.add_argument("--work", type=Path, help="folder for the log and the outputs")
@@ -222,8 +276,12 @@ def main() -> None:
     log = args.log or simulated_log(work, args.frames, args.seed, args.image)
     timed_log = without_ground_truth(log) if args.no_gt else log
     model = args.model or str(fresh_model(work, args.size))
+    if args.backend == "onnxruntime" or args.compare_backends:
+        exported = onnx_model(model, work)
     cfg = EnhanceConfig(
-        model=model,
+        model=exported if args.backend == "onnxruntime" else model,
+        backend=args.backend,
+        threads=args.threads,
         batch_size=args.batch_size,
         device=args.device,
         precision=args.precision,
@@ -256,10 +314,12 @@ def main() -> None:
     print(f"{'end to end, steady state':<28}{best_e2e[2]:>10.1f}")
     print(
         f"ratio end-to-end / model-only: {e2e_fps / model_fps:.2f} (steady: "
-        f"{best_e2e[2] / model_fps:.2f}); aim >= 0.8"
+        f"{best_e2e[2] / model_fps:.2f}); aim >= 0.9"
     )
 
-    if args.no_accuracy:
+    if args.compare_backends:
+        compare_backends(cfg, model, exported, frames, args.repeat)
+    if args.no_accuracy or args.backend == "onnxruntime":
         return
     fp32_out, bf16_out = work / "fp32.mcap", work / "bf16.mcap"
     enhance_log(log, fp32_out, dataclasses.replace(cfg, precision="fp32"), force=True)
