@@ -7,8 +7,13 @@ MACs come from PyTorch's own FLOP counter (torch.utils.flop_counter, 2 FLOPs per
 paper's 256x256 input with an 8x8 zone grid, for the DepthNet and for one PoseNet pair. Speed is
 DepthNet inference frames per second at batch 1 and 8, in fp32 and in mixed precision (bf16
 autocast on the CPU, fp16 on a GPU) with channels-last memory: the median of `--runs` timed runs
-after two warm-up runs. `--compile` adds a column with the mixed-precision net through
-`torch.compile`.
+after two warm-up runs. The presets take turns within each run (one pass of each, then the next
+round), so load from other processes on a shared machine hits them alike, and each figure's
+ratio to Monodepth2 (`x md2`) is measured in one run. `--compile` adds a column with the
+mixed-precision net through `torch.compile`; `--fp32-only` leaves mixed precision out (on a CPU
+without native bf16, AMX or AVX512-BF16, bf16 autocast is emulated and several times slower).
+`--cpu-time --threads 1` times by the CPU time of the one thread that runs the net instead of the
+wall clock: on a machine shared with other jobs it counts only the work, not the waiting.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from collections.abc import Callable
 
 import torch
 from torch import nn
@@ -46,32 +52,35 @@ def mixed_dtype(device: torch.device) -> torch.dtype:
 
 
 def median_fps(
-    net: nn.Module,
+    nets: dict[str, nn.Module],
     image: torch.Tensor,
     tof: torch.Tensor,
     runs: int,
     bf16: bool,
     compiled: bool = False,
-) -> float:
-    """Return the median frames per second of DepthNet inference (`bf16`: mixed precision and
-    channels-last; `compiled`: through torch.compile as well)."""
+    clock: Callable[[], float] = time.perf_counter,
+) -> dict[str, float]:
+    """Return each net's median frames per second of DepthNet inference, the nets taking turns
+    pass by pass (`bf16`: mixed precision and channels-last; `compiled`: torch.compile too)."""
     device = image.device
     if bf16:
-        net = net.to(memory_format=torch.channels_last)
+        nets = {name: net.to(memory_format=torch.channels_last) for name, net in nets.items()}
         image = image.contiguous(memory_format=torch.channels_last)
-    run = torch.compile(net) if compiled else net
-    times = []
+    run = {name: torch.compile(net) if compiled else net for name, net in nets.items()}
+    times: dict[str, list[float]] = {name: [] for name in nets}
     autocast = torch.autocast(device.type, dtype=mixed_dtype(device), enabled=bf16)
     with torch.inference_mode(), autocast:
         for i in range(WARMUP_RUNS + runs):
-            start = time.perf_counter()
-            run(image, tof)
-            if device.type == "cuda":  # kernels run asynchronously: wait for them
-                torch.cuda.synchronize(device)
-            if i >= WARMUP_RUNS:
-                times.append(time.perf_counter() - start)
-    net.to(memory_format=torch.contiguous_format)
-    return image.shape[0] / statistics.median(times)
+            for name, net in run.items():
+                start = clock()
+                net(image, tof)
+                if device.type == "cuda":  # kernels run asynchronously: wait for them
+                    torch.cuda.synchronize(device)
+                if i >= WARMUP_RUNS:
+                    times[name].append(clock() - start)
+    for net in nets.values():
+        net.to(memory_format=torch.contiguous_format)
+    return {name: image.shape[0] / statistics.median(t) for name, t in times.items()}
 
 
 def main() -> None:
@@ -82,7 +91,15 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     parser.add_argument("--device", default="cpu", help="device of the speed table: cpu, cuda")
     parser.add_argument("--compile", action="store_true", help="add a torch.compile column")
+    parser.add_argument("--fp32-only", action="store_true", help="leave mixed precision out")
+    parser.add_argument(
+        "--cpu-time",
+        action="store_true",
+        help="time by the calling thread's CPU time (frames per CPU second; with --threads 1)",
+    )
     args = parser.parse_args()
+    if args.cpu_time and args.threads != 1:
+        parser.error("--cpu-time measures one thread: pass --threads 1")
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     size = args.size
@@ -115,18 +132,26 @@ def main() -> None:
         )
 
     mixed_name = "bf16" if mixed_dtype(device) is torch.bfloat16 else "fp16"
-    header = f"\npreset         batch  fp32 fps  {mixed_name}+channels-last fps"
-    print(header + ("  + torch.compile fps" if args.compile else ""))
-    for name, net in nets.items():
+    columns = [("fp32", False, False)]
+    if not args.fp32_only:
+        columns.append((f"{mixed_name}+channels-last", True, False))
+        if args.compile:
+            columns.append(("+ torch.compile", True, True))
+    print("\npreset         batch" + "".join(f"  {c:>22} fps  x md2" for c, _, _ in columns))
+    for net in nets.values():
         net.to(device)
-        for batch in BATCHES:
-            images = torch.rand(batch, 3, size, size, generator=gen).to(device)
-            zones = (0.5 + 3.0 * torch.rand(batch, 1, GRID, GRID, generator=gen)).to(device)
-            fp32 = median_fps(net, images, zones, args.runs, bf16=False)
-            mixed = median_fps(net, images, zones, args.runs, bf16=True)
-            line = f"{name:<14} {batch:5d} {fp32:9.1f} {mixed:23.1f}"
-            if args.compile:
-                line += f" {median_fps(net, images, zones, args.runs, True, True):20.1f}"
+    for batch in BATCHES:
+        images = torch.rand(batch, 3, size, size, generator=gen).to(device)
+        zones = (0.5 + 3.0 * torch.rand(batch, 1, GRID, GRID, generator=gen)).to(device)
+        clock = time.thread_time if args.cpu_time else time.perf_counter
+        figures = [
+            median_fps(nets, images, zones, args.runs, bf16, comp, clock)
+            for _, bf16, comp in columns
+        ]
+        for name in nets:
+            line = f"{name:<14} {batch:5d}"
+            for fps in figures:
+                line += f"  {fps[name]:26.1f}  {fps[name] / fps['monodepth2']:5.2f}"
             print(line)
 
 

@@ -38,6 +38,8 @@ __all__ = [
     "AddFusion",
     "Downsample",
     "GuidedFeatureFusion",
+    "add_grid",
+    "position_encoding",
     "resize_grid",
     "sinusoidal_encoding",
 ]
@@ -54,6 +56,21 @@ CONV_KERNEL = 3
 """Kernel of the learned downsamplings (padding 1: each output sees its 2x2 cell and a border)."""
 
 
+def add_grid(feature: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+    """Return feature (B, C, H, W) + grid features (B, C, r, c) resized to (H, W) (`resize_grid`).
+
+    Where each grid cell covers a whole block of pixels (H, W multiples of r, c) the nearest
+    upsampling is a broadcast over the blocks, added without making the upsampled map.
+    """
+    batch, chans, height, width = feature.shape
+    rows, cols = grid.shape[-2:]
+    if height % rows or width % cols:
+        return feature + resize_grid(grid, (height, width))
+    blocks = feature.reshape(batch, chans, rows, height // rows, cols, width // cols)
+    cells = grid.reshape(batch, chans, rows, 1, cols, 1)
+    return (blocks + cells).reshape(batch, chans, height, width)
+
+
 def resize_grid(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     """Resize grid features (B, C, r, c) to `size`: nearest when enlarging, area when shrinking."""
     if tuple(x.shape[-2:]) == tuple(size):
@@ -63,6 +80,27 @@ def resize_grid(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
         x = F.interpolate(x, size=big, mode="nearest")
     # Feature maps coarser than the zone grid (small inputs): average the zones they cover.
     return x if big == tuple(size) else F.adaptive_avg_pool2d(x, size)
+
+
+_ENCODINGS: dict[tuple[int, int, torch.dtype, torch.device], torch.Tensor] = {}
+"""Position encodings already made: they depend on nothing but their shape, dtype and device."""
+
+
+def position_encoding(
+    n_tokens: int, channels: int, *, dtype: torch.dtype, device: torch.device
+) -> torch.Tensor:
+    """Return `sinusoidal_encoding`, made once per shape, dtype and device (a constant)."""
+    if torch.compiler.is_compiling():
+        # torch.export / torch.compile trace the computation (a constant to them) and must not
+        # store a traced tensor in the cache.
+        return sinusoidal_encoding(n_tokens, channels, dtype=dtype, device=device)
+    key = (n_tokens, channels, dtype, device)
+    if key not in _ENCODINGS:
+        # A normal tensor even when first asked for under inference mode, so that training
+        # may use the same cached constant.
+        with torch.inference_mode(False), torch.no_grad():
+            _ENCODINGS[key] = sinusoidal_encoding(n_tokens, channels, dtype=dtype, device=device)
+    return _ENCODINGS[key]
 
 
 def sinusoidal_encoding(
@@ -85,7 +123,7 @@ class AddFusion(nn.Module):
         self, rgb: torch.Tensor, tof: torch.Tensor, tof_valid: torch.Tensor | None = None
     ) -> torch.Tensor:
         """Return rgb (B, C, H, W) + tof (B, C, R, C) upsampled to (H, W)."""
-        return rgb + resize_grid(tof, (rgb.shape[-2], rgb.shape[-1]))
+        return add_grid(rgb, tof)
 
 
 class GuidedFeatureFusion(nn.Module):
@@ -132,7 +170,7 @@ class GuidedFeatureFusion(nn.Module):
         """Return the zone-to-zone affinity (B, N, N), N = R*C, rows sum to 1 (or 0: no key)."""
         pooled = self.to_grid(rgb, grid)  # (B, C, R, C)
         tokens = pooled.flatten(2).transpose(1, 2)  # (B, N, C)
-        tokens = tokens + sinusoidal_encoding(
+        tokens = tokens + position_encoding(
             tokens.shape[1], self.channels, dtype=tokens.dtype, device=tokens.device
         )
         logits = (self.query(tokens) @ self.key(tokens).transpose(1, 2)).float()
@@ -156,5 +194,4 @@ class GuidedFeatureFusion(nn.Module):
         attn = self.affinity(rgb, (rows, cols), tof_valid)
         values = self.value(tof.flatten(2).transpose(1, 2))  # (B, N, C)
         propagated = (attn @ values).transpose(1, 2).reshape(batch, chans, rows, cols)
-        size = (rgb.shape[-2], rgb.shape[-1])
-        return rgb + resize_grid(tof + propagated, size)
+        return add_grid(rgb, tof + propagated)

@@ -80,6 +80,14 @@ class MaskedBatchNorm2d(nn.BatchNorm2d):
         """Normalise x (B, C, H, W); with mask (B, 1, H, W) bool, over valid sites only."""
         if mask is None:
             return super().forward(x)
+        if not self.training and self.running_mean is not None:
+            # Running statistics are per channel, the same for every site: normalising all sites
+            # and zeroing the invalid ones equals normalising the list of valid sites, without
+            # gathering and scattering them (issue #21: small-op overhead at inference).
+            normed = F.batch_norm(
+                x, self.running_mean, self.running_var, self.weight, self.bias, False, 0.0, self.eps
+            )
+            return torch.where(mask, normed, 0.0)
         sites = mask[:, 0]  # (B, H, W)
         channels_last = x.permute(0, 2, 3, 1)
         normed = self.forward_features(channels_last[sites])
@@ -177,8 +185,10 @@ class ToFEncoder(nn.Module):
             assert isinstance(stage, _Stage)
             # A 1x1 conv without bias keeps invalid sites at zero; BN then zeroes them itself.
             x = F.relu(stage.bn(stage.conv1(x), valid))
-            # Zero padding: a site outside the grid is not active, like a missing neighbour.
-            x = F.elu(stage.conv2(F.pad(x, (1, 1, 1, 1))) * m)
+            # Zero padding (the conv's own, not a separate pad): a site outside the grid is not
+            # active, like a missing neighbour.
+            conv = F.conv2d(x, stage.conv2.weight, stage.conv2.bias, padding=1)
+            x = F.elu(conv * m)
             outs.append(x)
         return outs
 
