@@ -167,7 +167,8 @@ class TrainConfig:
         if self.optim.freeze_depth_steps and self.objective != "self_supervised":
             raise UsageError(
                 "optim.freeze_depth_steps holds the DepthNet while the PoseNet trains; "
-                f"objective={self.objective} trains one of them only, so it does not apply"
+                f"objective={self.objective} trains one net only, so holding the DepthNet "
+                "would train nothing or change nothing"
             )
         if not 0.0 <= self.hflip_p <= 1.0:
             raise UsageError(f"hflip_p must be in [0, 1], got {self.hflip_p}")

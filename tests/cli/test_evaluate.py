@@ -29,7 +29,11 @@ def test_evaluate_a_dataset_with_a_model(
     lines = result.output.splitlines()
     assert any("lower is better" in line for line in lines)
     pose_head = next(i for i, line in enumerate(lines) if line.startswith("relative pose"))
-    depth_lines = lines[:pose_head]
+    holdout_head = next(i for i, line in enumerate(lines) if line.startswith("zone hold-out"))
+    assert holdout_head < pose_head
+    holdout = [line.split()[0] for line in lines[holdout_head + 2 : pose_head] if line.strip()]
+    assert holdout == ["selftof", "guided"]
+    depth_lines = lines[:holdout_head]
     rows = [line.split() for line in depth_lines if line.split()[:1] in (["selftof"], ["guided"])]
     assert [r[:4] for r in rows[:2]] == [
         ["selftof", "Yes", "0.0", "all"],

@@ -1,0 +1,172 @@
+"""Self-supervised fine-tuning on each session's own frames: does it pay, does the signal see it?
+
+For every session dataset (simulated, so ground truth exists, but training never reads it): score
+the starting model with `selftof evaluate` (abs_rel against ground truth at SR 0, the zone
+hold-out, and the PoseNet's pose errors when the model has one), fine-tune it exactly as a user
+would (`selftof train DS -o RUN --init MODEL --preset cpu --max-steps N`, self-supervised, with
+the fine-tuning defaults it applies and says), and score the fine-tuned model the same way. Runs
+`--jobs` sessions at once, each with `--threads` torch threads. Prints a Markdown table; results
+and every run are kept in `--work` (a finished session is not run again).
+
+    .venv/bin/python benchmarks/finetune_study.py --work /tmp/ft --model default \\
+        --session /tmp/eval/held-91 --session /tmp/eval/simple-1 --steps 300 --jobs 2
+
+`--set KEY=VALUE` is passed to every `selftof train` (e.g. to compare fine-tuning settings).
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+
+def _selftof(args: list[str], threads: int, log: Path) -> float:
+    """Run one selftof command (output to `log`); return its wall time in seconds."""
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+    start = time.monotonic()
+    with log.open("a") as out:
+        out.write(f"$ selftof {' '.join(args)}\n")
+        out.flush()
+        subprocess.run(
+            [sys.executable, "-m", "selftof_cli", *args],
+            check=True,
+            stdout=out,
+            stderr=out,
+            env=env,
+        )
+    return time.monotonic() - start
+
+
+def _scores(eval_dir: Path) -> dict[str, Any]:
+    """abs_rel (SR 0, all pixels), the zone hold-out abs_rel and pose errors of the model."""
+    data = json.loads((eval_dir / "metrics.json").read_text())
+    out: dict[str, Any] = {}
+    for row in data["results"]:
+        if row["method"] == "selftof" and row["drop_rate"] == 0 and row["region"] == "all":
+            out["abs_rel"] = row["abs_rel"]
+    for row in data.get("zone_holdout", []):
+        if row["method"] == "selftof":
+            out["holdout_abs_rel"] = row.get("abs_rel")
+    pose = (data.get("pose") or {}).get("results") or []
+    if pose:
+        out["rot_deg"], out["tr_deg"] = pose[0]["rot_deg"], pose[0]["tr_deg"]
+    return out
+
+
+def study_session(
+    session: Path, model: str, steps: int, work: Path, threads: int, sets: list[str]
+) -> dict[str, Any]:
+    """Score, fine-tune and score again one session; return the figures."""
+    from selftof.io.checkpoint import load_checkpoint
+
+    folder = work / session.name
+    done = folder / "result.json"
+    if done.is_file():
+        return dict(json.loads(done.read_text()))
+    folder.mkdir(parents=True, exist_ok=True)
+    log = folder / "log.txt"
+    common = ["--methods", "selftof", "--figure-frames", "0"]
+    before = folder / "eval-before"
+    _selftof(
+        ["evaluate", str(session), "--model", model, "-o", str(before), "--force", *common],
+        threads,
+        log,
+    )
+    run = folder / "run"
+    extra = [x for item in sets for x in ("--set", item)]
+    seconds = _selftof(
+        [
+            "train",
+            str(session),
+            "-o",
+            str(run),
+            "--init",
+            model,
+            "--preset",
+            "cpu",
+            "--max-steps",
+            str(steps),
+            "--force",
+            *extra,
+        ],
+        threads,
+        log,
+    )
+    after = folder / "eval-after"
+    _selftof(
+        ["evaluate", str(session), "--model", str(run), "-o", str(after), "--force", *common],
+        threads,
+        log,
+    )
+    result = {
+        "session": session.name,
+        "before": _scores(before),
+        "after": _scores(after),
+        "train_s": seconds,
+        "selection": load_checkpoint(run / "model.pt").get("selection"),
+    }
+    done.write_text(json.dumps(result, indent=2))
+    return result
+
+
+def markdown(results: list[dict[str, Any]], steps: int) -> str:
+    """One row per session: abs_rel before/after and change, hold-out, pose errors after."""
+    lines = [
+        f"| session | abs_rel before | after {steps} steps | change | hold-out before | after "
+        "| rot° after | tr° after |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    changes = []
+    for r in results:
+        b, a = r["before"], r["after"]
+        change = a["abs_rel"] / b["abs_rel"] - 1
+        changes.append(change)
+
+        def fmt(value: Any, spec: str) -> str:
+            return "-" if value is None else format(value, spec)
+
+        lines.append(
+            f"| {r['session']} | {b['abs_rel']:.4f} | {a['abs_rel']:.4f} | {change:+.1%} | "
+            f"{fmt(b.get('holdout_abs_rel'), '.4f')} | {fmt(a.get('holdout_abs_rel'), '.4f')} | "
+            f"{fmt(a.get('rot_deg'), '.2f')} | {fmt(a.get('tr_deg'), '.1f')} |"
+        )
+    if changes:
+        mean = sum(changes) / len(changes)
+        lines.append(f"| **mean** | | | **{mean:+.1%}** | | | | |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--work", type=Path, required=True)
+    parser.add_argument("--model", default="default", help="the --init model")
+    parser.add_argument("--session", type=Path, action="append", required=True)
+    parser.add_argument("--steps", type=int, default=300)
+    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads per session")
+    parser.add_argument("--set", dest="sets", action="append", default=[])
+    args = parser.parse_args(argv)
+    args.work.mkdir(parents=True, exist_ok=True)
+    with concurrent.futures.ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        futures = [
+            pool.submit(
+                study_session, s, args.model, args.steps, args.work, args.threads, args.sets
+            )
+            for s in args.session
+        ]
+        results = [f.result() for f in futures]
+    table = markdown(results, args.steps)
+    (args.work / "table.md").write_text(table + "\n")
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
