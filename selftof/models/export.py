@@ -41,6 +41,7 @@ from selftof.models.depth_net import build_depth_net
 from selftof.models.loading import (
     DEPTH_PREFIX,
     POSE_PREFIX,
+    DepthCheckpoint,
     ModelName,
     init_pose_trained,
     load_depth_model,
@@ -57,6 +58,7 @@ __all__ = [
     "WeightsPrecision",
     "bundle_manifest",
     "export_depth_model",
+    "source_provenance",
 ]
 
 EXPORT_KIND = "depth-model"
@@ -167,17 +169,7 @@ def export_depth_model(
         load_state(pose_net, pose_state, pose_file, "PoseNet")
         state.update(_stored_state(pose_net, POSE_PREFIX, precision, pose_file))
     data = ckpt.data
-    provenance = {
-        "source": str(ckpt.path),
-        "source_sha256": ckpt.sha256,
-        "source_kind": str(data.get("kind", "")),
-        "source_selftof_version": str(data.get("selftof_version", "")),
-        "step": int(data.get("step", 0)),
-        "precision": precision,
-    }
-    earlier = data.get("provenance")
-    if isinstance(earlier, dict):
-        provenance["source_provenance"] = earlier
+    provenance = source_provenance(ckpt, precision=precision)
     if pose_file is not None:
         provenance["pose_source"] = str(pose_file)
         provenance["pose_source_sha256"] = file_sha256(pose_file)
@@ -198,6 +190,24 @@ def export_depth_model(
         manifest=manifest,
         pose_source=pose_file,
     )
+
+
+def source_provenance(ckpt: DepthCheckpoint, **extra: Any) -> dict[str, Any]:
+    """Return what an export records of its source checkpoint (file, sha256, kind, selftof
+    version, step), then `extra`, then the source's own provenance if it was an export."""
+    data = ckpt.data
+    provenance: dict[str, Any] = {
+        "source": str(ckpt.path),
+        "source_sha256": ckpt.sha256,
+        "source_kind": str(data.get("kind", "")),
+        "source_selftof_version": str(data.get("selftof_version", "")),
+        "step": int(data.get("step", 0)),
+        **extra,
+    }
+    earlier = data.get("provenance")
+    if isinstance(earlier, dict):
+        provenance["source_provenance"] = earlier
+    return provenance
 
 
 def _pose_file(source: Path, pose: bool, pose_source: ModelName | None) -> Path | None:

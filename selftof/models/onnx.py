@@ -44,6 +44,7 @@ from selftof.io.outputs import OutputKind, check_output, staged_output
 from selftof.models.bundled import SHA_SHOWN, is_default_name
 from selftof.models.config import ModelConfig
 from selftof.models.depth_net import DepthNet, build_depth_net
+from selftof.models.export import source_provenance
 from selftof.models.loading import ModelName, load_state, model_config, read_depth_checkpoint
 from selftof.models.predict import FrameDepth
 from selftof.models.tof_encoder import MaskedBatchNorm2d
@@ -357,17 +358,7 @@ def export_onnx_model(
     net.eval()
     height, width = ckpt.input_size
     data = ckpt.data
-    provenance = {
-        "source": str(ckpt.path),
-        "source_sha256": ckpt.sha256,
-        "source_kind": str(data.get("kind", "")),
-        "source_selftof_version": str(data.get("selftof_version", "")),
-        "step": int(data.get("step", 0)),
-        "opset": ONNX_OPSET,
-    }
-    earlier = data.get("provenance")
-    if isinstance(earlier, dict):
-        provenance["source_provenance"] = earlier
+    provenance = source_provenance(ckpt, opset=ONNX_OPSET)
     metadata = {
         "format": ONNX_FORMAT,
         "format_version": str(ONNX_FORMAT_VERSION),
