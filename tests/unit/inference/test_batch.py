@@ -142,7 +142,7 @@ def test_a_killed_ray_worker_loses_no_finished_log_and_leaves_no_partial_file(
         simulate(tmp_path / "src" / f"{seed}.mcap", frames=20, seed=seed) for seed in (1, 2)
     ]
     logs = []
-    for i in range(4):
+    for i in range(6):
         logs.append(tmp_path / f"long-{i}.mcap")
         shutil.copyfile(sessions[i % 2], logs[-1])
     cfg = _small("guided", output_size="native")
