@@ -7,12 +7,11 @@ is dynamic; H, W, R and C are the model's. The DepthNet, the disparity-to-depth 
 MMS (or MS) scale recovery are all inside, so any ONNX runtime gives metric depth from the
 camera image and the zones alone. The weights are stored in fp32 inside the one file.
 
-ONNX has no median and no linear solve, and torch.export cannot trace the boolean indexing of
-`MaskedBatchNorm2d`'s training path; the export therefore traces a copy of the net in which
-(a) masked batch normalisation is its inference form (running statistics, then the mask) and
-(b) medians become a sort and a pick (the lower middle value, as torch's median takes; NaN
-entries last and uncounted, as `nanmedian` does) and the guided filter's 3x3 solves become the
-closed-form inverse in float64. `export_onnx_model` then runs the written file with
+ONNX has no median and no linear solve, so while the export traces the net, medians become a
+sort and a pick (the lower middle value, as torch's median takes; NaN entries last and
+uncounted, as `nanmedian` does) and the guided filter's 3x3 solves become the closed-form
+inverse in float64 (`_ExportableOps`). Masked batch normalisation traces as it runs in eval mode
+(running statistics, then the mask). `export_onnx_model` then runs the written file with
 onnxruntime on frames with all, some and no valid zones and refuses it unless it matches the
 PyTorch net within `CHECK_TOLERANCE_M`.
 """
@@ -20,7 +19,6 @@ PyTorch net within `CHECK_TOLERANCE_M`.
 from __future__ import annotations
 
 import contextlib
-import copy
 import json
 import logging
 import os
@@ -33,8 +31,6 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import torch
-import torch.nn.functional as F
-from torch import nn
 from torch.overrides import TorchFunctionMode
 
 from selftof._version import __version__
@@ -47,7 +43,6 @@ from selftof.models.depth_net import DepthNet, build_depth_net
 from selftof.models.export import source_provenance
 from selftof.models.loading import ModelName, load_state, model_config, read_depth_checkpoint
 from selftof.models.predict import FrameDepth
-from selftof.models.tof_encoder import MaskedBatchNorm2d
 
 __all__ = [
     "CHECK_TOLERANCE_M",
@@ -100,23 +95,6 @@ def is_onnx_file(path: str | os.PathLike[str]) -> bool:
 
 
 # -- the graph as exported -------------------------------------------------------------------
-
-
-class _InferenceMaskedBatchNorm(nn.Module):
-    """`MaskedBatchNorm2d` in eval mode, without boolean indexing: running statistics per
-    channel at every site, then zero where the mask is off (what the eval path computes)."""
-
-    def __init__(self, bn: MaskedBatchNorm2d) -> None:
-        super().__init__()
-        self.bn = bn
-
-    def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-        """Normalise x (B, C, H, W) with the running statistics; zero outside `mask`."""
-        bn = self.bn
-        y = F.batch_norm(x, bn.running_mean, bn.running_var, bn.weight, bn.bias, False, 0.0, bn.eps)
-        if mask is None:
-            return y
-        return torch.where(mask, y, torch.zeros_like(y))
 
 
 def _lower_median(x: torch.Tensor, dim: int) -> torch.Tensor:
@@ -190,16 +168,6 @@ class _ExportableOps(TorchFunctionMode):
         if func is torch.linalg.solve and not kwargs and args[0].shape[-2:] == (3, 3):
             return _solve3(*args)
         return func(*args, **kwargs)
-
-
-def _exportable(net: DepthNet) -> FrameDepth:
-    """Return the graph of a copy of `net` with masked BN in its traceable inference form."""
-    clone = copy.deepcopy(net).eval()
-    for module in list(clone.modules()):
-        for name, child in list(module.named_children()):
-            if isinstance(child, MaskedBatchNorm2d):
-                setattr(module, name, _InferenceMaskedBatchNorm(child))
-    return FrameDepth(clone).eval()
 
 
 def check_frames(
@@ -410,7 +378,7 @@ def _quiet() -> Iterator[None]:
 
 def _trace(net: DepthNet, example: tuple[np.ndarray, ...]) -> Any:
     """Trace the exportable graph of `net` for a dynamic batch; return torch's ONNXProgram."""
-    graph = _exportable(net)
+    graph = FrameDepth(net.eval())
     args = tuple(torch.from_numpy(a) for a in example)
     batch = torch.export.Dim("batch", min=1)
     shapes = {name: {0: batch} for name in ONNX_INPUTS}

@@ -9,12 +9,10 @@ from selftof.geometry import mms_scale, ms_scale
 from selftof.geometry.upsample import guided_filter
 from selftof.models.onnx import (
     _ExportableOps,
-    _InferenceMaskedBatchNorm,
     _lower_median,
     _lower_nanmedian,
     _solve3,
 )
-from selftof.models.tof_encoder import MaskedBatchNorm2d
 
 
 @pytest.mark.parametrize("n", [1, 4, 7, 64])
@@ -66,21 +64,3 @@ def test_scale_recovery_and_guided_filter_are_unchanged_under_the_export_ops() -
         torch.testing.assert_close(a.scale, b.scale, rtol=0, atol=0)
         assert torch.equal(a.fallback, b.fallback) and torch.equal(a.n_zones, b.n_zones)
     torch.testing.assert_close(filtered_traced, filtered, rtol=1e-5, atol=1e-5)
-
-
-def test_inference_masked_batch_norm_is_the_eval_path() -> None:
-    gen = torch.Generator().manual_seed(2)
-    bn = MaskedBatchNorm2d(16)
-    with torch.no_grad():
-        bn.running_mean.normal_(generator=gen)
-        bn.running_var.uniform_(0.5, 2.0, generator=gen)
-        bn.weight.normal_(generator=gen)
-        bn.bias.normal_(generator=gen)
-    bn.eval()
-    x = torch.randn(2, 16, 8, 8, generator=gen)
-    mask = torch.rand(2, 1, 8, 8, generator=gen) > 0.4
-    with torch.no_grad():
-        want = bn(x, mask)
-        got = _InferenceMaskedBatchNorm(bn)(x, mask)
-    torch.testing.assert_close(got, want, rtol=1e-6, atol=1e-6)
-    assert (got[~mask.expand_as(got)] == 0).all()
