@@ -2,9 +2,10 @@
 
 On simulated sessions with ground truth, every method (the classic baselines over a guided-filter
 sweep, and each given model checkpoint) is scored twice by `selftof evaluate`'s library call: the
-true abs_rel against ground truth (SR 0, all pixels) and the ground-truth-free zone hold-out
-abs_rel (`selftof.evaluation.holdout`). The script prints, per room, the Spearman rank
-correlation of the two over the methods, and the mean; and with `--plot` draws hold-out against
+true abs_rel against ground truth (SR 0, all pixels), the ground-truth-free zone hold-out
+abs_rel (`selftof.evaluation.holdout`), and the true abs_rel of the hold-out's own predictions on
+the hidden zones' pixels. The script prints, per room, the Spearman rank correlation of the
+hold-out with each truth over the methods, and the means; and with `--plot` draws hold-out against
 true abs_rel, one colour per room. Results are written to `--out` as JSON.
 
     .venv/bin/python benchmarks/holdout_signal.py --rooms /tmp/eval/held-9{1,2,3} \\
@@ -77,8 +78,12 @@ def score_room(room: Path, models: dict[str, str], max_frames: int, out_dir: Pat
         for row in summary.evaluation.rows
         if row.region == "all" and row.metrics is not None
     }
-    held = {row.method: row.metrics["abs_rel"] for row in summary.holdout_rows if row.metrics}
-    return [[m, true[m], held[m]] for m in true if m in held]
+    held = {row.method: row.metrics for row in summary.holdout_rows if row.metrics}
+    return [
+        [m, true[m], held[m]["abs_rel"], held[m].get("true_abs_rel", float("nan"))]
+        for m in true
+        if m in held
+    ]
 
 
 def plot(results: dict[str, list[Any]], path: Path) -> None:
@@ -90,7 +95,7 @@ def plot(results: dict[str, list[Any]], path: Path) -> None:
 
     width, height, margin = 760, 560, 70
     out = np.full((height, width, 3), 255, np.uint8)
-    points = [(t, h) for rows in results.values() for _, t, h in rows]
+    points = [(r[1], r[2]) for rows in results.values() for r in rows]
     tx = [p[0] for p in points]
     hy = [p[1] for p in points]
     x_lo, x_hi = min(tx) * 0.95, max(tx) * 1.05
@@ -106,8 +111,8 @@ def plot(results: dict[str, list[Any]], path: Path) -> None:
     cv2.rectangle(out, (margin, margin), (width - margin, height - margin), (0, 0, 0), 1)
     for i, (room, rows) in enumerate(results.items()):
         colour = PALETTE[i % len(PALETTE)]
-        for _, t, h in rows:
-            cv2.circle(out, (px(t), py(h)), 5, colour, -1, cv2.LINE_AA)
+        for row in rows:
+            cv2.circle(out, (px(row[1]), py(row[2])), 5, colour, -1, cv2.LINE_AA)
         rho = spearman([r[1] for r in rows], [r[2] for r in rows])
         cv2.putText(
             out,
@@ -174,16 +179,35 @@ def main(argv: list[str] | None = None) -> int:
             flush=True,
         )
         results[room.name] = score_room(room, models, args.max_frames, work)
-    rhos = {}
+    rhos, rhos_hidden = {}, {}
     for room, rows in results.items():
         rhos[room] = spearman([r[1] for r in rows], [r[2] for r in rows])
-        print(f"\n{room} (Spearman {rhos[room]:.3f} over {len(rows)} methods)")
-        print(f"{'method':<22} {'true abs_rel':>12} {'hold-out abs_rel':>16}")
-        for name, true, held in sorted(rows, key=lambda r: r[1]):
-            print(f"{name:<22} {true:>12.4f} {held:>16.4f}")
+        rhos_hidden[room] = spearman([r[3] for r in rows], [r[2] for r in rows])
+        print(
+            f"\n{room}: Spearman of the hold-out with the true abs_rel {rhos[room]:.3f}, with the "
+            f"true abs_rel on the hidden zones {rhos_hidden[room]:.3f} ({len(rows)} methods)"
+        )
+        print(f"{'method':<22} {'true abs_rel':>12} {'hold-out':>9} {'true, hidden zones':>18}")
+        for name, true, held, hidden in sorted(rows, key=lambda r: r[1]):
+            print(f"{name:<22} {true:>12.4f} {held:>9.4f} {hidden:>18.4f}")
     mean = sum(rhos.values()) / len(rhos)
-    print(f"\nmean Spearman over {len(rhos)} rooms: {mean:.3f}")
-    args.out.write_text(json.dumps({"rooms": results, "spearman": rhos, "mean": mean}, indent=2))
+    mean_hidden = sum(rhos_hidden.values()) / len(rhos_hidden)
+    print(
+        f"\nmean Spearman over {len(rhos)} rooms: {mean:.3f} (true abs_rel), "
+        f"{mean_hidden:.3f} (true abs_rel on the hidden zones)"
+    )
+    args.out.write_text(
+        json.dumps(
+            {
+                "rooms": results,
+                "spearman": rhos,
+                "mean": mean,
+                "spearman_hidden": rhos_hidden,
+                "mean_hidden": mean_hidden,
+            },
+            indent=2,
+        )
+    )
     if args.plot:
         plot(results, args.plot)
         print(f"wrote {args.plot}")

@@ -182,19 +182,24 @@ def format_holdout_table(rows: Sequence[HoldoutRow], cfg: HoldoutConfig) -> str:
         f"zone hold-out (no ground truth needed): {cfg.share:.0%} of each frame's valid zones "
         f"hidden (seed {cfg.seed}), each compared with the prediction's dominant-peak mean there"
     )
+    truth = any(r.metrics and "true_abs_rel" in r.metrics for r in rows)
+    if truth:
+        title += "; true_abs_rel: the same predictions against ground truth on those zones"
     width = max([len("method"), *(len(r.label) for r in rows)])
-    lines = [
-        title,
-        f"{'method':<{width}}  {'abs_rel':>8}  {'mae_m':>7}  {'rmse_m':>7}  {'zones':>6}  "
-        f"{'frames':>6}",
-    ]
+    head = f"{'method':<{width}}  {'abs_rel':>8}  {'mae_m':>7}  {'rmse_m':>7}  {'zones':>6}  "
+    head += f"{'frames':>6}" + (f"  {'true_abs_rel':>12}" if truth else "")
+    lines = [title, head]
     for row in rows:
         m = row.metrics
         if m is None:
             lines.append(f"{row.label:<{width}}  {'-':>8}  {'-':>7}  {'-':>7}  {0:>6}  {0:>6}")
             continue
-        lines.append(
+        line = (
             f"{row.label:<{width}}  {m['abs_rel']:>8.4f}  {m['mae_m']:>7.3f}  {m['rmse_m']:>7.3f}  "
             f"{int(m['zones']):>6}  {int(m['frames']):>6}"
         )
+        if truth:
+            value = m.get("true_abs_rel")
+            line += f"  {value:>12.4f}" if value is not None else f"  {'-':>12}"
+        lines.append(line)
     return "\n".join(lines)

@@ -5,6 +5,10 @@ method (`selftof.evaluation.holdout.hidden_zones`); each method predicts from th
 and is scored on the hidden ones (`HoldoutScore`). Needs no ground truth, so a log without a
 depth topic still gets this table. Methods without metric scale (scale_aware False) have no
 hold-out score: their depth is not in metres until ground truth scales it.
+
+Where the frames have ground truth, each row also says the true abs_rel of the same predictions
+over the hidden zones' pixels (`true_abs_rel`), so a user with some ground truth can see how well
+the signal follows it on their own data (docs/model-card.md measures it on simulated rooms).
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ from selftof.evaluation.holdout import (
     HoldoutScore,
     hidden_zones,
 )
+from selftof.evaluation.metrics import depth_metrics
+from selftof.evaluation.sparsity import zone_pixels
 from selftof.inference.evaluate import DepthMethod
 from selftof.types import ProgressCallback
 
@@ -59,17 +65,31 @@ def evaluate_holdout(
     rows = holdout_rows(frames, max_frames)
     scored = [m for m in methods if m.scale_aware]
     scores = {m.name: HoldoutScore() for m in scored}
+    truth: dict[str, list[float]] = {m.name: [] for m in scored}
     done = 0
     for batch in frames.batches(batch_size, rows) if len(rows) else ():
         hidden = hidden_zones(batch.tof_valid, batch.rows, cfg.share, cfg.seed)
         shown = batch.tof_valid & ~hidden
         seen = batch.with_zones(np.where(shown, batch.tof_depth_m, 0.0).astype(np.float32), shown)
+        height, width = batch.gt_depth_m.shape[1:]
         for method in scored:
-            scores[method.name].add(method.predict(seen), batch.tof_depth_m, hidden, cfg)
+            depth_m = method.predict(seen)
+            scores[method.name].add(depth_m, batch.tof_depth_m, hidden, cfg)
+            for i in range(len(batch)):
+                if not hidden[i].any():
+                    continue
+                metrics = depth_metrics(
+                    depth_m[i], batch.gt_depth_m[i], mask=zone_pixels(hidden[i], height, width)
+                )
+                if metrics is not None:
+                    truth[method.name].append(metrics["abs_rel"])
         done += len(batch)
         if progress is not None:
             progress(done, len(rows))
-    return [
-        HoldoutRow(m.name, m.label, scores[m.name].summary() if m.name in scores else None)
-        for m in methods
-    ]
+    rows_out = []
+    for m in methods:
+        summary = scores[m.name].summary() if m.name in scores else None
+        if summary is not None and truth.get(m.name):
+            summary["true_abs_rel"] = float(np.mean(truth[m.name]))
+        rows_out.append(HoldoutRow(m.name, m.label, summary))
+    return rows_out

@@ -99,18 +99,7 @@ class SelfToFSystem(nn.Module):
         target = images[:, 1]
         depth_m, disp, no_scale = metric_depth(self.depth_net, target, tof[:, 1], valid[:, 1])
         sources = [images[:, 1 + off] for off in SOURCE_OFFSETS]
-        poses = [
-            self.pose_net.src_T_tgt(
-                target,
-                images[:, 1 + off],
-                off,
-                tof[:, 1],
-                tof[:, 1 + off],
-                valid[:, 1],
-                valid[:, 1 + off],
-            )
-            for off in SOURCE_OFFSETS
-        ]
+        poses = self.source_poses(images, tof, valid)
         uses_tof = self.model_cfg.uses_tof
         terms = self_supervised_loss(
             target,
@@ -132,6 +121,24 @@ class SelfToFSystem(nn.Module):
             "no_scale": no_scale.float().mean(),
         }
 
+    def source_poses(
+        self, images: torch.Tensor, tof: torch.Tensor, valid: torch.Tensor
+    ) -> list[torch.Tensor]:
+        """Return src_T_tgt (B, 4, 4) of each source of triplets `images` (B, 3, 3, H, W), in
+        SOURCE_OFFSETS order, from the PoseNet with the zones `tof`, `valid` (B, 3, 1, R, C)."""
+        return [
+            self.pose_net.src_T_tgt(
+                images[:, 1],
+                images[:, 1 + off],
+                off,
+                tof[:, 1],
+                tof[:, 1 + off],
+                valid[:, 1],
+                valid[:, 1 + off],
+            )
+            for off in SOURCE_OFFSETS
+        ]
+
     def _pose_terms(
         self,
         batch: dict[str, Any],
@@ -143,21 +150,11 @@ class SelfToFSystem(nn.Module):
         if images.shape[1] != 3 or "world_T_cam" not in batch:
             raise ShapeError("the supervised_pose objective needs triplets with world_T_cam")
         world_T_cam = batch["world_T_cam"].double()  # relative poses of large coordinates
-        target = images[:, 1]
-        preds, truths = [], []
-        for off in SOURCE_OFFSETS:
-            preds.append(
-                self.pose_net.src_T_tgt(
-                    target,
-                    images[:, 1 + off],
-                    off,
-                    tof[:, 1],
-                    tof[:, 1 + off],
-                    valid[:, 1],
-                    valid[:, 1 + off],
-                )
-            )
-            truths.append(compose(invert_se3(world_T_cam[:, 1 + off]), world_T_cam[:, 1]).float())
+        preds = self.source_poses(images, tof, valid)
+        truths = [
+            compose(invert_se3(world_T_cam[:, 1 + off]), world_T_cam[:, 1]).float()
+            for off in SOURCE_OFFSETS
+        ]
         terms = relative_pose_loss(
             torch.cat(preds), torch.cat(truths), self.loss_cfg.pose_translation_weight
         )

@@ -431,20 +431,12 @@ def _validate_pose(
         for batch in loader:
             world_T_cam = batch["world_T_cam"].double()
             batch = _to_device(batch, device, (cfg.height, cfg.width), False)
-            images, zones, valid = batch["images"], batch["tof_depth_m"], batch["tof_valid"]
-            for off in SOURCE_OFFSETS:
-                with torch.autocast(
-                    device.type, dtype=autocast or torch.float32, enabled=bool(autocast)
-                ):
-                    pred = system.pose_net.src_T_tgt(
-                        images[:, 1],
-                        images[:, 1 + off],
-                        off,
-                        zones[:, 1:2],
-                        zones[:, 1 + off : 2 + off],
-                        valid[:, 1:2],
-                        valid[:, 1 + off : 2 + off],
-                    )
+            zones, valid = batch["tof_depth_m"].unsqueeze(2), batch["tof_valid"].unsqueeze(2)
+            with torch.autocast(
+                device.type, dtype=autocast or torch.float32, enabled=bool(autocast)
+            ):
+                poses = system.source_poses(batch["images"], zones, valid)
+            for off, pred in zip(SOURCE_OFFSETS, poses, strict=True):
                 preds.append(pred.double().cpu().numpy())
                 truths.append(
                     (torch.linalg.inv(world_T_cam[:, 1 + off]) @ world_T_cam[:, 1]).numpy()
@@ -656,7 +648,7 @@ def _train(
             lambda b: _to_device(b, device, (cfg.height, cfg.width), False),
             cfg.val_max_frames,
             autocast,
-            keep=keep and not resume,
+            keep=keep,
         )
         if not resume and (keep or init is not None):
             start = keeper.measure(step)

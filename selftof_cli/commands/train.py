@@ -127,7 +127,12 @@ def _list_variants(ctx: click.Context, value: bool) -> None:
     help="List the variants with what each changes, and exit.",
 )
 @click.option("--epochs", type=click.IntRange(1), help="Passes over the training triplets.")
-@click.option("--max-steps", type=click.IntRange(1), help="Stop after this many optimiser steps.")
+@click.option(
+    "--max-steps",
+    type=click.IntRange(1),
+    help="Train this many optimiser steps (without --epochs, as many epochs as that takes; with "
+    "--epochs, whichever ends first).",
+)
 @click.option(
     "--batch-size", type=click.IntRange(1), help="Global batch size (split over processes)."
 )
@@ -211,6 +216,12 @@ def command(
     from selftof.train.trainer import StepReport, load_run_datasets, load_train_config, train
 
     changes: dict[str, Any] = {}
+    if max_steps is not None and epochs is None:
+        # A step needs at least one sample: max_steps epochs always reach max_steps, so the
+        # steps asked for are the steps trained (a short session has epochs of a step or two);
+        # validation stays about 20 times a run, as 20 epochs gave.
+        epochs = max_steps
+        changes["val_every_steps"] = max(1, max_steps // 20)
     for key, value in (
         ("epochs", epochs),
         ("max_steps", max_steps),

@@ -75,3 +75,27 @@ def test_torchrun_two_processes_on_cpu(tiny_dataset: Path, tmp_path: Path) -> No
     assert state["step"] == 2
     # The saved weights keep the plain BatchNorm names.
     assert any(k.endswith("running_mean") for k in state["model"])
+
+
+def test_max_steps_trains_that_many_steps_on_a_short_session(
+    tiny_dataset: Path, tmp_path: Path
+) -> None:
+    import json
+
+    from selftof.data.dataset import TripletDataset
+
+    # One step an epoch: the cpu preset's 20 epochs would stop at 20 steps.
+    batch = str(len(TripletDataset(tiny_dataset, "train")))
+    run = tmp_path / "run"
+    args = ["train", str(tiny_dataset), "-o", str(run), *SMALL, "--batch-size", batch]
+    result = CliRunner().invoke(cli, [*args, "--max-steps", "22", "--precision", "fp32"])
+    assert result.exit_code == 0, result.output
+    assert "trained 22 steps (22 epochs)" in result.output
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["epochs"] == 22 and saved["val_every_steps"] == 1
+    # With --epochs, whichever ends first.
+    again = tmp_path / "again"
+    args = ["train", str(tiny_dataset), "-o", str(again), *SMALL, "--batch-size", batch]
+    result = CliRunner().invoke(cli, [*args, "--max-steps", "22", "--epochs", "3"])
+    assert result.exit_code == 0, result.output
+    assert "trained 3 steps (3 epochs)" in result.output

@@ -56,6 +56,14 @@ def test_writes_the_results_folder(dataset: Path, tmp_path: Path) -> None:
     csv_lines = (out / "metrics.csv").read_text().splitlines()
     assert csv_lines[0].startswith("method,label,scale_aware") and len(csv_lines) == 16
     assert "guided" in summary.table and "lower is better" in summary.table
+    # The zone hold-out of every method, with the truth on the hidden zones beside it.
+    holdout = {row["method"]: row for row in data["zone_holdout"]}
+    assert list(holdout) == ["nearest", "bilinear", "guided"]
+    for row in holdout.values():
+        assert row["zones"] > 0 and row["frames"] > 0
+        assert 0 < row["abs_rel"] < 1 and 0 < row["true_abs_rel"] < 1
+    assert holdout["nearest"]["abs_rel"] > holdout["guided"]["abs_rel"]
+    assert "zone hold-out" in summary.table and "true_abs_rel" in summary.table
 
 
 def test_same_seed_same_bytes_other_seed_other_masks(dataset: Path, tmp_path: Path) -> None:
