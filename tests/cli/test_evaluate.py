@@ -32,7 +32,7 @@ def test_evaluate_a_dataset_with_a_model(
     holdout_head = next(i for i, line in enumerate(lines) if line.startswith("zone hold-out"))
     assert holdout_head < pose_head
     holdout = [line.split()[0] for line in lines[holdout_head + 2 : pose_head] if line.strip()]
-    assert holdout == ["selftof", "guided"]
+    assert holdout == ["selftof", "nearest", "bilinear", "guided"]
     depth_lines = lines[:holdout_head]
     rows = [line.split() for line in depth_lines if line.split()[:1] in (["selftof"], ["guided"])]
     assert [r[:4] for r in rows[:2]] == [
