@@ -86,8 +86,15 @@ def score_room(room: Path, models: dict[str, str], max_frames: int, out_dir: Pat
     ]
 
 
-def plot(results: dict[str, list[Any]], path: Path) -> None:
-    """Scatter the hold-out abs_rel against the true abs_rel, a colour per room."""
+TRUTHS = {
+    1: "true abs_rel (SR 0, all pixels, against ground truth)",
+    3: "true abs_rel of the same predictions on the hidden zones' pixels",
+}
+"""Result columns the plot can put on its x axis, and their axis titles."""
+
+
+def plot(results: dict[str, list[Any]], path: Path, column: int = 3) -> None:
+    """Scatter the hold-out abs_rel against a true abs_rel (`TRUTHS`), a colour per room."""
     import cv2
     import numpy as np
 
@@ -95,7 +102,7 @@ def plot(results: dict[str, list[Any]], path: Path) -> None:
 
     width, height, margin = 760, 560, 70
     out = np.full((height, width, 3), 255, np.uint8)
-    points = [(r[1], r[2]) for rows in results.values() for r in rows]
+    points = [(r[column], r[2]) for rows in results.values() for r in rows]
     tx = [p[0] for p in points]
     hy = [p[1] for p in points]
     x_lo, x_hi = min(tx) * 0.95, max(tx) * 1.05
@@ -112,8 +119,8 @@ def plot(results: dict[str, list[Any]], path: Path) -> None:
     for i, (room, rows) in enumerate(results.items()):
         colour = PALETTE[i % len(PALETTE)]
         for row in rows:
-            cv2.circle(out, (px(row[1]), py(row[2])), 5, colour, -1, cv2.LINE_AA)
-        rho = spearman([r[1] for r in rows], [r[2] for r in rows])
+            cv2.circle(out, (px(row[column]), py(row[2])), 5, colour, -1, cv2.LINE_AA)
+        rho = spearman([r[column] for r in rows], [r[2] for r in rows])
         cv2.putText(
             out,
             f"{room}: Spearman {rho:.2f}",
@@ -139,7 +146,7 @@ def plot(results: dict[str, list[Any]], path: Path) -> None:
         cv2.putText(out, f"{value:.3f}", (8, py(value) + 4), font, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(
         out,
-        "true abs_rel (SR 0, all pixels, against ground truth)",
+        TRUTHS[column],
         (margin, height - 20),
         font,
         0.5,
@@ -209,8 +216,10 @@ def main(argv: list[str] | None = None) -> int:
         )
     )
     if args.plot:
-        plot(results, args.plot)
-        print(f"wrote {args.plot}")
+        plot(results, args.plot, column=3)
+        overall = args.plot.with_name(args.plot.stem + "_all" + args.plot.suffix)
+        plot(results, overall, column=1)
+        print(f"wrote {args.plot} (against the truth on the hidden zones) and {overall}")
     return 0
 
 
