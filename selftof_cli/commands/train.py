@@ -332,9 +332,12 @@ def command(
         )
     elif summary.last_val and "abs_rel" in summary.last_val:
         v = summary.last_val
+        sel = summary.selection
+        kept = sel is not None and sel["kept"] and sel["best"]["step"] != summary.steps
+        which = f" of the last weights, step {summary.steps}" if kept else ""
         click.echo(
-            f"validation (MMS-scaled, {int(v['count'])} frames): abs_rel {v['abs_rel']:.4f} "
-            f"rmse {v['rmse']:.3f} m a1 {v['a1']:.3f}"
+            f"validation{which} (MMS-scaled, {int(v['count'])} frames): abs_rel "
+            f"{v['abs_rel']:.4f} rmse {v['rmse']:.3f} m a1 {v['a1']:.3f}"
         )
     click.echo(f"model: {summary.model_file}")
     click.echo(f"checkpoint: {summary.checkpoint}")
