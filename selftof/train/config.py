@@ -257,9 +257,10 @@ TRAINED_POSE_FINETUNE: dict[str, str] = {
     "optim.depth_lr_scale": "0.1",
     "loss.depth_consistency_weight": "1.0",
 }
-"""The fine-tuning settings beside a trained PoseNet (the bundled default ships one): no hold,
-since its poses are good from the first step; the DepthNet still learns slowly and tied to the
-zones. Measured on validation room 81 (docs/model-card.md, "Fine-tuning")."""
+"""The fine-tuning settings beside a trained PoseNet (an export with one, `--pose-from`): no
+hold, since its poses are there from the first step; the DepthNet still learns slowly and tied to
+the zones. Not measured yet: FRESH_POSE_FINETUNE without its hold, until a PoseNet pretraining
+gives poses worth measuring them with (docs/model-card.md, "Fine-tuning this model")."""
 
 
 def finetune_settings(
