@@ -84,18 +84,20 @@ def test_max_steps_trains_that_many_steps_on_a_short_session(
 
     from selftof.data.dataset import TripletDataset
 
-    # One step an epoch: the cpu preset's 20 epochs would stop at 20 steps.
+    # One step an epoch, so the run's epochs bound its steps: without --epochs, --max-steps N
+    # gives N epochs (the cpu preset's 20 would stop a 300-step fine-tune at 20 steps).
     batch = str(len(TripletDataset(tiny_dataset, "train")))
     run = tmp_path / "run"
     args = ["train", str(tiny_dataset), "-o", str(run), *SMALL, "--batch-size", batch]
-    result = CliRunner().invoke(cli, [*args, "--max-steps", "22", "--precision", "fp32"])
+    cheap = ["--precision", "fp32", "--set", "val_max_frames=1"]
+    result = CliRunner().invoke(cli, [*args, "--max-steps", "3", *cheap])
     assert result.exit_code == 0, result.output
-    assert "trained 22 steps (22 epochs)" in result.output
+    assert "trained 3 steps (3 epochs)" in result.output
     saved = json.loads((run / "config.json").read_text())
-    assert saved["epochs"] == 22 and saved["val_every_steps"] == 1
+    assert saved["epochs"] == 3 and saved["max_steps"] == 3 and saved["val_every_steps"] == 1
     # With --epochs, whichever ends first.
     again = tmp_path / "again"
     args = ["train", str(tiny_dataset), "-o", str(again), *SMALL, "--batch-size", batch]
-    result = CliRunner().invoke(cli, [*args, "--max-steps", "22", "--epochs", "3"])
+    result = CliRunner().invoke(cli, [*args, "--max-steps", "5", "--epochs", "2", *cheap])
     assert result.exit_code == 0, result.output
-    assert "trained 3 steps (3 epochs)" in result.output
+    assert "trained 2 steps (2 epochs)" in result.output
