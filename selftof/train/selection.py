@@ -16,6 +16,7 @@ with the best weights it passed through, which may be the ones it started from.
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,7 +27,10 @@ from selftof.evaluation.holdout import HoldoutConfig, HoldoutScore, hidden_zones
 from selftof.models.predict import metric_depth
 from selftof.train.system import SelfToFSystem
 
-__all__ = ["BestKeeper", "SignalPoint", "holdout_signal", "photometric_signal"]
+__all__ = ["BestKeeper", "Prepare", "SignalPoint", "holdout_signal", "photometric_signal"]
+
+Prepare = Callable[[dict[str, Any]], dict[str, Any]]
+"""Moves a loader batch to the device and resizes it to the model input (the trainer's)."""
 
 
 @dataclass(frozen=True)
@@ -55,7 +59,7 @@ def _frames_done(count: int, limit: int) -> bool:
 def holdout_signal(
     system: SelfToFSystem,
     batches: DataLoader[dict[str, Any]],
-    prepare: Any,
+    prepare: Prepare,
     max_frames: int,
     autocast: torch.dtype | None,
     cfg: HoldoutConfig | None = None,
@@ -96,7 +100,7 @@ def holdout_signal(
 def photometric_signal(
     system: SelfToFSystem,
     batches: DataLoader[dict[str, Any]],
-    prepare: Any,
+    prepare: Prepare,
     max_frames: int,
     autocast: torch.dtype | None,
 ) -> float | None:
@@ -133,7 +137,7 @@ class BestKeeper:
         self,
         system: SelfToFSystem,
         batches: DataLoader[dict[str, Any]],
-        prepare: Any,
+        prepare: Prepare,
         max_frames: int,
         autocast: torch.dtype | None,
         keep: bool,
