@@ -44,7 +44,7 @@ import numpy.typing as npt
 from selftof.errors import DatasetError
 from selftof.io.outputs import (
     OutputKind,
-    atomic_write,
+    atomic_write_json,
     folder_recogniser,
     json_format,
     staged_output,
@@ -125,11 +125,6 @@ class GrowingArray:
     def abandon(self) -> None:
         """Close the file without finishing it (its folder is being discarded)."""
         self._file.close()
-
-
-def _write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write JSON atomically (temporary file beside it, then rename)."""
-    atomic_write(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
 
 
 def read_manifest(root: str | os.PathLike[str]) -> dict[str, Any]:
@@ -245,7 +240,7 @@ class DatasetWriter:
             arrays[path.stem] = {"shape": list(view.shape), "dtype": view.dtype.str}
             del view
         full = {"format": FORMAT, "version": FORMAT_VERSION, **manifest, "arrays": arrays}
-        _write_json(folder / MANIFEST, full)
+        atomic_write_json(folder / MANIFEST, full)
         stage, self._stage = self._stage, None
         self._tmp = None
         assert stage is not None

@@ -12,7 +12,8 @@
   refusal (permission, read-only, not a folder, disk full) is one `OutputError` naming the path.
 - Outputs are built under a hidden temporary name beside their destination and renamed into place
   complete (`staged_output`); an error or Ctrl-C leaves nothing partial and the old output intact.
-  Small files are written the same way (`atomic_file`, `atomic_write`).
+  Small files are written the same way (`atomic_file`; `atomic_write` for text or bytes,
+  `atomic_write_json` for selftof's JSON records).
 - Files and folders get the user's umask, as any Unix tool's do (no owner-only temporaries left).
 
 docs/safety.md lists what each command writes and what `--force` may replace.
@@ -40,6 +41,7 @@ __all__ = [
     "OutputKind",
     "atomic_file",
     "atomic_write",
+    "atomic_write_json",
     "check_output",
     "file_mode",
     "folder_recogniser",
@@ -446,3 +448,15 @@ def atomic_write(path: str | os.PathLike[str], data: str | bytes) -> Path:
         with atomic_file(path, "wb") as fb:
             fb.write(data)
     return path
+
+
+def atomic_write_json(
+    path: str | os.PathLike[str], data: object, *, allow_nan: bool = True
+) -> Path:
+    """Write `data` as selftof writes JSON records (indented by 2, a final newline) to `path`
+    atomically (`atomic_write`); return the path.
+
+    `allow_nan=False` refuses NaN and infinities (ValueError) before anything is written, for
+    files other programs must parse as strict JSON.
+    """
+    return atomic_write(path, json.dumps(data, indent=2, allow_nan=allow_nan) + "\n")

@@ -22,7 +22,7 @@ from typing import Any
 
 from selftof._version import __version__
 from selftof.errors import CheckpointError
-from selftof.io.outputs import OutputKind, atomic_write
+from selftof.io.outputs import OutputKind, atomic_write_json
 
 __all__ = [
     "DEFAULT_MODEL",
@@ -83,10 +83,6 @@ class DefaultManifest:
     """Where its model card is (a path in the selftof repository)."""
     format: str = field(default=MANIFEST_FORMAT)
     format_version: int = field(default=MANIFEST_FORMAT_VERSION)
-
-    def to_json(self) -> str:
-        """Return the manifest as pretty JSON (lists for the tuples)."""
-        return json.dumps(asdict(self), indent=2) + "\n"
 
 
 def default_model_dir() -> Path:
@@ -191,7 +187,7 @@ def _short(manifest: DefaultManifest) -> str:
 
 def write_manifest(directory: Path, manifest: DefaultManifest) -> Path:
     """Write `manifest.json` into `directory` atomically (temporary file, then rename)."""
-    return atomic_write(directory / MANIFEST_FILE, manifest.to_json())
+    return atomic_write_json(directory / MANIFEST_FILE, asdict(manifest))
 
 
 def _is_manifest(path: Path) -> str | None:

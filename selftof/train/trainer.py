@@ -12,7 +12,6 @@ import contextlib
 import json
 import logging
 import math
-import os
 import random
 import signal
 import time
@@ -36,6 +35,7 @@ from selftof.evaluation.metrics import depth_metrics, mean_metrics
 from selftof.evaluation.pose import pose_errors
 from selftof.geometry.camera import scale_intrinsics
 from selftof.io.checkpoint import load_checkpoint, save_checkpoint
+from selftof.io.outputs import atomic_write_json
 from selftof.models import MaskedBatchNorm2d, load_pretrained
 from selftof.models.loading import (
     LAST_CHECKPOINT,
@@ -347,12 +347,6 @@ def load_train_config(run_dir: Path) -> TrainConfig:
     return from_dict(TrainConfig, json.loads(path.read_text()))
 
 
-def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, path)
-
-
 class _StopFlag:
     """Turn SIGINT/SIGTERM into a request to save and stop after the current step."""
 
@@ -633,8 +627,8 @@ def _train(
     if dist.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)
         if not resume:
-            _write_json_atomic(run_dir / "config.json", to_dict(cfg))
-            _write_json_atomic(
+            atomic_write_json(run_dir / "config.json", to_dict(cfg))
+            atomic_write_json(
                 run_dir / DATASETS_FILE,
                 {"datasets": [str(p) for p in datasets if isinstance(p, Path)]},
             )

@@ -3,6 +3,8 @@ replace."""
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import stat
 from pathlib import Path
@@ -13,7 +15,9 @@ from selftof.errors import UsageError
 from selftof.io.outputs import (
     OutputError,
     OutputKind,
+    atomic_file,
     atomic_write,
+    atomic_write_json,
     check_output,
     file_mode,
     folder_recogniser,
@@ -205,3 +209,17 @@ def test_files_and_folders_get_the_users_umask(tmp_path: Path) -> None:
         assert stat.S_IMODE((tmp_path / "b.bin").stat().st_mode) == 0o644
     finally:
         os.umask(old)
+
+
+def test_atomic_writes_leave_the_old_file_when_they_fail(tmp_path: Path) -> None:
+    path = tmp_path / "record.json"
+    atomic_write_json(path, {"format": "x", "values": [1, 2]})
+    assert path.read_text() == json.dumps({"format": "x", "values": [1, 2]}, indent=2) + "\n"
+    before = _tree(tmp_path)
+    with pytest.raises(ValueError, match="JSON compliant"):
+        atomic_write_json(path, {"value": float("nan")}, allow_nan=False)
+    with pytest.raises(RuntimeError), atomic_file(path, "w") as f:
+        f.write("half")
+        raise RuntimeError("fails while writing")
+    assert _tree(tmp_path) == before  # the old file as it was, no temporary left
+    assert math.isnan(json.loads(atomic_write_json(path, {"v": float("nan")}).read_text())["v"])
