@@ -49,9 +49,16 @@ class ModelConfig:
     """What the DepthNet's decoder predicts: disparity through a sigmoid (the paper), or a
     per-pixel log-depth correction of an upsampling of the valid zones, whose last conv starts
     at zero so the untrained net outputs exactly that upsampling (issue #12; needs the zones)."""
-    residual_base: Literal["bilinear", "guided"] = "bilinear"
+    residual_base: Literal["bilinear", "guided", "blend"] = "bilinear"
     """The residual head's upsampling (selftof.geometry.upsample): bilinear over the valid
-    zones, or the colour guided filter of inverse depth of the published comparison."""
+    zones, the colour guided filter of inverse depth of the published comparison, or `blend`:
+    per pixel a learned geometric mean of the two, guided^a * bilinear^(1 - a) with a =
+    sigmoid(gate) from a second head (`DepthDecoder.gate`), so the net can keep the filter's edges
+    where the image's edges are depth edges and fall back to bilinear where they are texture."""
+    residual_blend_start: float = 0.5
+    """The blend's share a of the guided filter where the gate starts (its last conv's weights
+    zero, its bias logit(a)): 0.5 for a new net; close to 1 to start from a `guided` checkpoint
+    with its output almost unchanged (`selftof.models.loading.load_init_weights`)."""
     residual_max_log: float = 2.0
     """Bound b of the log-depth correction c = b tanh(raw / b) (c ~ raw near 0): depth stays
     within x e^-b..e^b of the base; 2 leaves room for a 1 m object in a 4 m zone (ln 4 = 1.4)."""
@@ -86,6 +93,8 @@ class ModelConfig:
             raise UsageError("model: need residual_max_log > 0 and residual_guided_radius_px >= 1")
         if not self.residual_guided_eps > 0 or not self.residual_guide_range > 0:
             raise UsageError("model: residual_guided_eps and residual_guide_range must be positive")
+        if not 0.0 < self.residual_blend_start < 1.0:
+            raise UsageError("model: residual_blend_start must be in (0, 1)")
 
     @property
     def uses_tof(self) -> bool:

@@ -4,11 +4,15 @@ Two heads (`ModelConfig.head`). `absolute` (the paper): a sigmoid disparity. `re
 #12): the decoder's raw output is a per-pixel log-depth correction c = b tanh(raw / b) of an
 upsampling of the valid zones (bilinear or guided filter, `selftof.geometry.upsample`), depth =
 base * exp(c). Its last conv starts at zero, so the untrained net outputs exactly the upsampling.
+The `blend` base is a per-pixel geometric mean guided^a * bilinear^(1 - a) of the two, a from a
+second one-channel head (the gate) beside the correction.
 Both heads return the disparity that `disp_to_depth` maps to their depth, so MMS, the losses and
 inference apply unchanged.
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 import torch.nn.functional as F
@@ -27,6 +31,9 @@ from selftof.models.config import ModelConfig
 from selftof.models.fusion import AddFusion, GuidedFeatureFusion
 from selftof.models.resnet import ResNetEncoder
 from selftof.models.tof_encoder import ToFEncoder
+
+_MIN_BASE_M = 1e-6
+"""Floor of each blended base before its logarithm (both are positive; this only guards)."""
 
 __all__ = [
     "GUIDED_REFERENCE_HEIGHT",
@@ -60,7 +67,10 @@ class DepthDecoder(nn.Module):
     """
 
     def __init__(
-        self, encoder_channels: tuple[int, ...], channels: tuple[int, ...] = (16, 32, 64, 128, 256)
+        self,
+        encoder_channels: tuple[int, ...],
+        channels: tuple[int, ...] = (16, 32, 64, 128, 256),
+        gate: bool = False,
     ) -> None:
         super().__init__()
         if len(encoder_channels) != len(channels):
@@ -74,18 +84,31 @@ class DepthDecoder(nn.Module):
             skip = encoder_channels[i - 1] if i > 0 else 0
             self.second.append(ConvBlock(channels[i] + skip, channels[i]))
         self.head = ConvBlock(channels[0], 1, elu=False)
+        self.gate = ConvBlock(channels[0], 1, elu=False) if gate else None
+        """The blend base's second head (raw logits of the guided filter's share), or None."""
 
-    def logits(self, features: list[torch.Tensor]) -> torch.Tensor:
-        """Decode encoder features (finest first) into the raw float32 head output (B, 1, H, W)."""
+    def _last_features(self, features: list[torch.Tensor]) -> torch.Tensor:
         x = features[-1]
         for i in reversed(range(len(self.first))):
             x = F.interpolate(self.first[i](x), scale_factor=2.0, mode="nearest")
             if i > 0:
                 x = torch.cat([x, features[i - 1]], dim=1)
             x = self.second[i](x)
-        # The head in float32 even under autocast: depth, MMS and the losses read it in float32.
+        return x
+
+    def logits(self, features: list[torch.Tensor]) -> torch.Tensor:
+        """Decode encoder features (finest first) into the raw float32 head output (B, 1, H, W)."""
+        return self.logits_and_gate(features)[0]
+
+    def logits_and_gate(
+        self, features: list[torch.Tensor]
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Return the raw float32 head output and gate logits (each (B, 1, H, W); no gate: None)."""
+        x = self._last_features(features)
+        # The heads in float32 even under autocast: depth, MMS and the losses read them so.
         with torch.autocast(device_type=x.device.type, enabled=False):
-            return self.head(x.float())
+            x = x.float()
+            return self.head(x), None if self.gate is None else self.gate(x)
 
     def forward(self, features: list[torch.Tensor]) -> torch.Tensor:
         """Decode encoder features (finest first) into float32 disparity (B, 1, H, W) in (0, 1)."""
@@ -118,7 +141,8 @@ class DepthNet(nn.Module):
                 backend=cfg.tof_backend,
             )
             self.fusions.extend(make_fusion(cfg, c) for c in self.encoder.channels)
-        self.decoder = DepthDecoder(self.encoder.channels, cfg.decoder_channels)
+        blend = cfg.head == "residual" and cfg.residual_base == "blend"
+        self.decoder = DepthDecoder(self.encoder.channels, cfg.decoder_channels, gate=blend)
         if cfg.head == "residual":
             self.start_at_base()
 
@@ -126,12 +150,26 @@ class DepthNet(nn.Module):
         """Zero the head's last conv: a residual net then outputs exactly its base upsampling.
 
         The last layer's weights still get gradients, the rest of the net from the first step on.
+        A blend base's gate starts too (`start_gate`).
         """
         last = self.decoder.head.conv
         with torch.no_grad():
             nn.init.zeros_(last.weight)
             if last.bias is not None:
                 nn.init.zeros_(last.bias)
+        self.start_gate()
+
+    def start_gate(self) -> None:
+        """Start a blend base's gate at the config's share of the guided filter everywhere
+        (weights zero, bias its logit); no gate: nothing."""
+        if self.decoder.gate is None:
+            return
+        conv = self.decoder.gate.conv
+        share = self.cfg.residual_blend_start
+        with torch.no_grad():
+            nn.init.zeros_(conv.weight)
+            if conv.bias is not None:
+                conv.bias.fill_(math.log(share / (1.0 - share)))
 
     def forward(
         self,
@@ -157,11 +195,11 @@ class DepthNet(nn.Module):
         ]
         if self.cfg.head == "absolute":
             return self.decoder(features)
-        raw = self.decoder.logits(features)
+        raw, gate = self.decoder.logits_and_gate(features)
         with torch.autocast(device_type=raw.device.type, enabled=False):
             bound = self.cfg.residual_max_log
             correction = bound * torch.tanh(raw / bound)
-            depth_rel = self.base_depth(image, depth, valid) * torch.exp(correction)
+            depth_rel = self.base_depth(image, depth, valid, gate) * torch.exp(correction)
             return depth_to_disp(depth_rel, self.cfg.min_depth, self.cfg.max_depth)
 
     def guided_radius(self, height: int) -> int:
@@ -169,25 +207,37 @@ class DepthNet(nn.Module):
         return scaled_guided_radius(self.cfg.residual_guided_radius_px, height)
 
     def base_depth(
-        self, image: torch.Tensor, tof_depth_m: torch.Tensor, tof_valid: torch.Tensor
+        self,
+        image: torch.Tensor,
+        tof_depth_m: torch.Tensor,
+        tof_valid: torch.Tensor,
+        gate: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Return the residual head's base: the zones upsampled to float32 depth (B, 1, H, W).
 
         Metres; a frame without a valid zone gets `selftof.geometry.EMPTY_FRAME_DEPTH` (and
-        then MMS's fallback scale).
+        then MMS's fallback scale). The blend base needs the gate's logits (B, 1, H, W).
         """
         size = (image.shape[-2], image.shape[-1])
+        if self.cfg.residual_base == "bilinear":
+            return bilinear_zones(tof_depth_m, tof_valid, size)
+        guided = guided_zones(
+            tof_depth_m,
+            tof_valid,
+            image,
+            self.guided_radius(size[0]),
+            self.cfg.residual_guided_eps,
+            self.cfg.residual_guide_range,
+        )
         if self.cfg.residual_base == "guided":
-            radius = self.guided_radius(size[0])
-            return guided_zones(
-                tof_depth_m,
-                tof_valid,
-                image,
-                radius,
-                self.cfg.residual_guided_eps,
-                self.cfg.residual_guide_range,
-            )
-        return bilinear_zones(tof_depth_m, tof_valid, size)
+            return guided
+        if gate is None:
+            raise ValueError("the blend base needs the gate's logits")
+        share = torch.sigmoid(gate.float())
+        bilinear = bilinear_zones(tof_depth_m, tof_valid, size)
+        log_base = share * torch.log(guided.clamp_min(_MIN_BASE_M))
+        log_base = log_base + (1.0 - share) * torch.log(bilinear.clamp_min(_MIN_BASE_M))
+        return torch.exp(log_base)
 
     def disp_to_depth(self, disp: torch.Tensor) -> torch.Tensor:
         """Map this net's disparity to (relative) depth with the config's bounds."""

@@ -11,6 +11,7 @@ file starts its PoseNet fresh (`load_init_weights`).
 from __future__ import annotations
 
 import json
+import logging
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -34,7 +35,9 @@ from selftof.models.bundled import (
 )
 from selftof.models.config import ModelConfig
 from selftof.models.depth_net import DepthNet, build_depth_net
-from selftof.models.pose_net import PoseNet
+from selftof.models.pose_net import PoseNet, build_pose_net
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "DEFAULT_MODEL",
@@ -42,11 +45,13 @@ __all__ = [
     "DepthCheckpoint",
     "InitReport",
     "LoadedModel",
+    "LoadedPoseNet",
     "init_model_config",
     "init_pose_from_depth",
     "init_pose_trained",
     "load_depth_model",
     "load_init_weights",
+    "load_pose_net",
     "load_state",
     "model_config",
     "read_depth_checkpoint",
@@ -157,8 +162,7 @@ class DepthCheckpoint:
     @property
     def input_size(self) -> tuple[int, int]:
         """Return the (height, width) the model was trained at."""
-        cfg = self.data["config"]
-        return int(cfg.get("height", DEFAULT_INPUT_SIZE)), int(cfg.get("width", DEFAULT_INPUT_SIZE))
+        return _input_size(self.data["config"])
 
     @property
     def has_pose(self) -> bool:
@@ -170,6 +174,12 @@ class DepthCheckpoint:
         """Return fp16 when the DepthNet's floating weights are stored in half precision."""
         half = any(v.dtype == torch.float16 for v in self.depth_state.values())
         return "fp16" if half else "fp32"
+
+
+def _input_size(config: Mapping[str, Any]) -> tuple[int, int]:
+    """Return the (height, width) a checkpoint's training config records (256x256 if none)."""
+    size = DEFAULT_INPUT_SIZE
+    return int(config.get("height", size)), int(config.get("width", size))
 
 
 def _locate(name: ModelName) -> tuple[Path, DefaultManifest | None]:
@@ -264,6 +274,35 @@ def load_depth_model(path: ModelName, device: torch.device | str = "cpu") -> Loa
     )
 
 
+@dataclass(frozen=True)
+class LoadedPoseNet:
+    """A PoseNet ready for inference, with where it came from."""
+
+    net: PoseNet
+    config: ModelConfig
+    input_size: tuple[int, int]
+    """(height, width) the model was trained at."""
+    path: Path
+
+
+def load_pose_net(path: ModelName, device: torch.device | str = "cpu") -> LoadedPoseNet | None:
+    """Load the PoseNet of a training checkpoint or run directory in eval mode; None when the
+    checkpoint holds no PoseNet weights (an exported DepthNet)."""
+    file = resolve_model_file(path)
+    data = load_checkpoint(file)
+    state = data.get("model")
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{file} holds no model config and weights")
+    config = model_config(file, data.get("config"))
+    n = len(POSE_PREFIX)
+    pose_state = {k[n:]: v for k, v in state.items() if k.startswith(POSE_PREFIX)}
+    if not pose_state:
+        return None
+    net = build_pose_net(config)
+    load_state(net, pose_state, file, "PoseNet")
+    return LoadedPoseNet(net.eval().to(device), config, _input_size(data["config"]), file)
+
+
 def init_model_config(path: ModelName) -> ModelConfig:
     """Return the ModelConfig of the checkpoint a fine-tuning run starts from.
 
@@ -329,13 +368,32 @@ def load_init_weights(
         raise TypeError(f"{type(system).__name__} has no depth_net and pose_net")
     ckpt = read_depth_checkpoint(path)
     if ckpt.has_pose:
-        load_state(system, ckpt.data["model"], ckpt.path, "training")
+        state = _with_fresh_gate(system, ckpt.data["model"], DEPTH_PREFIX + GATE_PREFIX)
+        load_state(system, state, ckpt.path, "training")
         return InitReport(ckpt.path, ckpt.sha256, "checkpoint")
-    load_state(depth_net, ckpt.depth_state, ckpt.path, "DepthNet")
+    depth_state = _with_fresh_gate(depth_net, ckpt.depth_state, GATE_PREFIX)
+    load_state(depth_net, depth_state, ckpt.path, "DepthNet")
     if not pose_from_depth:
         return InitReport(ckpt.path, ckpt.sha256, "fresh")
     init_pose_from_depth(pose_net, depth_net)
     return InitReport(ckpt.path, ckpt.sha256, "from-depth")
+
+
+GATE_PREFIX = "decoder.gate."
+"""The DepthNet's state-dict prefix of the blend base's gate (`DepthDecoder.gate`)."""
+
+
+def _with_fresh_gate(
+    net: nn.Module, state: Mapping[str, torch.Tensor], prefix: str
+) -> Mapping[str, torch.Tensor]:
+    """Return `state` with `net`'s own gate weights added when `net` has a blend gate (keys under
+    `prefix`) and `state` has none: a `guided` or `bilinear` checkpoint then starts a blend run,
+    its gate where the config's `residual_blend_start` puts it. Otherwise `state` unchanged."""
+    own = {k: v for k, v in net.state_dict().items() if k.startswith(prefix)}
+    if not own or any(k.startswith(prefix) for k in state):
+        return state
+    log.info("the init checkpoint has no blend gate: it starts at the config's share")
+    return {**state, **own}
 
 
 def _spread(

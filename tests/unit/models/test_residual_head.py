@@ -163,3 +163,38 @@ def test_config_fields_checks_overrides_and_old_configs() -> None:
     assert loaded.head == "absolute" and loaded == model_preset("selftof-star")
     for preset in ("selftof", "selftof-star", "monodepth2"):
         assert model_preset(preset).head == "absolute"
+
+
+@pytest.mark.parametrize("share", [0.5, 0.9])
+def test_the_untrained_blend_is_the_geometric_mean_of_its_two_bases(share: float) -> None:
+    net = build_depth_net(
+        model_preset(
+            "selftof-star",
+            head="residual",
+            residual_base="blend",
+            residual_guide_range=1.0,
+            residual_blend_start=share,
+        )
+    ).eval()
+    images, tof, valid = _inputs()
+    with torch.no_grad():
+        depth = net.disp_to_depth(net(images, tof, valid))
+    guided = guided_zones(tof, valid, images, net.guided_radius(SIZE), 1.0, 1.0)
+    bilinear = bilinear_zones(tof, valid, (SIZE, SIZE))
+    torch.testing.assert_close(depth, guided**share * bilinear ** (1 - share), rtol=1e-5, atol=0)
+    # The two bases differ here, so the share shows: the blend is neither of them.
+    assert not torch.allclose(depth, guided, rtol=1e-3) and not torch.allclose(depth, bilinear)
+
+
+def test_the_blend_gate_learns_and_only_the_blend_has_one() -> None:
+    blend = build_depth_net(model_preset("selftof-star", head="residual", residual_base="blend"))
+    guided = build_depth_net(model_preset("selftof-star", head="residual", residual_base="guided"))
+    extra = set(blend.state_dict()) - set(guided.state_dict())
+    assert extra == {"decoder.gate.conv.weight", "decoder.gate.conv.bias"}
+    images, tof, valid = _inputs()
+    blend.disp_to_depth(blend(images, tof, valid)).mean().backward()
+    gate = blend.decoder.gate
+    assert gate is not None and gate.conv.weight.grad is not None
+    assert gate.conv.weight.grad.abs().sum() > 0
+    with pytest.raises(UsageError, match="residual_blend_start"):
+        ModelConfig(head="residual", residual_base="blend", residual_blend_start=1.0)

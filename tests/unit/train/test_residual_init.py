@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 from pathlib import Path
 
 import pytest
@@ -44,3 +45,23 @@ def test_an_absolute_checkpoint_into_a_residual_run_starts_at_the_base(
     with torch.no_grad():
         depth = loaded.net.disp_to_depth(loaded.net(image, zones, valid))
     torch.testing.assert_close(depth, bilinear_zones(zones, valid, (64, 64)), rtol=1e-5, atol=0)
+
+
+def test_a_guided_checkpoint_starts_a_blend_run_with_its_weights_and_a_fresh_gate(
+    tiny_dataset: Path, tmp_path: Path
+) -> None:
+    def cfg(base: str, lr: float) -> TrainConfig:
+        run = _cfg("residual", lr)
+        model = dataclasses.replace(run.model, residual_base=base, residual_blend_start=0.9)
+        return dataclasses.replace(run, model=model)
+
+    guided = train([tiny_dataset], tmp_path / "guided", cfg("guided", 1e-3))
+    blend = train([tiny_dataset], tmp_path / "blend", cfg("blend", 1e-30), init=guided.model_file)
+    before = load_depth_model(guided.run_dir).net.state_dict()
+    after = load_depth_model(blend.run_dir).net.state_dict()
+    assert set(after) - set(before) == {"decoder.gate.conv.weight", "decoder.gate.conv.bias"}
+    for key, value in before.items():
+        if value.is_floating_point() and "running" not in key:
+            torch.testing.assert_close(after[key], value, msg=key)
+    assert after["decoder.gate.conv.weight"].abs().max() < 1e-20
+    torch.testing.assert_close(after["decoder.gate.conv.bias"], torch.tensor([math.log(9.0)]))
