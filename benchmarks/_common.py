@@ -95,9 +95,9 @@ class NamedMethod:
         self.scale_aware: bool = inner.scale_aware
         self.inner = inner
 
-    def predict(self, batch: Any) -> Any:
-        """Predict with the wrapped method."""
-        return self.inner.predict(batch)
+    def estimate(self, frames: Any) -> Any:
+        """Estimate with the wrapped method."""
+        return self.inner.estimate(frames)
 
 
 def train_cached(
@@ -164,15 +164,15 @@ def evaluate_runs(
     from selftof.data.frames import GroundTruthFrames
     from selftof.device import resolve_device
     from selftof.evaluation.baselines import BaselineConfig
+    from selftof.inference.estimate import ModelEstimator
     from selftof.inference.evaluate import EvaluateConfig
-    from selftof.inference.evaluate_model import ModelMethod
     from selftof.inference.evaluate_run import run_evaluation
     from selftof.models.loading import load_depth_model
 
     grid = GroundTruthFrames(dataset, "all").grid
     dev = resolve_device(device)
     methods = [
-        NamedMethod(name, ModelMethod(load_depth_model(run, dev), grid), label=name)
+        NamedMethod(name, ModelEstimator(load_depth_model(run, dev), grid=grid), label=name)
         for name, run in runs.items()
     ]
     radius = guided_radius_px

@@ -104,17 +104,17 @@ def _predict(model: Any, dataset: Path, max_frames: int | None) -> tuple[Any, An
     import torch
 
     from selftof.data.frames import GroundTruthFrames
-    from selftof.inference.evaluate_model import ModelMethod
+    from selftof.inference.estimate import ModelEstimator, estimate_batch
 
     frames = GroundTruthFrames(dataset, "all")
     rows = frames.rows
     if max_frames is not None and max_frames < len(rows):
         rows = rows[np.round(np.linspace(0, len(rows) - 1, max_frames)).astype(int)]
-    method = ModelMethod(model, frames.grid)
+    method = ModelEstimator(model, grid=frames.grid)
     preds, gts = [], []
     with torch.no_grad():
         for batch in frames.batches(8, rows):
-            preds.append(method.predict(batch))
+            preds.append(estimate_batch(method, batch))
             gts.append(batch.gt_depth_m)
     return np.concatenate(preds), np.concatenate(gts)
 

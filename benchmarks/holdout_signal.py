@@ -52,14 +52,14 @@ def spearman(xs: list[float], ys: list[float]) -> float:
 def score_room(room: Path, models: dict[str, str], max_frames: int, out_dir: Path) -> list[Any]:
     """Return [method, true abs_rel, hold-out abs_rel] for every method on one room."""
     from selftof.data.frames import GroundTruthFrames
+    from selftof.inference.estimate import ModelEstimator
     from selftof.inference.evaluate import EvaluateConfig
-    from selftof.inference.evaluate_model import ModelMethod
     from selftof.inference.evaluate_run import run_evaluation
     from selftof.models.loading import load_depth_model
 
     grid = GroundTruthFrames(room).grid
     methods = [
-        NamedMethod(name, ModelMethod(load_depth_model(path, "cpu"), grid), label=name)
+        NamedMethod(name, ModelEstimator(load_depth_model(path, "cpu"), grid=grid), label=name)
         for name, path in models.items()
     ]
     cfg = EvaluateConfig(

@@ -413,8 +413,7 @@ def evaluate_cached(
 ) -> dict[str, Any]:
     """Score a run (or, without a model, the baselines) on one held-out set once; return its
     result rows and pose rows."""
-    from selftof.evaluation.baselines import BASELINES
-    from selftof.inference.evaluate import MODEL_METHOD
+    from selftof.evaluation.methods import BASELINES, MODEL_METHOD
     from selftof.inference.evaluate_run import run_evaluation
 
     folder = work / "results" / recipe_tag / eval_set.tag

@@ -122,8 +122,8 @@ def score(
 
     from selftof.data.frames import GroundTruthFrames
     from selftof.evaluation.baselines import BaselineConfig
+    from selftof.inference.estimate import ModelEstimator
     from selftof.inference.evaluate import EvaluateConfig
-    from selftof.inference.evaluate_model import ModelMethod
     from selftof.inference.evaluate_run import run_evaluation
     from selftof.models.loading import load_depth_model
 
@@ -139,7 +139,7 @@ def score(
         methods = []
         if name is not None and path is not None:
             grid = GroundTruthFrames(room, "all").grid
-            inner = ModelMethod(load_depth_model(path, "cpu"), grid)
+            inner = ModelEstimator(load_depth_model(path, "cpu"), grid=grid)
             methods.append(NamedMethod(name, inner, label=name))
         cfg = EvaluateConfig(
             methods=("nearest", "bilinear", "guided") if classic else ("nearest",),

@@ -14,6 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from selftof.errors import UsageError
+from selftof.evaluation.methods import BASELINES
 from selftof.geometry.upsample import (
     PUBLISHED_GUIDED_EPS,
     PUBLISHED_GUIDED_RADIUS_PX,
@@ -23,9 +24,6 @@ from selftof.geometry.upsample import (
 __all__ = ["BASELINES", "BaselineConfig", "upsample_zones"]
 
 FloatArray = npt.NDArray[np.float32]
-
-BASELINES: tuple[str, ...] = ("nearest", "bilinear", "guided")
-"""The classic methods by name."""
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,8 @@ from selftof.data.ingest import plan_log, try_decode_tof
 from selftof.data.layout import ZoneLayout
 from selftof.data.stream import StreamSyncConfig, sync_tolerance_ns
 from selftof.errors import InputError, UsageError
-from selftof.evaluation.baselines import BASELINES, BaselineConfig
+from selftof.evaluation.baselines import BaselineConfig
+from selftof.evaluation.methods import METHODS, MODEL_METHOD
 from selftof.inference.estimate import BaselineEstimator, DepthEstimator, ModelEstimator
 from selftof.inference.pipeline import (
     MB,
@@ -87,8 +88,6 @@ so an output size that cannot fit is refused before any work."""
 
 log = logging.getLogger(__name__)
 
-METHODS: tuple[str, ...] = ("selftof", *BASELINES)
-"""`selftof` (a trained model) and the classic baselines."""
 BACKENDS: tuple[str, ...] = ("torch", "onnxruntime")
 """What runs a trained model."""
 
@@ -97,7 +96,7 @@ BACKENDS: tuple[str, ...] = ("torch", "onnxruntime")
 class EnhanceConfig:
     """What `enhance_log` does, besides the paths."""
 
-    method: str = "selftof"
+    method: str = MODEL_METHOD
     """selftof (a trained DepthNet, `model`) or a baseline: nearest, bilinear, guided."""
     model: str | None = None
     """Checkpoint file, training run directory or `default`, for method selftof; None: the
@@ -349,7 +348,7 @@ def _estimation(
 ) -> _Estimation:
     """Load the model (or set up the baseline) and return it with the layout it works at;
     tell `announce` which model it is."""
-    if cfg.method != "selftof":
+    if cfg.method != MODEL_METHOD:
         layout = layout_for(cfg.ingest.layout.width, cfg.ingest.layout.height)
         out_layout = _output_layout(layout, parse_output_size(cfg.output_size))
         # Baselines need no model input: they work straight at the output size.
@@ -650,7 +649,7 @@ def enhance_log(
     log_path, out = Path(log_path), Path(out_path)
     inputs = (
         log_path,
-        cfg.model if cfg.method == "selftof" else None,
+        cfg.model if cfg.method == MODEL_METHOD else None,
         cfg.ingest.layout.boxes_path,
     )
     check_output(out, ENHANCED_LOG, inputs=inputs, force=force)

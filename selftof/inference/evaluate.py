@@ -18,16 +18,16 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
 
-from selftof.data.frames import FRAME_SPLITS, FrameBatch, GroundTruthFrames
+from selftof.data.frames import FRAME_SPLITS, GroundTruthFrames
 from selftof.errors import UsageError
-from selftof.evaluation.baselines import BASELINES, BaselineConfig, upsample_zones
+from selftof.evaluation.baselines import BaselineConfig
 from selftof.evaluation.figures import FigureConfig
 from selftof.evaluation.holdout import HoldoutConfig
+from selftof.evaluation.methods import BASELINES
 from selftof.evaluation.metrics import (
     EvalProtocol,
     depth_metrics,
@@ -36,24 +36,16 @@ from selftof.evaluation.metrics import (
 )
 from selftof.evaluation.report import DepthBinErrors, MetricRow
 from selftof.evaluation.sparsity import drop_keep_mask, zone_pixels
+from selftof.inference.estimate import BaselineEstimator, DepthEstimator, estimate_batch
 from selftof.types import ProgressCallback
 
 __all__ = [
-    "METHODS",
-    "MODEL_METHOD",
-    "BaselineMethod",
-    "DepthMethod",
     "EvaluateConfig",
     "Evaluation",
     "FrameSnapshot",
     "evaluate_frames",
     "metric_rows",
 ]
-
-MODEL_METHOD = "selftof"
-"""The method name of the trained model given with `--model` (whatever its preset)."""
-METHODS: tuple[str, ...] = (MODEL_METHOD, *BASELINES)
-"""Every method `selftof evaluate --methods` knows."""
 
 FloatArray = npt.NDArray[np.float32]
 
@@ -63,7 +55,7 @@ class EvaluateConfig:
     """What to evaluate and how."""
 
     methods: tuple[str, ...] = BASELINES
-    """Methods by name (METHODS); `selftof` needs a model."""
+    """Methods by name (`selftof.evaluation.methods.METHODS`); `selftof` needs a model."""
     drop_rates: tuple[float, ...] = (0.0,)
     """Zone drop rates to evaluate at (the paper's sparsity study: 0, 0.2, 0.4)."""
     seed: int = 0
@@ -144,63 +136,18 @@ class EvaluateConfig:
                 "--max-depth, --guided-radius, --guided-eps and --seed out"
             )
 
-    def baseline_methods(self, name: str) -> list[BaselineMethod]:
+    def baseline_methods(self, name: str) -> list[BaselineEstimator]:
         """Return the method(s) that score the classic baseline `name` under this config."""
         if name != "guided" or not self.guided_sweep:
-            return [BaselineMethod(name, self.baselines)]
+            return [BaselineEstimator(name, self.baselines)]
         return [
-            BaselineMethod(
+            BaselineEstimator(
                 name,
                 dataclasses.replace(self.baselines, guided_radius_px=radius, guided_eps=eps),
                 key=f"guided@r{radius},eps{eps:g}",
             )
             for radius, eps in self.guided_sweep
         ]
-
-
-class DepthMethod(Protocol):
-    """A way to turn a frame's image and zones into dense depth."""
-
-    name: str
-    """Key in the results (`selftof`, `nearest`, ...)."""
-    label: str
-    """What tables and figures call it."""
-    scale_aware: bool
-    """False: the output has no metric scale and is median-scaled per image."""
-
-    def predict(self, batch: FrameBatch) -> FloatArray:
-        """Return (B, H, W) depth in metres (or relative units when not scale-aware), NaN
-        where there is none, for the batch's images and (possibly dropped) zones."""
-        ...
-
-
-class BaselineMethod:
-    """A classic zone upsampling (`selftof.evaluation.baselines`): needs no model."""
-
-    scale_aware = True
-
-    def __init__(self, name: str, cfg: BaselineConfig, key: str | None = None) -> None:
-        if name not in BASELINES:
-            raise UsageError(f"unknown baseline {name!r}; choose from {', '.join(BASELINES)}")
-        self.method = name
-        self.name = key or name
-        self.label = key or name
-        self.cfg = cfg
-
-    def predict(self, batch: FrameBatch) -> FloatArray:
-        """Upsample each frame's zones to its image size."""
-        return np.stack(
-            [
-                upsample_zones(
-                    self.method,
-                    batch.tof_depth_m[i],
-                    batch.tof_valid[i],
-                    batch.images[i],
-                    self.cfg,
-                )
-                for i in range(len(batch))
-            ]
-        )
 
 
 @dataclass(frozen=True)
@@ -287,7 +234,7 @@ def _abs_rel(metrics: dict[str, float] | None) -> float | None:
 
 def metric_rows(
     per_image: Mapping[tuple[float, str, str], Sequence[dict[str, float] | None]],
-    methods: Sequence[DepthMethod],
+    methods: Sequence[DepthEstimator],
 ) -> list[MetricRow]:
     """Return a result row per (drop rate, region, method name) key of `per_image`, in its
     order: the mean of the key's per-image metrics (None for an image without pixels there)."""
@@ -304,7 +251,7 @@ def metric_rows(
 
 def evaluate_frames(
     frames: GroundTruthFrames,
-    methods: Sequence[DepthMethod],
+    methods: Sequence[DepthEstimator],
     cfg: EvaluateConfig | None = None,
     progress: ProgressCallback | None = None,
 ) -> Evaluation:
@@ -355,7 +302,7 @@ def evaluate_frames(
             seen = batch.with_zones(
                 np.where(valid, batch.tof_depth_m, 0.0).astype(np.float32), valid
             )
-            outputs = {m.name: m.predict(seen) for m in methods}
+            outputs = {m.name: estimate_batch(m, seen) for m in methods}
             for i in range(len(batch)):
                 gt = batch.gt_depth_m[i]
                 masks = {

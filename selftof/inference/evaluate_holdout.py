@@ -28,7 +28,7 @@ from selftof.evaluation.holdout import (
 )
 from selftof.evaluation.metrics import depth_metrics
 from selftof.evaluation.sparsity import zone_pixels
-from selftof.inference.evaluate import DepthMethod
+from selftof.inference.estimate import DepthEstimator, estimate_batch
 from selftof.types import ProgressCallback
 
 __all__ = ["evaluate_holdout", "holdout_rows"]
@@ -53,7 +53,7 @@ def holdout_rows(
 
 def evaluate_holdout(
     frames: GroundTruthFrames,
-    methods: Sequence[DepthMethod],
+    methods: Sequence[DepthEstimator],
     cfg: HoldoutConfig | None = None,
     *,
     batch_size: int = 8,
@@ -73,7 +73,7 @@ def evaluate_holdout(
         seen = batch.with_zones(np.where(shown, batch.tof_depth_m, 0.0).astype(np.float32), shown)
         height, width = batch.gt_depth_m.shape[1:]
         for method in scored:
-            depth_m = method.predict(seen)
+            depth_m = estimate_batch(method, seen)
             scores[method.name].add(depth_m, batch.tof_depth_m, hidden, cfg)
             for i in range(len(batch)):
                 if not hidden[i].any():

@@ -33,8 +33,8 @@ from selftof.evaluation.protocol import (
     zone_region_mask,
 )
 from selftof.evaluation.report import DepthBinErrors
+from selftof.inference.estimate import DepthEstimator, estimate_batch
 from selftof.inference.evaluate import (
-    DepthMethod,
     EvaluateConfig,
     Evaluation,
     _selected_rows,
@@ -64,7 +64,7 @@ def paper_protocol_of(
 
 def evaluate_paper(
     frames: GroundTruthFrames,
-    methods: Sequence[DepthMethod],
+    methods: Sequence[DepthEstimator],
     cfg: EvaluateConfig,
     progress: ProgressCallback | None = None,
 ) -> Evaluation:
@@ -111,7 +111,7 @@ def evaluate_paper(
             seen = batch.with_zones(
                 np.where(valid, batch.tof_depth_m, 0.0).astype(np.float32), valid
             )
-            outputs = {m.name: m.predict(seen) for m in methods}
+            outputs = {m.name: estimate_batch(m, seen) for m in methods}
             for i, row in enumerate(batch.rows):
                 gt = np.asarray(eval_depth[int(gt_index[int(row)])], np.float64)
                 in_zone = zone_region_mask(valid[i], model_size, region, eval_size)

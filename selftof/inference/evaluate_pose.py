@@ -8,15 +8,13 @@ angle). At a zone drop rate the three frames lose the zones of the target's mask
 depth evaluation uses for that frame (training too drops one mask for all frames of a sample).
 
 Only a checkpoint written by training holds the PoseNet (`model.pt`, `checkpoints/last.pt`); an
-exported DepthNet has none, which `load_pose_net` answers with None.
+exported DepthNet has none, which `selftof.models.loading.load_pose_net` answers with None.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
@@ -24,62 +22,16 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import default_collate
 
-from selftof.config import from_dict
 from selftof.data.dataset import TripletDataset
-from selftof.errors import CheckpointError, SelftofError
 from selftof.evaluation.pose import PoseErrors, PoseRow, pose_errors, relative_pose
 from selftof.evaluation.sparsity import drop_keep_mask
-from selftof.io.checkpoint import load_checkpoint
-from selftof.models.config import ModelConfig
-from selftof.models.loading import resolve_model_file
-from selftof.models.pose_net import PoseNet, build_pose_net
+from selftof.models.loading import LoadedPoseNet
 from selftof.types import ProgressCallback
 
-__all__ = ["POSE_PREFIX", "LoadedPoseNet", "evaluate_poses", "load_pose_net", "pose_triplets"]
+__all__ = ["evaluate_poses", "pose_triplets"]
 
-POSE_PREFIX = "pose_net."
-"""Key prefix of the PoseNet's weights in a training checkpoint (selftof.train.system)."""
 SOURCE_OFFSETS: tuple[int, int] = (-1, 1)
 """The sources of a triplet [t-k, t, t+k] relative to its target (as training pairs them)."""
-
-
-@dataclass(frozen=True)
-class LoadedPoseNet:
-    """A PoseNet ready for inference, with where it came from."""
-
-    net: PoseNet
-    config: ModelConfig
-    input_size: tuple[int, int]
-    """(height, width) the model was trained at."""
-    path: Path
-
-
-def load_pose_net(
-    path: str | os.PathLike[str], device: torch.device | str = "cpu"
-) -> LoadedPoseNet | None:
-    """Load the PoseNet of a training checkpoint or run directory in eval mode; None when the
-    checkpoint holds no PoseNet weights (an exported DepthNet)."""
-    file = resolve_model_file(Path(path))
-    data = load_checkpoint(file)
-    config, state = data.get("config"), data.get("model")
-    if not isinstance(config, dict) or not isinstance(state, dict) or "model" not in config:
-        raise CheckpointError(f"{file} holds no model config and weights")
-    pose_state = {k[len(POSE_PREFIX) :]: v for k, v in state.items() if k.startswith(POSE_PREFIX)}
-    if not pose_state:
-        return None
-    try:
-        model_cfg = from_dict(ModelConfig, config["model"], "checkpoint model config")
-    except SelftofError as err:
-        raise CheckpointError(f"{file}: {err}") from err
-    net = build_pose_net(model_cfg)
-    try:
-        net.load_state_dict(pose_state)
-    except RuntimeError as err:
-        raise CheckpointError(
-            f"{file}: PoseNet weights do not fit the saved config ({str(err).splitlines()[0]})"
-        ) from err
-    size = (int(config.get("height", 256)), int(config.get("width", 256)))
-    return LoadedPoseNet(net.eval().to(device), model_cfg, size, file)
 
 
 def pose_triplets(dataset: TripletDataset, max_triplets: int | None = None) -> list[int]:

@@ -41,6 +41,7 @@ from selftof.errors import DatasetError, InputError, UsageError
 from selftof.evaluation.figures import Curve, MethodPanel, error_map_figure, error_vs_depth_figure
 from selftof.evaluation.figures import write_png as _write_png
 from selftof.evaluation.holdout import MIN_VALID_ZONES, HoldoutRow, format_holdout_table
+from selftof.evaluation.methods import METHODS, MODEL_METHOD
 from selftof.evaluation.pose import PoseRow, format_pose_table, pose_rows_to_csv
 from selftof.evaluation.report import (
     REGION_TEXT,
@@ -50,15 +51,8 @@ from selftof.evaluation.report import (
     rate_text,
     rows_to_csv,
 )
-from selftof.inference.evaluate import (
-    METHODS,
-    MODEL_METHOD,
-    BaselineMethod,
-    DepthMethod,
-    EvaluateConfig,
-    Evaluation,
-    evaluate_frames,
-)
+from selftof.inference.estimate import BaselineEstimator, DepthEstimator
+from selftof.inference.evaluate import EvaluateConfig, Evaluation, evaluate_frames
 from selftof.inference.evaluate_holdout import evaluate_holdout
 from selftof.io.outputs import (
     OutputKind,
@@ -260,7 +254,7 @@ def run_evaluation(
     force: bool = False,
     progress: ProgressCallback | None = None,
     ingest_progress: ProgressCallback | None = None,
-    methods: list[DepthMethod] | None = None,
+    methods: list[DepthEstimator] | None = None,
 ) -> EvaluateSummary:
     """Evaluate the methods of `cfg` on a dataset folder or a log and write the results folder.
 
@@ -307,7 +301,7 @@ def run_evaluation(
                 "(--holdout-frames 0): nothing to score"
             )
         info["dataset"] = _dataset_info(frames or scene)
-        chosen: list[DepthMethod] = []
+        chosen: list[DepthEstimator] = []
         for name in cfg.methods:
             if name == MODEL_METHOD:
                 assert loaded is not None
@@ -390,7 +384,7 @@ def run_evaluation(
 def _ground_truth_evaluation(
     src: Path,
     frames: GroundTruthFrames | None,
-    methods: Sequence[DepthMethod],
+    methods: Sequence[DepthEstimator],
     cfg: EvaluateConfig,
     progress: ProgressCallback | None,
 ) -> Evaluation | None:
@@ -413,7 +407,7 @@ def _ground_truth_table(
     src: Path,
     evaluation: Evaluation,
     frames: GroundTruthFrames,
-    methods: Sequence[DepthMethod],
+    methods: Sequence[DepthEstimator],
     cfg: EvaluateConfig,
 ) -> str:
     """Return the ground-truth result table with its title and the best-classic lines."""
@@ -446,7 +440,8 @@ def _pose_rows(
 ) -> tuple[list[PoseRow], str | None]:
     """Return the PoseNet's pose rows, or none and why (no PoseNet, no poses, no triplet)."""
     from selftof.device import resolve_device
-    from selftof.inference.evaluate_pose import evaluate_poses, load_pose_net
+    from selftof.inference.evaluate_pose import evaluate_poses
+    from selftof.models.loading import load_pose_net
 
     if not frames.manifest.get("has_pose"):
         return [], "the dataset has no ground-truth poses (ingest a log with a pose topic)"
@@ -472,9 +467,9 @@ def _pose_rows(
     return rows, None
 
 
-def _classic_keys(methods: Sequence[DepthMethod]) -> list[str]:
+def _classic_keys(methods: Sequence[DepthEstimator]) -> list[str]:
     """Return the result keys of the classic methods among `methods`."""
-    return [m.name for m in methods if isinstance(m, BaselineMethod)]
+    return [m.name for m in methods if isinstance(m, BaselineEstimator)]
 
 
 def _load_model(model: str | os.PathLike[str], device: str, info: dict[str, Any]) -> LoadedModel:
@@ -495,8 +490,8 @@ def _load_model(model: str | os.PathLike[str], device: str, info: dict[str, Any]
     return loaded
 
 
-def _model_method(loaded: LoadedModel, frames: GroundTruthFrames) -> DepthMethod:
+def _model_method(loaded: LoadedModel, frames: GroundTruthFrames) -> DepthEstimator:
     """Return the loaded model as a method for these frames (checks the zone grid)."""
-    from selftof.inference.evaluate_model import ModelMethod
+    from selftof.inference.estimate import ModelEstimator
 
-    return ModelMethod(loaded, frames.grid)
+    return ModelEstimator(loaded, grid=frames.grid)

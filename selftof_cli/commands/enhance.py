@@ -7,6 +7,7 @@ from typing import Any
 
 import click
 
+from selftof.evaluation.methods import METHODS, MODEL_METHOD
 from selftof_cli.options import (
     layout_config,
     layout_options,
@@ -100,8 +101,8 @@ def _topic_options(func: Any) -> Any:
 )
 @click.option(
     "--method",
-    type=click.Choice(["selftof", "nearest", "bilinear", "guided"]),
-    default="selftof",
+    type=click.Choice(METHODS),
+    default=MODEL_METHOD,
     show_default=True,
     help="A trained model, or a zone upsampling baseline.",
 )

@@ -72,8 +72,7 @@ Example:
 
 def _methods(text: str | None, has_model: bool) -> tuple[str, ...]:
     """Parse --methods; by default the model (when given) and every baseline."""
-    from selftof.evaluation.baselines import BASELINES
-    from selftof.inference.evaluate import MODEL_METHOD
+    from selftof.evaluation.methods import BASELINES, MODEL_METHOD
 
     if text is None:
         return ((MODEL_METHOD,) if has_model else ()) + BASELINES

@@ -4,6 +4,7 @@ and methods that know the answer."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,7 @@ import numpy.typing as npt
 import pytest
 from trainkit import tiny_train_config
 
-from selftof.data.frames import FrameBatch
+from selftof.inference.estimate import FrameInput
 
 EVAL_SIZE = 128
 """Side of the evaluation dataset: its 16 px zones suit the guided filter's paper radius (10 px);
@@ -72,37 +73,57 @@ def tiny_model(tmp_path_factory: pytest.TempPathFactory, dataset: Path) -> Path:
     return run
 
 
+def _by_image(dataset: Path) -> dict[bytes, tuple[int, npt.NDArray[np.float32]]]:
+    """Return each frame's (row, ground truth) by its image's bytes: what a test method that
+    knows the answer looks a frame up by (estimators see images and zones only)."""
+    from selftof.data.frames import GroundTruthFrames
+
+    frames = GroundTruthFrames(dataset)
+    batch = frames.batch(frames.rows)
+    table = {
+        image.tobytes(): (int(row), gt.astype(np.float32))
+        for image, row, gt in zip(batch.images, batch.rows, batch.gt_depth_m, strict=True)
+    }
+    assert len(table) == len(batch), "the frames' images must differ for the lookup"
+    return table
+
+
 class Oracle:
     """A method that returns the ground truth (times `scale`): a perfect prediction, or a
     perfect one up to scale when `scale_aware` is False."""
 
-    def __init__(self, name: str = "oracle", scale: float = 1.0, scale_aware: bool = True):
+    def __init__(
+        self, dataset: Path, name: str = "oracle", scale: float = 1.0, scale_aware: bool = True
+    ):
         self.name = name
         self.label = name
         self.scale = scale
         self.scale_aware = scale_aware
+        self.truth = _by_image(dataset)
 
-    def predict(self, batch: FrameBatch) -> npt.NDArray[np.float32]:
-        gt = batch.gt_depth_m.astype(np.float32)
-        return np.where(gt > 0, gt * np.float32(self.scale), np.nan).astype(np.float32)
+    def estimate(self, frames: Sequence[FrameInput]) -> list[npt.NDArray[np.float32]]:
+        out = []
+        for frame in frames:
+            gt = self.truth[frame.image_rgb.tobytes()][1]
+            out.append(np.where(gt > 0, gt * np.float32(self.scale), np.nan).astype(np.float32))
+        return out
 
 
 class Recorder:
     """A method that upsamples like `nearest` and records the zones it was given per frame."""
 
-    def __init__(self, name: str) -> None:
+    def __init__(self, name: str, dataset: Path) -> None:
         self.name = name
         self.label = name
         self.scale_aware = True
+        self.rows = {key: row for key, (row, _) in _by_image(dataset).items()}
         self.seen: list[tuple[int, npt.NDArray[np.bool_], npt.NDArray[np.float32]]] = []
 
-    def predict(self, batch: FrameBatch) -> npt.NDArray[np.float32]:
+    def estimate(self, frames: Sequence[FrameInput]) -> list[npt.NDArray[np.float32]]:
         from selftof.evaluation.baselines import upsample_zones
 
         out = []
-        for i in range(len(batch)):
-            self.seen.append((int(batch.rows[i]), batch.tof_valid[i], batch.tof_depth_m[i]))
-            out.append(
-                upsample_zones("nearest", batch.tof_depth_m[i], batch.tof_valid[i], batch.images[i])
-            )
-        return np.stack(out)
+        for frame in frames:
+            self.seen.append((self.rows[frame.image_rgb.tobytes()], frame.valid, frame.zones_m))
+            out.append(upsample_zones("nearest", frame.zones_m, frame.valid, frame.image_rgb))
+        return out

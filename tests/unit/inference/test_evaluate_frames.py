@@ -14,7 +14,8 @@ from selftof.errors import UsageError
 from selftof.evaluation.baselines import BASELINES, BaselineConfig
 from selftof.evaluation.metrics import METRIC_NAMES, EvalProtocol
 from selftof.evaluation.sparsity import drop_keep_mask
-from selftof.inference.evaluate import BaselineMethod, EvaluateConfig, evaluate_frames
+from selftof.inference.estimate import BaselineEstimator
+from selftof.inference.evaluate import EvaluateConfig, evaluate_frames
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +34,7 @@ def _row(evaluation, method: str, rate: float = 0.0, region: str = "all"):  # ty
 
 def test_baselines_rank_as_physics_says(dataset: Path) -> None:
     frames = GroundTruthFrames(dataset)
-    methods = [BaselineMethod(name, BaselineConfig()) for name in BASELINES]
+    methods = [BaselineEstimator(name, BaselineConfig()) for name in BASELINES]
     evaluation = evaluate_frames(frames, methods, EvaluateConfig(figure_frames=0))
     assert evaluation.frames == len(frames) == 20
     abs_rel = {m: _row(evaluation, m).metrics["abs_rel"] for m in BASELINES}  # type: ignore[index]
@@ -45,7 +46,7 @@ def test_baselines_rank_as_physics_says(dataset: Path) -> None:
 
 def test_a_perfect_prediction_scores_perfectly_in_every_region(dataset: Path) -> None:
     frames = GroundTruthFrames(dataset)
-    methods = [Oracle(), Oracle("ambiguous", scale=3.0, scale_aware=False)]
+    methods = [Oracle(dataset), Oracle(dataset, "ambiguous", scale=3.0, scale_aware=False)]
     cfg = EvaluateConfig(drop_rates=(0.0, 0.4), figure_frames=0)
     evaluation = evaluate_frames(frames, methods, cfg)
     for row in evaluation.rows:
@@ -62,7 +63,7 @@ def test_a_perfect_prediction_scores_perfectly_in_every_region(dataset: Path) ->
 
 def test_every_method_sees_the_same_seeded_drop_mask(dataset: Path) -> None:
     frames = GroundTruthFrames(dataset)
-    a, b = Recorder("a"), Recorder("b")
+    a, b = Recorder("a", dataset), Recorder("b", dataset)
     cfg = EvaluateConfig(drop_rates=(0.4,), seed=7, batch_size=3, figure_frames=0)
     evaluate_frames(frames, [a, b], cfg)
     assert len(a.seen) == len(b.seen) == len(frames)
@@ -83,7 +84,7 @@ def test_every_method_sees_the_same_seeded_drop_mask(dataset: Path) -> None:
 def test_dropping_zones_hurts_out_of_zone_pixels_most(dataset: Path) -> None:
     frames = GroundTruthFrames(dataset)
     cfg = EvaluateConfig(drop_rates=(0.0, 0.4), figure_frames=0)
-    evaluation = evaluate_frames(frames, [BaselineMethod("nearest", BaselineConfig())], cfg)
+    evaluation = evaluate_frames(frames, [BaselineEstimator("nearest", BaselineConfig())], cfg)
     regions = [(r.drop_rate, r.region) for r in evaluation.rows]
     assert regions == [
         (0.0, "all"),
@@ -108,7 +109,7 @@ def test_frames_without_a_valid_zone_are_skipped_for_every_method(
     valid[:3] = False
     np.save(copy / "tof_valid.npy", valid)
     frames = GroundTruthFrames(copy)
-    methods = [Oracle(), BaselineMethod("bilinear", BaselineConfig())]
+    methods = [Oracle(copy), BaselineEstimator("bilinear", BaselineConfig())]
     evaluation = evaluate_frames(frames, methods, EvaluateConfig(figure_frames=0))
     assert evaluation.frames == len(frames) - 3 and evaluation.frames_without_zones == 3
     assert {r.frames for r in evaluation.rows} == {len(frames) - 3}
@@ -118,7 +119,7 @@ def test_snapshots_and_depth_bins(dataset: Path) -> None:
     frames = GroundTruthFrames(dataset)
     cfg = EvaluateConfig(drop_rates=(0.0, 0.2), figure_frames=2, max_frames=5, depth_bin_m=0.5)
     evaluation = evaluate_frames(
-        frames, [Oracle(), BaselineMethod("nearest", BaselineConfig())], cfg
+        frames, [Oracle(dataset), BaselineEstimator("nearest", BaselineConfig())], cfg
     )
     assert evaluation.frames == 5
     assert [(s.row, s.drop_rate) for s in evaluation.snapshots] == [

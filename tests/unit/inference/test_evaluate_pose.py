@@ -18,15 +18,11 @@ from unit.inference.evalkit import tiny_model
 from selftof.data.dataset import TripletDataset
 from selftof.evaluation.pose import relative_pose
 from selftof.inference.evaluate import EvaluateConfig
-from selftof.inference.evaluate_pose import (
-    LoadedPoseNet,
-    evaluate_poses,
-    load_pose_net,
-    pose_triplets,
-)
+from selftof.inference.evaluate_pose import evaluate_poses, pose_triplets
 from selftof.inference.evaluate_run import run_evaluation
 from selftof.io.checkpoint import load_checkpoint, save_checkpoint
 from selftof.models.config import model_preset
+from selftof.models.loading import LoadedPoseNet, load_pose_net
 
 
 @pytest.fixture(scope="module")

@@ -12,8 +12,8 @@ from unit.inference.evalkit import Oracle, eval_dataset, ingest_config, tiny_mod
 
 from selftof.data.frames import GroundTruthFrames
 from selftof.errors import InputError, UsageError
+from selftof.inference.estimate import ModelEstimator
 from selftof.inference.evaluate import EvaluateConfig, evaluate_frames
-from selftof.inference.evaluate_model import ModelMethod
 from selftof.inference.evaluate_run import default_output, run_evaluation
 from selftof.models.config import model_preset
 from selftof.models.depth_net import build_depth_net
@@ -141,7 +141,7 @@ def _loaded(preset: str, grid: tuple[int, int] = (8, 8)) -> LoadedModel:
 
 
 def test_a_scale_ambiguous_model_is_median_scaled(dataset: Path) -> None:
-    method = ModelMethod(_loaded("monodepth2"), (8, 8))
+    method = ModelEstimator(_loaded("monodepth2"), grid=(8, 8))
     assert not method.scale_aware and method.label == "monodepth2 (median-scaled)"
     frames = GroundTruthFrames(dataset)
     cfg = EvaluateConfig(max_frames=2, figure_frames=0)
@@ -152,7 +152,7 @@ def test_a_scale_ambiguous_model_is_median_scaled(dataset: Path) -> None:
 
 def test_a_model_of_another_zone_grid_is_refused() -> None:
     with pytest.raises(UsageError, match="4x4 zone grid"):
-        ModelMethod(_loaded("selftof", (4, 4)), (8, 8))
+        ModelEstimator(_loaded("selftof", (4, 4)), grid=(8, 8))
 
 
 def test_output_refusals(dataset: Path, tmp_path: Path) -> None:
@@ -182,7 +182,7 @@ def test_output_refusals(dataset: Path, tmp_path: Path) -> None:
 
 def test_a_failure_midway_leaves_the_old_results(dataset: Path, tmp_path: Path) -> None:
     class Broken(Oracle):
-        def predict(self, batch):  # type: ignore[no-untyped-def]
+        def estimate(self, frames):  # type: ignore[no-untyped-def]
             raise RuntimeError("boom")
 
     cfg = EvaluateConfig(figure_frames=0, max_frames=2)
@@ -190,14 +190,14 @@ def test_a_failure_midway_leaves_the_old_results(dataset: Path, tmp_path: Path) 
     run_evaluation(dataset, cfg, out_dir=out)
     before = (out / "metrics.json").read_bytes()
     with pytest.raises(RuntimeError, match="boom"):
-        run_evaluation(dataset, cfg, out_dir=out, force=True, methods=[Broken()])
+        run_evaluation(dataset, cfg, out_dir=out, force=True, methods=[Broken(dataset)])
     assert (out / "metrics.json").read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["eval"]
 
 
 def test_a_perfect_method_through_the_whole_pipeline(dataset: Path, tmp_path: Path) -> None:
     cfg = EvaluateConfig(methods=("nearest",), drop_rates=(0.0, 0.2), figure_frames=0)
-    summary = run_evaluation(dataset, cfg, out_dir=tmp_path / "e", methods=[Oracle()])
+    summary = run_evaluation(dataset, cfg, out_dir=tmp_path / "e", methods=[Oracle(dataset)])
     data = json.loads((tmp_path / "e" / "metrics.json").read_text())
     oracle = [r for r in data["results"] if r["method"] == "oracle"]
     assert len(oracle) == 5
