@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from selftof.data.config import ToFConfig
-from selftof.data.sync import OffsetStats, median_period_ns, offset_stats
+from selftof.data.sync import OffsetStats, offset_stats, time_base
 from selftof.io.decode import (
     decode_intrinsics,
     decode_tof,
@@ -162,7 +162,9 @@ def inspect_log(
         total = sum(t.count or 0 for t in infos.values()) or None
         counts: dict[str, list[int]] = {}
         camera_ns: list[int] = []
+        camera_log_ns: list[int] = []
         tof_ns: list[int] = []
+        tof_log_ns: list[int] = []
         valid_zones = 0
         zones = 0
         grid: tuple[int, int] | None = None
@@ -178,14 +180,15 @@ def inspect_log(
                 continue
             try:
                 if message.topic == camera:
-                    stamp = message_stamp_ns(message.decode())
-                    camera_ns.append(stamp or message.log_time_ns)
+                    camera_ns.append(message_stamp_ns(message.decode()))
+                    camera_log_ns.append(message.log_time_ns)
                     continue
                 frame = decode_tof(message, valid_status, tof.max_range_m)
             except DecodeError:
                 unreadable[message.topic] = unreadable.get(message.topic, 0) + 1
                 continue
-            tof_ns.append(frame.stamp_ns or message.log_time_ns)
+            tof_ns.append(frame.stamp_ns)
+            tof_log_ns.append(message.log_time_ns)
             valid_zones += int(frame.valid.sum())
             zones += frame.valid.size
             grid = frame.grid
@@ -200,9 +203,12 @@ def inspect_log(
     stats = tuple(
         TopicStats(info, *counts.get(name, [0, 0, 0])) for name, info in sorted(infos.items())
     )
-    tof_stamps = np.sort(np.asarray(tof_ns, np.int64))
+    # Offsets on the clock ingest would pair by, with its tolerance (no --sync-tolerance-s here).
+    base = time_base(camera_ns, tof_ns, tof_log_ns, None)
     offsets = offset_stats(
-        np.asarray(camera_ns, np.int64), tof_stamps, median_period_ns(tof_stamps) // 2
+        base.time_ns(np.asarray(camera_ns, np.int64), np.asarray(camera_log_ns, np.int64)),
+        base.time_ns(np.asarray(tof_ns, np.int64), np.asarray(tof_log_ns, np.int64)),
+        base.tolerance_ns,
     )
     return LogReport(
         path,

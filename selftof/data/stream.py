@@ -1,7 +1,8 @@
 """Pair camera frames with ToF frames while a log streams by, as ingest pairs them on the whole log.
 
 Ingest reads every frame first and then gives each camera frame the ToF frame of nearest stamp
-within a tolerance (`selftof.data.sync.pair_nearest`). `StreamPairer` gives the same pairs from
+within a tolerance (`selftof.data.sync.pair_nearest`, on the clock and with the tolerance
+`selftof.data.sync.time_base` settles). `StreamPairer` gives the same pairs from
 one time-ordered pass: it holds a camera frame until no ToF frame still to come could be within
 the tolerance of it, then pairs it with the nearest of the ToF frames it has seen (ties to the
 earlier stamp, as `pair_nearest` breaks them) and hands it on, in arrival order. Memory stays
@@ -21,13 +22,10 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
-import numpy as np
-import numpy.typing as npt
-
-from selftof.data.sync import median_period_ns
+from selftof.data.sync import sync_tolerance_ns  # noqa: F401 - moved to sync; old imports
 from selftof.errors import UsageError
 
-__all__ = ["Pair", "StreamPairer", "StreamSyncConfig", "sync_tolerance_ns"]
+__all__ = ["Pair", "StreamPairer", "StreamSyncConfig"]
 
 C = TypeVar("C")
 T = TypeVar("T")
@@ -67,13 +65,6 @@ class Pair(Generic[C, T]):
     def offset_ns(self) -> int:
         """Return the ToF stamp minus the camera stamp (0 when unpaired, as ingest stores it)."""
         return self.tof_stamp_ns - self.stamp_ns if self.tof is not None else 0
-
-
-def sync_tolerance_ns(tof_stamps_ns: npt.NDArray[np.int64], tolerance_s: float | None) -> int:
-    """Return the pairing tolerance ingest uses: `tolerance_s`, else half the median ToF period."""
-    if tolerance_s is not None:
-        return round(tolerance_s * 1e9)
-    return median_period_ns(np.sort(np.asarray(tof_stamps_ns, np.int64))) // 2
 
 
 class StreamPairer(Generic[C, T]):

@@ -24,9 +24,10 @@ import numpy as np
 import numpy.typing as npt
 
 from selftof.data.config import IngestConfig
-from selftof.data.ingest import try_decode_tof
 from selftof.data.layout import ZoneLayout
+from selftof.data.plan import try_decode_tof
 from selftof.data.stream import Pair, StreamPairer, StreamSyncConfig
+from selftof.data.sync import TimeBase
 from selftof.inference.estimate import DepthEstimator, FrameInput
 from selftof.inference.points import backproject, point_cloud_msg
 from selftof.io.decode import decode_camera, message_stamp_ns
@@ -85,11 +86,9 @@ class OutputSpec:
 
 
 @dataclass(frozen=True)
-class SyncPlan:
-    """How frames are paired: ingest's time base and tolerance."""
+class SyncPlan(TimeBase):
+    """How frames are paired: ingest's time base and tolerance (`selftof.data.sync.time_base`)."""
 
-    use_log_time: bool
-    tolerance_ns: int
     camera_messages: int | None
     """For the progress bar; None when the log does not say."""
 
@@ -285,7 +284,7 @@ class FrameReader:
         if topic == self.tof:
             zones = try_decode_tof(self._message(record), self.ingest)
             if zones is not None and zones.grid == self.layout.grid:
-                t = record.log_time_ns if self.sync.use_log_time else zones.stamp_ns
+                t = self.sync.time_ns(zones.stamp_ns, record.log_time_ns)
                 arranged = (self.layout.arrange(zones.depth_m), self.layout.arrange(zones.valid))
                 return self.pairer.add_tof(t, record.log_time_ns, arranged)
         return self.pairer.advance(record.log_time_ns)
@@ -308,7 +307,7 @@ class FrameReader:
             message.topic, message.schema, message.log_time_ns, message.raw, lambda _: decoded
         )
         frame.stamp_ns = message_stamp_ns(decoded)
-        frame.time_ns = record.log_time_ns if self.sync.use_log_time else frame.stamp_ns
+        frame.time_ns = self.sync.time_ns(frame.stamp_ns, record.log_time_ns)
         if frame.time_ns == 0 and not self._warned_unstamped:
             # Ingest, reading the whole log first, would pair all of it by log time.
             log.warning(

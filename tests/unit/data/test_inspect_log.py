@@ -63,3 +63,27 @@ def test_salvaged_log_is_reported(tmp_path: Path) -> None:
     report = inspect_log(lm.cut(full, 0.6))
     assert report.salvaged and "salvaged:" in report.to_text()
     assert report.detection.topic("camera") == lm.TOPICS["camera"]
+
+
+def test_inspect_reads_the_sync_on_the_clock_ingest_pairs_by(tmp_path: Path) -> None:
+    """A ToF driver that leaves header stamps at 0 beside a camera stamped on another clock:
+    ingest pairs by log time (`selftof.data.sync.time_base`), and inspect's offsets are on that
+    clock too, not camera stamps against ToF log times."""
+    from selftof.data.ingest import ingest_logs
+    from selftof.io.writer import LogWriter
+
+    spec = lm.LogSpec(frames=12)
+    seen = {lm.TOPICS["zones"]: 0, lm.TOPICS["camera"]: 0}
+    path = tmp_path / "mixed.mcap"
+    with LogWriter(path) as writer:
+        for t, topic, msg in lm.messages(spec):
+            if topic == lm.TOPICS["zones"]:
+                msg = lm.tof_msg(spec, seen[topic], 0)[1]
+            elif topic == lm.TOPICS["camera"]:
+                msg = lm.camera_msg(spec, seen[topic], t + 10**10)[1]  # a clock 10 s ahead
+            seen[topic] = seen.get(topic, 0) + 1
+            writer.write(topic, msg, t)
+    offsets = inspect_log(path).offsets
+    summary = ingest_logs([path], tmp_path / "ds")
+    assert offsets is not None and summary.logs[0].synced == offsets.within == 11
+    assert abs(offsets.median_ns) < lm.TOF_PERIOD_NS

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from selftof.data.stream import Pair, StreamPairer, StreamSyncConfig, sync_tolerance_ns
-from selftof.data.sync import pair_nearest
+from selftof.data.stream import Pair, StreamPairer, StreamSyncConfig
+from selftof.data.sync import pair_nearest, sync_tolerance_ns
 from selftof.errors import UsageError
 
 MS = 1_000_000
