@@ -22,7 +22,6 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
-from selftof.data.sync import sync_tolerance_ns  # noqa: F401 - moved to sync; old imports
 from selftof.errors import UsageError
 
 __all__ = ["Pair", "StreamPairer", "StreamSyncConfig"]

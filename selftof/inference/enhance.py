@@ -36,14 +36,13 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
-import numpy as np
-
 from selftof._version import __version__
 from selftof.config import check_frame_memory, parse_size, to_dict
 from selftof.data.config import IngestConfig
-from selftof.data.ingest import plan_log, try_decode_tof
 from selftof.data.layout import ZoneLayout
-from selftof.data.stream import StreamSyncConfig, sync_tolerance_ns
+from selftof.data.plan import LogPlan, plan_log, try_decode_tof
+from selftof.data.stream import StreamSyncConfig
+from selftof.data.sync import LOG_TIME_WARNING, time_base
 from selftof.errors import InputError, UsageError
 from selftof.evaluation.baselines import BaselineConfig
 from selftof.evaluation.methods import METHODS, MODEL_METHOD
@@ -269,17 +268,17 @@ def _sync_plan(
     layout: ZoneLayout,
     cfg: IngestConfig,
 ) -> SyncPlan:
-    """Settle the pairing as ingest does, from a pass over the ToF topic.
+    """Settle the pairing as ingest does (`selftof.data.sync.time_base`), from a pass over the
+    ToF topic.
 
-    Ingest pairs by log time when any camera or ToF stamp is 0, and takes half the median ToF
-    period as the tolerance unless one is given (selftof/data/ingest.py). The ToF stamps are
-    read first (all of them, unless the tolerance is given: then the first); camera stamps are
-    judged by the first frame, as reading them all would cost a second pass over the images.
+    The ToF stamps are read first (all of them, unless the tolerance is given: then the first);
+    camera stamps are judged by the first frame, as reading them all would cost a second pass
+    over the images.
     """
     try:
-        camera_unstamped = message_stamp_ns(first_camera.decode()) == 0
+        camera_stamps = [message_stamp_ns(first_camera.decode())]
     except DecodeError:
-        camera_unstamped = False
+        camera_stamps = []
     tof_stamps: list[int] = []
     tof_log: list[int] = []
     stream = reader.messages([tof])
@@ -295,16 +294,11 @@ def _sync_plan(
         stream.close()
     if not tof_stamps:
         raise InputError(f"{reader.path}: no readable ToF message on {tof}")
-    use_log_time = camera_unstamped or 0 in tof_stamps
-    if use_log_time:
-        log.warning("%s: messages without header stamps; pairing by log time", reader.path)
-    stamps = np.asarray(tof_log if use_log_time else tof_stamps, np.int64)
+    base = time_base(camera_stamps, tof_stamps, tof_log, cfg.sync.tolerance_s)
+    if base.use_log_time:
+        log.warning(LOG_TIME_WARNING, reader.path)
     counts = {t.name: t.count for t in reader.topics()}
-    return SyncPlan(
-        use_log_time,
-        sync_tolerance_ns(stamps, cfg.sync.tolerance_s),
-        counts.get(first_camera.topic),
-    )
+    return SyncPlan(base.use_log_time, base.tolerance_ns, counts.get(first_camera.topic))
 
 
 def _output_layout(layout: ZoneLayout, size: str | tuple[int, int]) -> ZoneLayout:
@@ -510,7 +504,7 @@ class _Plan:
     log_path: Path
     reader: LogReader
     ingest: IngestConfig
-    ingest_plan: Any
+    ingest_plan: LogPlan
     """Ingest's plan of the log (detection, layout, camera intrinsics)."""
     estimation: _Estimation
     sync: SyncPlan
@@ -522,8 +516,7 @@ class _Plan:
     @property
     def camera_k(self) -> Intrinsics:
         """Return the camera's intrinsics (at its own resolution)."""
-        k: Intrinsics = self.ingest_plan.k_source
-        return k
+        return self.ingest_plan.k_source
 
     @property
     def depth_k(self) -> Intrinsics:
@@ -541,14 +534,13 @@ def _plan_log(
     # Ground truth plays no part; leaving it out keeps detection from asking which depth
     # image is ground truth in a log that is enhanced already.
     ingest = replace(cfg.ingest, topics=replace(cfg.ingest.topics, gt=NONE))
-    plans: list[Any] = []
+    plans: list[LogPlan] = []
 
     def layout_for(width: int, height: int) -> ZoneLayout:
         """Plan the log with ingest's code for a working size; return its layout."""
         sized = replace(ingest, layout=replace(ingest.layout, width=width, height=height))
         plans.append(plan_log(log_path, reader, sized))
-        layout: ZoneLayout = plans[-1].layout
-        return layout
+        return plans[-1].layout
 
     estimation = _estimation(cfg, layout_for, announce)
     plan = plans[-1]

@@ -23,7 +23,6 @@ the time or machine, so the same inputs and settings give the same file byte for
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import shutil
 from collections.abc import Sequence
@@ -57,6 +56,7 @@ from selftof.inference.evaluate_holdout import evaluate_holdout
 from selftof.io.outputs import (
     OutputKind,
     atomic_write,
+    atomic_write_json,
     check_output,
     folder_recogniser,
     json_format,
@@ -139,11 +139,6 @@ def _check_methods(cfg: EvaluateConfig, model: str | os.PathLike[str] | None) ->
         raise UsageError(f"method {MODEL_METHOD} needs a trained model: pass --model CKPT")
     if model is not None and MODEL_METHOD not in cfg.methods:
         raise UsageError(f"--model is given but --methods does not name {MODEL_METHOD}")
-
-
-def _write_text(path: Path, text: str) -> Path:
-    """Write text atomically (temporary file beside it, then rename)."""
-    return atomic_write(path, text)
 
 
 def _results_json(
@@ -343,12 +338,11 @@ def run_evaluation(
             results["best_classic"] = [
                 b.to_dict() for b in best_classic(evaluation.rows, _classic_keys(chosen))
             ]
-        text = json.dumps(results, indent=2, allow_nan=False) + "\n"
-        files = [_write_text(tmp / METRICS_JSON, text)]
+        files = [atomic_write_json(tmp / METRICS_JSON, results, allow_nan=False)]
         if evaluation is not None:
-            files.append(_write_text(tmp / METRICS_CSV, rows_to_csv(evaluation.rows)))
+            files.append(atomic_write(tmp / METRICS_CSV, rows_to_csv(evaluation.rows)))
         if pose_rows:
-            files.append(_write_text(tmp / POSE_CSV, pose_rows_to_csv(pose_rows)))
+            files.append(atomic_write(tmp / POSE_CSV, pose_rows_to_csv(pose_rows)))
         if evaluation is not None:
             files += _figures(evaluation, cfg, tmp / FIGURES, src.name)
     tables = []
