@@ -8,16 +8,7 @@ from typing import Any
 import click
 
 from selftof.evaluation.methods import METHODS, MODEL_METHOD
-from selftof_cli.options import (
-    layout_config,
-    layout_options,
-    lazy_progress,
-    max_range_option,
-    parse_intrinsics,
-    sync_tolerance_option,
-    tof_config,
-    valid_status_option,
-)
+from selftof_cli.options import LogOptions, lazy_progress, log_options
 
 HELP = """\
 Write a copy of LOG with dense metric depth added: every message, schema, channel, metadata
@@ -59,20 +50,6 @@ Example:
   selftof enhance logs/*.mcap --output-dir enhanced/ --jobs 4
   selftof enhance /shared/logs/*.mcap --output-dir /shared/enhanced --ray auto
 """
-
-
-def _topic_options(func: Any) -> Any:
-    """Add the input --*-topic options (ingest's, less ground truth, which enhance ignores)."""
-    for option in reversed(
-        [
-            click.option("--camera-topic", help="Camera image topic, when several fit."),
-            click.option("--camera-info-topic", help="Camera intrinsics topic (CameraInfo)."),
-            click.option("--tof-topic", help="ToF topic (zones message or 8x8 / 4x4 image)."),
-            click.option("--tof-info-topic", help="CameraInfo of a ToF image topic (its FoV)."),
-        ]
-    ):
-        func = option(func)
-    return func
 
 
 @click.command("enhance", help=HELP)
@@ -156,15 +133,11 @@ def _topic_options(func: Any) -> Any:
 @click.option(
     "--threads", type=click.IntRange(1), help="CPU threads for the network [default: torch's]."
 )
-@_topic_options
-@layout_options
+@log_options(ground_truth=False)
 @click.option(
     "--size",
     help="Working size of the baselines: N or WxH, width first [default: 256; a model: its own].",
 )
-@valid_status_option
-@max_range_option
-@sync_tolerance_option
 @click.option(
     "--compression",
     type=click.Choice(["zstd", "lz4", "none"]),
@@ -195,28 +168,14 @@ def command(
     precision: str,
     backend: str,
     threads: int | None,
-    intrinsics: str | None,
-    camera_topic: str | None,
-    camera_info_topic: str | None,
-    tof_topic: str | None,
-    tof_info_topic: str | None,
-    layout: str,
-    tof_fov: str | None,
-    transpose_zones: bool,
-    flip_zones_x: bool,
-    flip_zones_y: bool,
+    reading: LogOptions,
     size: str | None,
-    valid_status: str,
-    max_range: float,
-    sync_tolerance_s: float | None,
     compression: str,
     force: bool,
 ) -> None:
     from selftof.config import parse_size
-    from selftof.data.config import IngestConfig, SyncConfig
     from selftof.errors import UsageError
     from selftof.inference.enhance import EnhanceConfig, enhance_log
-    from selftof.io.detect import NONE, TopicChoice
 
     if output_dir is None:
         if output is None:
@@ -234,20 +193,7 @@ def command(
     cfg = EnhanceConfig(
         method=method,
         model=model,
-        ingest=IngestConfig(
-            topics=TopicChoice(camera_topic, camera_info_topic, tof_topic, tof_info_topic, NONE),
-            intrinsics=parse_intrinsics(intrinsics),
-            layout=layout_config(
-                layout,
-                tof_fov,
-                transpose_zones,
-                flip_zones_x,
-                flip_zones_y,
-                parse_size(size or "256"),
-            ),
-            tof=tof_config(valid_status, max_range),
-            sync=SyncConfig(tolerance_s=sync_tolerance_s),
-        ),
+        ingest=reading.ingest_config(parse_size(size) if size else None),
         depth_topic=depth_topic,
         camera_info_topic=depth_info_topic,
         points=points,

@@ -4,22 +4,10 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
 
 import click
 
-from selftof_cli.options import (
-    layout_config,
-    layout_options,
-    lazy_progress,
-    max_range_option,
-    parse_floats,
-    parse_intrinsics,
-    sync_tolerance_option,
-    tof_config,
-    topic_options,
-    valid_status_option,
-)
+from selftof_cli.options import LogOptions, lazy_progress, log_options, option_given, parse_floats
 
 HELP = """\
 Score dense depth against ground truth: a trained model (--model) and the baselines that need
@@ -90,60 +78,6 @@ def _rates(text: str) -> tuple[float, ...]:
     if not rates:
         raise UsageError(f"--drop-rate takes comma-separated fractions, got {text!r}")
     return rates
-
-
-def _ingest_config(options: dict[str, Any]) -> Any:
-    """Build the IngestConfig of a log from the ingest options (defaults as `selftof ingest`)."""
-    from selftof.config import parse_size
-    from selftof.data.config import IngestConfig, SyncConfig
-    from selftof.io.detect import TopicChoice
-
-    base = IngestConfig()
-    width, height = (
-        parse_size(options["size"]) if options["size"] else (base.layout.width, base.layout.height)
-    )
-    return IngestConfig(
-        topics=TopicChoice(
-            options["camera_topic"],
-            options["camera_info_topic"],
-            options["tof_topic"],
-            options["tof_info_topic"],
-            options["gt_topic"],
-            options["pose_topic"],
-        ),
-        intrinsics=parse_intrinsics(options["intrinsics"]),
-        layout=layout_config(
-            options["layout"],
-            options["tof_fov"],
-            options["transpose_zones"],
-            options["flip_zones_x"],
-            options["flip_zones_y"],
-            (width, height),
-        ),
-        tof=tof_config(options["valid_status"], options["max_range"]),
-        sync=SyncConfig(tolerance_s=options["sync_tolerance_s"]),
-        triplets=base.triplets,
-    )
-
-
-_INGEST_DEFAULTS: dict[str, Any] = {
-    "intrinsics": None,
-    "camera_topic": None,
-    "camera_info_topic": None,
-    "tof_topic": None,
-    "tof_info_topic": None,
-    "gt_topic": None,
-    "pose_topic": None,
-    "layout": "fov",
-    "tof_fov": None,
-    "transpose_zones": False,
-    "flip_zones_x": False,
-    "flip_zones_y": False,
-    "size": None,
-    "valid_status": "5,9",
-    "max_range": 4.0,
-    "sync_tolerance_s": None,
-}
 
 
 _SWEEP = tuple(range(1, 33))
@@ -254,18 +188,11 @@ def _whole(value: float) -> int:
     is_flag=True,
     help="Replace OUT_DIR if it is a results folder selftof evaluate wrote (never another).",
 )
-@topic_options
-@click.option(
-    "--pose-topic", help="Log only: ground-truth camera pose topic (PoseStamped); 'none' to skip."
-)
-@layout_options
+@log_options(pose=True, log_only=True)
 @click.option(
     "--size",
     help="Log only: evaluation size N or WxH, width first [default: the model's, or 256].",
 )
-@valid_status_option
-@max_range_option(log_only=True)
-@sync_tolerance_option(log_only=True)
 def command(
     source: Path,
     model: str | None,
@@ -286,8 +213,10 @@ def command(
     device: str,
     output: Path | None,
     force: bool,
-    **ingest_options: Any,
+    reading: LogOptions,
+    size: str | None,
 ) -> None:
+    from selftof.config import parse_size
     from selftof.data.store import MANIFEST
     from selftof.errors import UsageError
     from selftof.evaluation.baselines import BaselineConfig
@@ -329,16 +258,15 @@ def command(
         holdout_max_frames=holdout_frames,
     )
     is_dataset = source.is_dir() and (source / MANIFEST).is_file()
-    changed = sorted(k for k, v in ingest_options.items() if v != _INGEST_DEFAULTS[k])
-    if is_dataset and changed:
-        names = ", ".join("--" + k.replace("_", "-") for k in changed)
-        raise UsageError(f"{names}: only for a log; {source} is an ingested dataset")
+    given = sorted([*reading.given, *(["--size"] if option_given("size") else [])])
+    if is_dataset and given:
+        raise UsageError(f"{', '.join(given)}: only for a log; {source} is an ingested dataset")
     if protocol == "paper" and not is_dataset:
         raise UsageError(
             f"--protocol paper scores a dataset ingested from NYU Depth v2 or ZJU-L5 "
             f"(docs/datasets.md); {source} is a log"
         )
-    ingest = None if is_dataset else _ingest_config(ingest_options)
+    ingest = None if is_dataset else reading.ingest_config(parse_size(size) if size else None)
     with (
         lazy_progress("ingesting", unit="msg") as ingest_progress,
         lazy_progress("evaluating", unit="frame") as progress,
@@ -350,7 +278,7 @@ def command(
             model=model,
             device=device,
             ingest=ingest,
-            size_from_model=ingest_options["size"] is None,
+            size_from_model=size is None,
             force=force,
             progress=progress,
             ingest_progress=ingest_progress,

@@ -6,17 +6,7 @@ from pathlib import Path
 
 import click
 
-from selftof_cli.options import (
-    layout_config,
-    layout_options,
-    lazy_progress,
-    max_range_option,
-    parse_intrinsics,
-    sync_tolerance_option,
-    tof_config,
-    topic_options,
-    valid_status_option,
-)
+from selftof_cli.options import LogOptions, lazy_progress, log_options
 
 HELP = """\
 Read logs and write one dataset folder for `selftof train`: camera frames cropped to the ToF
@@ -55,11 +45,7 @@ Example:
 @click.option(
     "-o", "--output", type=click.Path(path_type=Path), required=True, help="Dataset folder."
 )
-@topic_options
-@click.option(
-    "--pose-topic", help="Ground-truth camera pose topic (PoseStamped); 'none' to leave it out."
-)
-@layout_options
+@log_options(pose=True)
 @click.option(
     "--size",
     default="256",
@@ -80,9 +66,6 @@ Example:
     show_default="0.333",
     help="Source frames this many seconds before and after the target.",
 )
-@valid_status_option
-@max_range_option
-@sync_tolerance_option
 @click.option(
     "--min-motion",
     type=click.FloatRange(0.0, 1.0),
@@ -125,24 +108,10 @@ Example:
 def command(
     logs: tuple[Path, ...],
     output: Path,
-    intrinsics: str | None,
-    camera_topic: str | None,
-    camera_info_topic: str | None,
-    tof_topic: str | None,
-    tof_info_topic: str | None,
-    gt_topic: str | None,
-    pose_topic: str | None,
-    layout: str,
-    tof_fov: str | None,
-    transpose_zones: bool,
-    flip_zones_x: bool,
-    flip_zones_y: bool,
+    reading: LogOptions,
     size: str,
     stride: int,
     offset_s: float,
-    valid_status: str,
-    max_range: float,
-    sync_tolerance_s: float | None,
     min_motion: float,
     val_fraction: float,
     test_split: bool,
@@ -152,24 +121,13 @@ def command(
     force: bool,
 ) -> None:
     from selftof.config import parse_size
-    from selftof.data.config import IngestConfig, SyncConfig, TripletConfig
+    from selftof.data.config import TripletConfig
     from selftof.data.imported import ImportConfig
     from selftof.data.ingest import ingest_logs
-    from selftof.io.detect import TopicChoice
 
-    k = parse_intrinsics(intrinsics)
-    layout_cfg = layout_config(
-        layout, tof_fov, transpose_zones, flip_zones_x, flip_zones_y, parse_size(size)
-    )
-    cfg = IngestConfig(
-        topics=TopicChoice(
-            camera_topic, camera_info_topic, tof_topic, tof_info_topic, gt_topic, pose_topic
-        ),
-        intrinsics=k,
-        layout=layout_cfg,
-        tof=tof_config(valid_status, max_range),
-        sync=SyncConfig(tolerance_s=sync_tolerance_s),
-        triplets=TripletConfig(
+    cfg = reading.ingest_config(
+        parse_size(size),
+        TripletConfig(
             stride=stride, offset_s=offset_s, min_motion=min_motion, val_fraction=val_fraction
         ),
     )

@@ -3,22 +3,13 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Literal
 
 import click
 
-from selftof_cli.options import (
-    layout_config,
-    layout_options,
-    lazy_progress,
-    max_range_option,
-    parse_floats,
-    parse_intrinsics,
-    tof_config,
-    topic_options,
-    valid_status_option,
-)
+from selftof_cli.options import LogOptions, lazy_progress, log_options, parse_floats
 
 HELP = """\
 Play a log back in Rerun, on the log's own timeline: the RGB image with the ToF zones drawn on
@@ -71,17 +62,13 @@ Example:
     type=click.FloatRange(0.0, min_open=True),
     help="Stop this many seconds after the log begins.",
 )
-@topic_options
-@click.option("--pose-topic", help="Camera pose topic (PoseStamped); 'none' to leave it out.")
+@log_options(pose=True, sync=False)
 @click.option(
     "--depth-topic",
     default="/selftof/depth",
     show_default=True,
     help="Enhanced depth topic (its CameraInfo is camera_info beside it); 'none' to leave it out.",
 )
-@layout_options
-@valid_status_option
-@max_range_option
 @click.option(
     "--depth-range",
     default="0,4",
@@ -131,21 +118,8 @@ def command(
     stride: int,
     start: float | None,
     end: float | None,
-    camera_topic: str | None,
-    camera_info_topic: str | None,
-    tof_topic: str | None,
-    tof_info_topic: str | None,
-    gt_topic: str | None,
-    pose_topic: str | None,
+    reading: LogOptions,
     depth_topic: str,
-    intrinsics: str | None,
-    layout: str,
-    tof_fov: str | None,
-    transpose_zones: bool,
-    flip_zones_x: bool,
-    flip_zones_y: bool,
-    valid_status: str,
-    max_range: float,
     depth_range: str,
     max_points: int,
     image_format: Literal["jpeg", "png", "raw"],
@@ -155,7 +129,6 @@ def command(
     web_port: int | None,
 ) -> None:
     from selftof.errors import UsageError
-    from selftof.io.detect import TopicChoice
     from selftof.viz.config import ViewConfig
     from selftof.viz.view import ViewOutput, view_log
 
@@ -175,9 +148,9 @@ def command(
         image_format=image_format,
         jpeg_quality=jpeg_quality,
         depth_format=depth_format,
-        intrinsics=parse_intrinsics(intrinsics),
-        layout=layout_config(layout, tof_fov, transpose_zones, flip_zones_x, flip_zones_y),
-        tof=tof_config(valid_status, max_range),
+        intrinsics=reading.camera_intrinsics(),
+        layout=reading.layout_config(),
+        tof=reading.tof_config(),
     )
     output = ViewOutput(
         mode=mode,
@@ -195,10 +168,8 @@ def command(
             log,
             output,
             cfg=cfg,
-            choice=TopicChoice(
-                camera_topic, camera_info_topic, tof_topic, tof_info_topic, gt_topic
-            ),
-            pose_topic=pose_topic,
+            choice=replace(reading.topics(), pose=None),  # view reads the pose topic itself
+            pose_topic=reading.pose_topic,
             depth_topic=depth_topic,
             stride=stride,
             start_s=start,

@@ -73,6 +73,8 @@ def test_evaluate_a_log_with_the_ingest_options(tiny_dataset: Path, tmp_path: Pa
         (["--drop-rate", "0,abc"], "--drop-rate takes"),
         (["--drop-rate", "1.5"], "drop rates must be in [0, 1)"),
         (["--size", "128"], "--size: only for a log"),
+        # Given is given, also at the default value (click's parameter source, not the value).
+        (["--valid-status", "5,9", "--layout", "fov"], "--layout, --valid-status: only for a log"),
         (["--min-depth", "5", "--max-depth", "1"], "--min-depth"),
         (["--guided-radius", "0"], "--guided-radius must be auto or >= 1"),
         (["--guided-radius", "2.5"], "whole pixels"),
