@@ -64,7 +64,7 @@ from selftof.io.detect import NONE, sibling_topic
 from selftof.io.errors import DecodeError
 from selftof.io.outputs import check_output
 from selftof.io.passthrough import PassthroughReader
-from selftof.io.reader import LogMessage, LogReader, open_log
+from selftof.io.reader import Decoder, LogMessage, LogReader, open_log
 from selftof.io.writer import LogWriter, log_output
 from selftof.types import Intrinsics, ProgressCallback
 
@@ -510,7 +510,7 @@ class _Plan:
     sync: SyncPlan
     camera: str
     tof: str
-    decoders: dict[str, Any]
+    decoders: dict[str, Decoder]
     """Topic -> the decoder of its messages."""
 
     @property

@@ -41,7 +41,7 @@ from selftof.io.passthrough import (
     RawRecord,
     RawSchema,
 )
-from selftof.io.reader import LogMessage
+from selftof.io.reader import Decoder, LogMessage
 from selftof.io.writer import LogWriter, camera_info_msg, image_msg
 from selftof.types import Intrinsics, ProgressCallback
 
@@ -83,6 +83,10 @@ class OutputSpec:
     max_backlog_bytes: float
     """Most message bytes held while frames wait for their pair or their batch."""
     stream: StreamSyncConfig
+
+
+ArrangedZones = tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]
+"""A ToF frame's zone depth (m) and validity, (R, C) each, in the image's zone order."""
 
 
 @dataclass(frozen=True)
@@ -217,7 +221,7 @@ class FrameReader:
         out: ByteQueue,
         camera: str,
         tof: str,
-        decoders: dict[str, Any],
+        decoders: dict[str, Decoder],
         sync: SyncPlan,
         spec: OutputSpec,
         ingest: IngestConfig,
@@ -237,7 +241,7 @@ class FrameReader:
         self.work_layout = work_layout
         self.out_layout = out_layout
         self.camera_size = camera_size
-        self.pairer: StreamPairer[Frame, tuple[Any, Any]] = StreamPairer(
+        self.pairer: StreamPairer[Frame, ArrangedZones] = StreamPairer(
             sync.tolerance_ns, spec.stream
         )
         self.backlog: deque[RawRecord | Frame] = deque()
@@ -249,7 +253,7 @@ class FrameReader:
     def run(self) -> None:
         """Read the whole log; end with END."""
         for record in self.source.records():
-            released: list[Pair[Frame, tuple[Any, Any]]] = []
+            released: list[Pair[Frame, ArrangedZones]] = []
             self.backlog.append(record)
             if isinstance(record, RawMessage):
                 self.backlog_bytes += len(record.data)
@@ -276,7 +280,7 @@ class FrameReader:
             self.decoders[record.channel.topic],
         )
 
-    def _take(self, record: RawMessage) -> list[Pair[Frame, tuple[Any, Any]]]:
+    def _take(self, record: RawMessage) -> list[Pair[Frame, ArrangedZones]]:
         """Feed one message to the pairer; return the pairs it makes final."""
         topic = record.channel.topic
         if topic == self.camera:
@@ -289,7 +293,7 @@ class FrameReader:
                 return self.pairer.add_tof(t, record.log_time_ns, arranged)
         return self.pairer.advance(record.log_time_ns)
 
-    def _take_camera(self, record: RawMessage) -> list[Pair[Frame, tuple[Any, Any]]]:
+    def _take_camera(self, record: RawMessage) -> list[Pair[Frame, ArrangedZones]]:
         """Queue a camera frame in the backlog and give it to the pairer."""
         frame = Frame(self.frames, None, record.log_time_ns)
         frame.log_time_ns, frame.publish_time_ns = record.log_time_ns, record.publish_time_ns
@@ -317,7 +321,7 @@ class FrameReader:
             self._warned_unstamped = True
         return self.pairer.add_camera(frame.time_ns, record.log_time_ns, frame)
 
-    def _prepare(self, pair: Pair[Frame, tuple[Any, Any]]) -> None:
+    def _prepare(self, pair: Pair[Frame, ArrangedZones]) -> None:
         """Decode and lay out a paired frame's image and zones."""
         frame = pair.camera
         frame.ready = True
