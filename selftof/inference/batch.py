@@ -32,7 +32,7 @@ from typing import Any, Literal
 from selftof.config import to_dict
 from selftof.errors import SelftofError, UsageError
 from selftof.inference.enhance import ENHANCE_PRODUCER, EnhanceConfig, enhance_log
-from selftof.io.outputs import remove_partials
+from selftof.io.outputs import check_not_input, remove_partials
 from selftof.io.writer import mcap_metadata
 
 __all__ = [
@@ -126,8 +126,7 @@ def plan_jobs(
         if real in seen:
             raise UsageError(f"{given} is named twice (as {seen[real]}); name each log once")
         seen[real] = log
-        if real == Path(os.path.realpath(folder)) or real in Path(os.path.realpath(folder)).parents:
-            raise UsageError(f"--output-dir {out_dir} lies inside the input {given}")
+        check_not_input(out_dir, (given,))
         name = _output_name(log)
         if name in names:
             raise UsageError(

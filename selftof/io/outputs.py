@@ -42,6 +42,7 @@ __all__ = [
     "atomic_file",
     "atomic_write",
     "atomic_write_json",
+    "check_not_input",
     "check_output",
     "file_mode",
     "folder_recogniser",
@@ -111,8 +112,14 @@ def _resolved(path: str | os.PathLike[str]) -> Path:
     return Path(os.path.realpath(path))
 
 
-def _overlap(out: Path, inputs: Iterable[str | os.PathLike[str] | None], folder: bool) -> None:
-    """Refuse an output that is, lies inside, or (a folder output) holds an input."""
+def check_not_input(
+    out: str | os.PathLike[str],
+    inputs: Iterable[str | os.PathLike[str] | None],
+    folder: bool = False,
+) -> None:
+    """Refuse (UsageError) an output that is, lies inside, or (`folder`: an output folder that
+    replaces what it holds) holds an input; `check_output` applies it to every output, and a
+    folder that only receives outputs (enhance's --output-dir) is checked with it alone."""
     target = _resolved(out)
     for given in inputs:
         if given is None or not os.path.lexists(given):
@@ -198,7 +205,7 @@ def check_output(
 
 
 def _check(out: Path, kind: OutputKind, inputs: tuple[Any, ...], force: bool) -> None:
-    _overlap(out, inputs, kind.folder)
+    check_not_input(out, inputs, kind.folder)
     if not out.name or out.name in (".", ".."):
         raise UsageError(f"output {out} is a folder's own name, not a name for {kind.what}")
     if out.is_symlink():

@@ -61,7 +61,7 @@ def test_options_that_do_not_go_together(logs: list[Path], tmp_path: Path) -> No
         (["enhance", a, "-o", o, "--jobs", "2"], "--jobs and --ray are for --output-dir"),
         (["enhance", a, "-o", o, "--ray"], "--jobs and --ray are for --output-dir"),
         (["enhance", a, "--output-dir", str(afile)], "is a file, not a folder"),
-        (["enhance", a, "--output-dir", a], "lies inside the input"),
+        (["enhance", a, "--output-dir", a], "is the input"),
     ]
     for args, message in cases:
         result = CliRunner().invoke(cli, [*args, "--method", "nearest"])
