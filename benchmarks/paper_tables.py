@@ -322,7 +322,8 @@ def train_run(work: Path, datasets: list[Path], recipe: Recipe, run: Run) -> dic
     from selftof.config import to_dict
     from selftof.models.loading import LAST_CHECKPOINT, MODEL_FILE
     from selftof.train.config import train_preset
-    from selftof.train.trainer import StepReport, load_train_config, train
+    from selftof.train.start import load_train_config
+    from selftof.train.trainer import StepReport, train
 
     cfg = train_preset(
         recipe.preset,

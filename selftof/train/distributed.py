@@ -6,8 +6,17 @@ import os
 from dataclasses import dataclass
 
 import torch
+from torch import nn
 
-__all__ = ["DistInfo", "init_distributed", "pick_device", "shutdown_distributed"]
+from selftof.models import MaskedBatchNorm2d
+
+__all__ = [
+    "DistInfo",
+    "convert_sync_batchnorm",
+    "init_distributed",
+    "pick_device",
+    "shutdown_distributed",
+]
 
 
 @dataclass(frozen=True)
@@ -63,3 +72,32 @@ def shutdown_distributed() -> None:
     """Leave the process group if this process joined one."""
     if torch.distributed.is_available() and torch.distributed.is_initialized():
         torch.distributed.destroy_process_group()
+
+
+def convert_sync_batchnorm(module: nn.Module) -> nn.Module:
+    """Turn plain BatchNorm2d into SyncBatchNorm; leave the ToF encoder's masked BatchNorm alone
+    (its statistics must come from valid zones only, which SyncBatchNorm does not know)."""
+    for name, child in module.named_children():
+        if isinstance(child, MaskedBatchNorm2d):
+            continue
+        if type(child) is nn.BatchNorm2d:
+            sync = nn.SyncBatchNorm(
+                child.num_features,
+                child.eps,
+                child.momentum,
+                child.affine,
+                child.track_running_stats,
+            )
+            if child.affine:
+                with torch.no_grad():
+                    sync.weight.copy_(child.weight)
+                    sync.bias.copy_(child.bias)
+            if child.track_running_stats:
+                assert child.running_mean is not None and child.running_var is not None
+                sync.running_mean = child.running_mean
+                sync.running_var = child.running_var
+                sync.num_batches_tracked = child.num_batches_tracked
+            setattr(module, name, sync)
+        else:
+            convert_sync_batchnorm(child)
+    return module

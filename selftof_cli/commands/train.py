@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import os
 import sys
 from collections.abc import Iterator
@@ -55,19 +54,6 @@ Example:
   selftof train my_ds/ -o runs/mine --init default --preset cpu --max-steps 300
   torchrun --nproc_per_node 4 -m selftof_cli train ds/ -o runs/big --preset paper
 """
-
-
-def _check_settings(cfg: Any) -> None:
-    """Refuse run settings the trainer cannot use, however given (options or --set): a device
-    that does not exist, negative workers, steps or seed."""
-    from selftof.device import resolve_device
-    from selftof.errors import UsageError
-
-    for key in ("num_workers", "max_steps", "save_every_steps", "seed"):
-        if getattr(cfg, key) < 0:
-            raise UsageError(f"{key} must not be negative, got {getattr(cfg, key)}")
-    if cfg.device not in (None, "auto"):
-        resolve_device(cfg.device)
 
 
 @contextlib.contextmanager
@@ -203,78 +189,42 @@ def command(
     overrides: tuple[str, ...],
     force: bool,
 ) -> None:
-    from selftof.config import apply_overrides, parse_size
-    from selftof.errors import UsageError
-    from selftof.io.outputs import check_output
-    from selftof.models.loading import (
-        RUN_OUTPUT,
-        init_model_config,
-        init_pose_trained,
-        resolve_model_file,
+    from selftof.train.start import plan_run
+    from selftof.train.trainer import StepReport, train
+
+    options = {
+        "epochs": epochs,
+        "max_steps": max_steps,
+        "batch_size": batch_size,
+        "drop_rate": drop_rate,
+        "num_workers": workers,
+        "seed": seed,
+        "save_every_steps": save_every,
+        "device": device,
+        "precision": precision,
+        "pretrained": pretrained,
+    }
+    start = plan_run(
+        datasets,
+        run_dir,
+        preset=preset,
+        variant=variant,
+        options=options,
+        lr=lr,
+        size=size,
+        overrides=overrides,
+        init=init,
+        resume=resume,
+        force=force,
     )
-    from selftof.train.config import finetune_settings, train_preset
-    from selftof.train.trainer import StepReport, load_run_datasets, load_train_config, train
-
-    changes: dict[str, Any] = {}
-    if max_steps is not None and epochs is None:
-        # A step needs at least one sample: max_steps epochs always reach max_steps, so the
-        # steps asked for are the steps trained (a short session has epochs of a step or two);
-        # validation stays about 20 times a run, as 20 epochs gave.
-        epochs = max_steps
-        changes["val_every_steps"] = max(1, max_steps // 20)
-    for key, value in (
-        ("epochs", epochs),
-        ("max_steps", max_steps),
-        ("batch_size", batch_size),
-        ("drop_rate", drop_rate),
-        ("num_workers", workers),
-        ("seed", seed),
-        ("save_every_steps", save_every),
-        ("device", device),
-        ("precision", precision),
-        ("pretrained", pretrained),
-    ):
-        if value is not None:
-            changes[key] = value
-    if size:
-        changes["width"], changes["height"] = parse_size(size)
-
-    if resume is not None:
-        if run_dir is not None and run_dir.resolve() != resume.resolve():
-            raise UsageError("--resume continues in its own run directory; drop -o")
-        run_dir = resume
-        cfg = load_train_config(resume)
-        cfg = dataclasses.replace(cfg, **{k: v for k, v in changes.items() if k != "seed"})
-        if not datasets:
-            datasets = tuple(load_run_datasets(resume))
-    else:
-        if run_dir is None:
-            raise UsageError("give the run directory with -o RUN_DIR (or --resume RUN_DIR)")
-        if not datasets:
-            raise UsageError("give at least one DATASET folder written by `selftof ingest`")
-        cfg = train_preset(preset, variant)
-        if lr is not None:
-            cfg = dataclasses.replace(cfg, optim=dataclasses.replace(cfg.optim, lr=lr))
-        cfg = dataclasses.replace(cfg, **changes)
-        if init is not None:
-            cfg = dataclasses.replace(cfg, model=init_model_config(init))
-    cfg = apply_overrides(cfg, list(overrides))
-    _check_settings(cfg)
-    init_file = resolve_model_file(init) if init is not None else None
-    inputs = (*datasets, init_file, cfg.pretrained if cfg.pretrained != "imagenet" else None)
-    if resume is None:
-        check_output(run_dir, RUN_OUTPUT, inputs=inputs, force=force)
-    if init_file is not None and resume is None:
-        user_keys = {o.partition("=")[0].strip() for o in overrides}
-        pose_trained = init_pose_trained(init_file)
-        cfg, applied = finetune_settings(cfg, user_keys, pose_trained)
-        if applied:
-            pose = "a trained" if pose_trained else "an untrained"
-            click.echo(
-                f"fine-tuning from {init} with {pose} PoseNet: {' '.join(applied)} "
-                "(change with --set)",
-                err=True,
-            )
+    cfg, run_dir, datasets, inputs = start.cfg, start.run_dir, start.datasets, start.inputs
+    if start.finetune:
+        pose = "a trained" if start.pose_trained else "an untrained"
+        click.echo(
+            f"fine-tuning from {init} with {pose} PoseNet: {' '.join(start.finetune)} "
+            "(change with --set)",
+            err=True,
+        )
 
     click.echo(
         f"training {cfg.model.name} ({cfg.preset} preset, {cfg.height}x{cfg.width}, batch "
@@ -308,8 +258,8 @@ def command(
                 list(datasets),
                 run_dir,
                 cfg,
-                resume=resume is not None,
-                init=init_file,
+                resume=start.resume,
+                init=start.init_file,
                 progress=on_step,
             )
     if summary.interrupted:

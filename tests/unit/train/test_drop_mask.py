@@ -7,7 +7,7 @@ import torch
 
 from selftof.errors import UsageError
 from selftof.train.config import TrainConfig
-from selftof.train.trainer import _Augmented
+from selftof.train.batches import Augmented
 
 
 def _samples(n: int) -> list[dict[str, torch.Tensor]]:
@@ -23,7 +23,7 @@ def _samples(n: int) -> list[dict[str, torch.Tensor]]:
 
 
 def _masks(cfg: TrainConfig, epochs: int, index: int) -> list[torch.Tensor]:
-    data = _Augmented(_samples(4), cfg)  # type: ignore[arg-type]
+    data = Augmented(_samples(4), cfg)  # type: ignore[arg-type]
     return [data[(epoch, index)]["tof_valid"] for epoch in range(epochs)]
 
 

@@ -15,7 +15,8 @@ from selftof.errors import UsageError
 from selftof.io.checkpoint import load_checkpoint
 from selftof.train.config import OptimConfig, TrainConfig
 from selftof.train.system import SelfToFSystem
-from selftof.train.trainer import _group_lr_scale, _param_groups, train
+from selftof.train.schedule import group_lr_scale, param_groups
+from selftof.train.trainer import train
 
 
 def _cfg(**optim: Any) -> TrainConfig:
@@ -59,16 +60,16 @@ def test_after_the_hold_the_depth_net_trains(tiny_dataset: Path, tmp_path: Path)
 
 def test_group_learning_rates_follow_the_hold_and_the_share() -> None:
     cfg = _cfg(freeze_depth_steps=3, depth_lr_scale=0.1)
-    assert [_group_lr_scale(cfg, "depth", s) for s in (0, 2, 3, 10)] == [0.0, 0.0, 0.1, 0.1]
-    assert [_group_lr_scale(cfg, "pose", s) for s in (0, 3)] == [1.0, 1.0]
+    assert [group_lr_scale(cfg, "depth", s) for s in (0, 2, 3, 10)] == [0.0, 0.0, 0.1, 0.1]
+    assert [group_lr_scale(cfg, "pose", s) for s in (0, 3)] == [1.0, 1.0]
     system = SelfToFSystem(cfg.model, cfg.loss, cfg.objective)
-    groups = _param_groups(system)
+    groups = param_groups(system)
     assert [g["name"] for g in groups] == ["depth", "pose"]
     counted = sum(len(g["params"]) for g in groups)
     assert counted == len(list(system.parameters()))
     # A supervised run's frozen PoseNet leaves only the depth group.
     supervised = SelfToFSystem(cfg.model, cfg.loss, "supervised")
-    assert [g["name"] for g in _param_groups(supervised)] == ["depth"]
+    assert [g["name"] for g in param_groups(supervised)] == ["depth"]
 
 
 @pytest.mark.parametrize(

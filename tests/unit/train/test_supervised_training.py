@@ -20,7 +20,8 @@ from selftof.io.checkpoint import load_checkpoint
 from selftof.train.augment import hflip_sample
 from selftof.train.config import TrainConfig, train_preset
 from selftof.train.system import SelfToFSystem
-from selftof.train.trainer import TrainError, load_train_config, train
+from selftof.train.start import load_train_config
+from selftof.train.trainer import TrainError, train
 
 
 def _cfg(**changes: Any) -> TrainConfig:

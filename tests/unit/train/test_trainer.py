@@ -18,7 +18,8 @@ from selftof.io.checkpoint import load_checkpoint
 from selftof.models.loading import load_depth_model
 from selftof.train.config import TrainConfig
 from selftof.train.errors import TrainError
-from selftof.train.trainer import StepReport, load_train_config, train
+from selftof.train.start import load_train_config
+from selftof.train.trainer import StepReport, train
 
 
 def _cfg(variant: str = "selftof", **changes: object) -> TrainConfig:

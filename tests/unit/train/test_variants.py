@@ -17,7 +17,8 @@ from selftof.losses.config import LossConfig
 from selftof.models.config import MODEL_PRESETS
 from selftof.train import variants as variants_module
 from selftof.train.config import TRAIN_PRESETS, TrainConfig, apply_variant, train_preset
-from selftof.train.trainer import load_train_config, train
+from selftof.train.start import load_train_config
+from selftof.train.trainer import train
 from selftof.train.variants import VARIANTS, variant
 
 ROWS = [name for name, v in VARIANTS.items() if v.row]
