@@ -42,6 +42,7 @@ from selftof.io.decode import (
 from selftof.io.errors import DecodeError
 from selftof.io.outputs import check_output
 from selftof.io.reader import open_log
+from selftof.io.source import check_distinct
 from selftof.types import ProgressCallback
 
 __all__ = ["IngestSummary", "LogSummary", "ingest_logs"]
@@ -350,11 +351,7 @@ def ingest_logs(
     if not paths:
         raise UsageError("no logs to ingest")
     log_paths = [Path(p) for p in paths]
-    seen: dict[Path, Path] = {}
-    for path in log_paths:
-        twin = seen.setdefault(path.resolve(), path)
-        if twin is not path:
-            raise UsageError(f"{path} is given twice (also as {twin}); name each log once")
+    check_distinct(log_paths)
     if any(source_kind(p) is not None for p in log_paths):
         return ingest_imported(log_paths, out_dir, cfg, imports, progress, force)
     if imports is not None and imports != ImportConfig():

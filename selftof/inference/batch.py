@@ -33,6 +33,7 @@ from selftof.config import to_dict
 from selftof.errors import SelftofError, UsageError
 from selftof.inference.enhance import ENHANCE_PRODUCER, EnhanceConfig, enhance_log
 from selftof.io.outputs import check_not_input, remove_partials
+from selftof.io.source import check_distinct
 from selftof.io.writer import mcap_metadata
 
 __all__ = [
@@ -116,16 +117,12 @@ def plan_jobs(
     named twice, two logs that would share an output, and an output folder inside a log."""
     if not logs:
         raise UsageError("no log to enhance")
+    check_distinct(logs)
     folder = Path(os.path.abspath(out_dir))
     jobs: list[LogJob] = []
-    seen: dict[Path, Path] = {}
     names: dict[str, Path] = {}
     for given in logs:
         log = Path(os.path.abspath(given))
-        real = Path(os.path.realpath(log))
-        if real in seen:
-            raise UsageError(f"{given} is named twice (as {seen[real]}); name each log once")
-        seen[real] = log
         check_not_input(out_dir, (given,))
         name = _output_name(log)
         if name in names:

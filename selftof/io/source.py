@@ -17,14 +17,24 @@ both stand on this module, so they open the same inputs the same way:
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from selftof.errors import UsageError
 from selftof.io.errors import LogError
 
-__all__ = ["LogFiles", "McapFile", "Salvage", "folder_files", "log_files", "open_bag", "sniff"]
+__all__ = [
+    "LogFiles",
+    "McapFile",
+    "Salvage",
+    "check_distinct",
+    "folder_files",
+    "log_files",
+    "open_bag",
+    "sniff",
+]
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _BAG_MAGIC = b"#ROSBAG V2.0"
@@ -53,6 +63,17 @@ class Salvage:
             f"{self.messages} messages, every complete record in the first {self.bytes_read} "
             f"of its {self.file_size} bytes ({100 * self.fraction:.0f}%)"
         )
+
+
+def check_distinct(paths: Sequence[str | os.PathLike[str]]) -> None:
+    """Refuse (UsageError) a list of inputs that names one file or folder twice (paths compared
+    resolved, symbolic links followed): it would be read twice."""
+    seen: dict[Path, str | os.PathLike[str]] = {}
+    for path in paths:
+        real = Path(os.path.realpath(path))
+        if real in seen:
+            raise UsageError(f"{path} is given twice (also as {seen[real]}); name each log once")
+        seen[real] = path
 
 
 def sniff(path: Path) -> str:

@@ -91,7 +91,7 @@ def test_plans_refuse_clashes(logs: list[Path], tmp_path: Path) -> None:
     shutil.copyfile(logs[0], twin / logs[0].name)
     with pytest.raises(UsageError, match="would both be enhanced into"):
         plan_jobs([logs[0], twin / logs[0].name], tmp_path / "out")
-    with pytest.raises(UsageError, match="is named twice"):
+    with pytest.raises(UsageError, match="is given twice"):
         plan_jobs([logs[0], logs[0]], tmp_path / "out")
     jobs = plan_jobs([logs[0]], "rel-out")
     assert jobs[0].output == Path(os.path.abspath("rel-out")) / logs[0].name
