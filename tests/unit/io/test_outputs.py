@@ -223,3 +223,32 @@ def test_atomic_writes_leave_the_old_file_when_they_fail(tmp_path: Path) -> None
         raise RuntimeError("fails while writing")
     assert _tree(tmp_path) == before  # the old file as it was, no temporary left
     assert math.isnan(json.loads(atomic_write_json(path, {"v": float("nan")}).read_text())["v"])
+
+
+def test_a_folder_replace_that_fails_leaves_the_old_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "f"
+    out.mkdir()
+    (out / "mark").write_text("old")
+    before = _tree(tmp_path)
+    with pytest.raises(RuntimeError), staged_output(out, FOLDER, force=True) as target:
+        target.mkdir()
+        (target / "mark").write_text("half")
+        raise RuntimeError("the write fails")
+    assert _tree(tmp_path) == before
+    real_replace = os.replace
+
+    def refuse_new(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> None:
+        if Path(src).name == "f" and Path(dst) == out:
+            raise OSError(28, "No space left on device")
+        real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", refuse_new)
+    with (
+        pytest.raises(OutputError, match=r"cannot write .*f: No space left on device"),
+        staged_output(out, FOLDER, force=True) as target,
+    ):
+        target.mkdir()
+        (target / "mark").write_text("new")
+    assert _tree(tmp_path) == before  # the rename into place failed: the old folder is back
