@@ -12,6 +12,8 @@ stamp). It logs on two timelines, the log's own time (`log_time`) and the camera
 - enhanced depth: `/selftof/depth` (32FC1 metres) with `/selftof/camera_info`, which
   `selftof enhance` adds to a copy of the log.
 
+(`selftof.viz.topics.find_view_topics` chooses them.)
+
 The recording goes to an `.rrd` file (written atomically: a hidden temporary file beside it,
 renamed when complete; the output rule of `selftof.io.outputs`, `RECORDING_OUTPUT`), to a
 spawned native viewer, or to a gRPC server with the web viewer.
@@ -28,7 +30,7 @@ import sys
 import uuid
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 from urllib.parse import quote
@@ -50,7 +52,7 @@ from selftof.io.decode import (
     message_stamp_ns,
     tof_fov_from_intrinsics,
 )
-from selftof.io.detect import NONE, Role, TopicChoice, detect_topics, sibling_topic
+from selftof.io.detect import TopicChoice
 from selftof.io.errors import DecodeError
 from selftof.io.outputs import OutputKind, check_output, staged_output
 from selftof.io.reader import LogMessage, LogReader, open_log
@@ -71,6 +73,7 @@ from selftof.viz.rerun_log import (
     log_world_axes,
     set_time,
 )
+from selftof.viz.topics import ENHANCED_DEPTH_TOPIC, GT_POSE_TOPIC, ViewTopics, find_view_topics
 
 __all__ = [
     "ENHANCED_DEPTH_TOPIC",
@@ -85,9 +88,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-ENHANCED_DEPTH_TOPIC = "/selftof/depth"
-GT_POSE_TOPIC = "/ground_truth/pose"
-POSE_SCHEMA = "geometry_msgs/PoseStamped"
 APPLICATION_ID = "selftof"
 _NS_PER_S = 1_000_000_000
 _JPEG_MAGIC = b"\xff\xd8"
@@ -122,26 +122,6 @@ class ViewOutput:
     """Port of the web viewer (mode "serve"; None: Rerun's default, 9090)."""
 
 
-@dataclass(frozen=True)
-class ViewTopics:
-    """The topics a recording is made from; None where the log has none."""
-
-    camera: str
-    camera_info: str | None = None
-    tof: str | None = None
-    tof_info: str | None = None
-    gt: str | None = None
-    pose: str | None = None
-    depth: str | None = None
-    """Enhanced depth."""
-    depth_info: str | None = None
-    """Intrinsics of the enhanced depth."""
-
-    def names(self) -> list[str]:
-        """Return every topic used."""
-        return [t for t in vars(self).values() if t is not None]
-
-
 @dataclass
 class ViewResult:
     """What was logged, and where."""
@@ -172,74 +152,6 @@ class ViewResult:
         if self.recording is not None:
             self.recording.disconnect()
             self.recording = None
-
-
-def find_view_topics(
-    reader: LogReader,
-    choice: TopicChoice | None = None,
-    pose_topic: str | None = None,
-    depth_topic: str = ENHANCED_DEPTH_TOPIC,
-) -> ViewTopics:
-    """Choose the topics to show: the camera (required) and whatever else the log has.
-
-    `depth_topic` is the enhanced depth (`enhance`'s), its CameraInfo `camera_info` beside it;
-    "none" leaves them out.
-    """
-    choice = choice or TopicChoice()
-    by_name = {t.name: t for t in reader.topics()}
-    depth_info = sibling_topic(depth_topic, "camera_info")
-    if depth_topic != NONE and depth_topic not in by_name and depth_topic != ENHANCED_DEPTH_TOPIC:
-        raise UsageError(f"--depth-topic {depth_topic}: no such topic")
-    enhanced = {depth_topic, depth_info} & set(by_name) if depth_topic != NONE else set()
-    detection = detect_topics(reader, choice)
-    # Detection sees the enhanced depth as one more ground-truth depth image and its camera info
-    # as one more camera info: take them out of those roles.
-    fixed: dict[str, str] = {}
-    roles: tuple[tuple[Role, str | None], ...] = (
-        ("gt", choice.gt),
-        ("camera_info", choice.camera_info),
-    )
-    for role, name in roles:
-        chosen = detection.topic(role)
-        if name is not None or not enhanced:
-            continue
-        if role not in detection.ambiguous and chosen not in enhanced:
-            continue
-        rest = [c for c in detection.candidates[role] if c not in enhanced]
-        if len(rest) <= 1:
-            fixed[role] = rest[0] if rest else NONE
-    if fixed:
-        detection = detect_topics(reader, replace(choice, **fixed))
-    detection.require(("camera",))
-    camera = detection.topic("camera")
-    assert camera is not None  # require() raised otherwise
-    return ViewTopics(
-        camera=camera,
-        camera_info=detection.topic("camera_info"),
-        tof=detection.topic("tof"),
-        tof_info=detection.topic("tof_info"),
-        gt=detection.topic("gt"),
-        pose=_pose_topic(by_name, pose_topic),
-        depth=depth_topic if depth_topic in enhanced else None,
-        depth_info=depth_info if depth_info in enhanced else None,
-    )
-
-
-def _pose_topic(by_name: dict[str, Any], named: str | None) -> str | None:
-    """Return the ground-truth pose topic: the named one, the agreed one, or the only one."""
-    poses = sorted(n for n, t in by_name.items() if canonical_schema(t.schema) == POSE_SCHEMA)
-    if named == NONE:
-        return None
-    if named is not None:
-        if named not in poses:
-            raise UsageError(
-                f"--pose-topic {named}: no PoseStamped topic of that name; "
-                f"PoseStamped topics: {', '.join(poses) or 'none'}"
-            )
-        return named
-    if GT_POSE_TOPIC in poses:
-        return GT_POSE_TOPIC
-    return poses[0] if len(poses) == 1 else None
 
 
 def _encoded_image(message: LogMessage) -> tuple[bytes, str] | None:
