@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from selftof.evaluation.methods import METHODS
 from selftof_cli.options import LogOptions, lazy_progress, log_options, option_given, parse_floats
 
 HELP = """\
@@ -101,8 +102,7 @@ def _whole(value: float) -> int:
 )
 @click.option(
     "--methods",
-    help="Comma-separated: selftof, nearest, bilinear, guided [default: the model if given, "
-    "and all baselines].",
+    help=f"Comma-separated: {', '.join(METHODS)} [default: the model if given, and all baselines].",
 )
 @click.option(
     "--drop-rate",
