@@ -28,8 +28,9 @@ def _restore_omp_policy(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def _checkpoint(path: Path) -> Path:
-    """Write a SelfToF* DepthNet with the residual head on the guided filter (the default
-    model's design: masked ToF encoder, GFF, guided base, MMS), its head not at zero."""
+    """Write a SelfToF* DepthNet with the residual head on the blend of the guided filter and
+    bilinear upsampling (the default model's design: masked ToF encoder, GFF, blend base, MMS),
+    its head and gate not at their start."""
     import torch
 
     from selftof.config import to_dict
@@ -41,13 +42,15 @@ def _checkpoint(path: Path) -> Path:
     cfg = dataclasses.replace(
         model_preset("selftof-star"),
         head="residual",
-        residual_base="guided",
+        residual_base="blend",
         residual_guided_eps=1e-4,
         residual_guide_range=1.0,
     )
     net = build_depth_net(cfg)
     with torch.no_grad():  # a fresh residual head outputs its base exactly: make it work
         net.decoder.head.conv.weight.normal_(0.0, 0.05)
+        assert net.decoder.gate is not None
+        net.decoder.gate.conv.weight.normal_(0.0, 0.5)
     state = {f"depth_net.{k}": v for k, v in net.state_dict().items()}
     config = {"model": to_dict(cfg), "height": SIZE, "width": SIZE}
     return save_checkpoint(path, {"config": config, "model": state, "step": 3})
