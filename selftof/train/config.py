@@ -260,7 +260,7 @@ TRAINED_POSE_FINETUNE: dict[str, str] = {
 """The fine-tuning settings beside a trained PoseNet (an export with one, `--pose-from`): no
 hold, since its poses are there from the first step; the DepthNet still learns slowly and tied to
 the zones. Not measured yet: FRESH_POSE_FINETUNE without its hold, until a PoseNet pretraining
-gives poses worth measuring them with (docs/model-card.md, "Fine-tuning this model")."""
+gives poses worth measuring them with (docs/model-card.md, "Fine-tuning on a session")."""
 
 
 def finetune_settings(
