@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from selftof.errors import UsageError
-from selftof.train.config import TrainConfig
 from selftof.train.batches import Augmented
+from selftof.train.config import TrainConfig
 
 
 def _samples(n: int) -> list[dict[str, torch.Tensor]]:

@@ -14,8 +14,8 @@ from trainkit import tiny_train_config
 from selftof.errors import UsageError
 from selftof.io.checkpoint import load_checkpoint
 from selftof.train.config import OptimConfig, TrainConfig
-from selftof.train.system import SelfToFSystem
 from selftof.train.schedule import group_lr_scale, param_groups
+from selftof.train.system import SelfToFSystem
 from selftof.train.trainer import train
 
 

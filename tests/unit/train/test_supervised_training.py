@@ -19,8 +19,8 @@ from selftof.data.dataset import TripletDataset
 from selftof.io.checkpoint import load_checkpoint
 from selftof.train.augment import hflip_sample
 from selftof.train.config import TrainConfig, train_preset
-from selftof.train.system import SelfToFSystem
 from selftof.train.start import load_train_config
+from selftof.train.system import SelfToFSystem
 from selftof.train.trainer import TrainError, train
 
 
