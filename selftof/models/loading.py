@@ -228,16 +228,24 @@ def read_depth_checkpoint(path: ModelName) -> DepthCheckpoint:
     if manifest is not None:
         # Hash the bytes before unpickling them: a damaged bundle says so, not something odd.
         check_default_sha256(manifest, sha256)
+    data, config, depth_state = _parse_checkpoint(file, DEPTH_PREFIX)
+    if not depth_state:
+        raise CheckpointError(f"{file} holds no DepthNet weights")
+    return DepthCheckpoint(file, data, config, depth_state, sha256, manifest)
+
+
+def _parse_checkpoint(
+    file: Path, prefix: str
+) -> tuple[dict[str, Any], ModelConfig, dict[str, torch.Tensor]]:
+    """Read a checkpoint file: its data, its model config and the weights under `prefix` with
+    the prefix taken off (empty when it has none)."""
     data = load_checkpoint(file)
     state = data.get("model")
     if not isinstance(state, dict):
         raise CheckpointError(f"{file} holds no model config and weights")
     config = model_config(file, data.get("config"))
-    n = len(DEPTH_PREFIX)
-    depth_state = {k[n:]: v for k, v in state.items() if k.startswith(DEPTH_PREFIX)}
-    if not depth_state:
-        raise CheckpointError(f"{file} holds no DepthNet weights")
-    return DepthCheckpoint(file, data, config, depth_state, sha256, manifest)
+    n = len(prefix)
+    return data, config, {k[n:]: v for k, v in state.items() if k.startswith(prefix)}
 
 
 def load_state(net: nn.Module, state: Mapping[str, torch.Tensor], file: Path, what: str) -> None:
@@ -289,13 +297,7 @@ def load_pose_net(path: ModelName, device: torch.device | str = "cpu") -> Loaded
     """Load the PoseNet of a training checkpoint or run directory in eval mode; None when the
     checkpoint holds no PoseNet weights (an exported DepthNet)."""
     file = resolve_model_file(path)
-    data = load_checkpoint(file)
-    state = data.get("model")
-    if not isinstance(state, dict):
-        raise CheckpointError(f"{file} holds no model config and weights")
-    config = model_config(file, data.get("config"))
-    n = len(POSE_PREFIX)
-    pose_state = {k[n:]: v for k, v in state.items() if k.startswith(POSE_PREFIX)}
+    data, config, pose_state = _parse_checkpoint(file, POSE_PREFIX)
     if not pose_state:
         return None
     net = build_pose_net(config)
