@@ -146,7 +146,8 @@ def open_training_data(
     if cfg.batch_size % world_size:
         raise UsageError(f"batch size {cfg.batch_size} does not split over {world_size} processes")
     samples = cfg.sample_kind
-    poses = cfg.objective == "supervised_pose"
+    poses = cfg.objective == "supervised_pose" or cfg.pose_source == "dataset"
+    needs = "pose_source=dataset" if cfg.pose_source == "dataset" else "objective=supervised_pose"
     for source in datasets:
         # Say what is missing before the dataset does.
         if not isinstance(source, Path):
@@ -156,8 +157,9 @@ def open_training_data(
             raise no_ground_truth(source)
         if poses and not manifest.get("has_pose"):
             raise TrainError(
-                f"{source} has no ground-truth poses, which objective=supervised_pose "
-                "trains on; ingest a session with a pose topic (simulated sessions have one)"
+                f"{source} has no camera poses, which {needs} "
+                "needs; ingest a log with a pose topic (a PoseStamped of the camera; simulated "
+                "sessions have one)"
             )
     train_set = open_datasets(datasets, "train", samples, poses)
     if train_set is None:

@@ -118,6 +118,12 @@ class TrainConfig:
     simulated session) with the DepthNet frozen: a pretraining of the PoseNet for fine-tunes
     (`--init`). A PoseNet without trained weights in the init checkpoint starts from the
     DepthNet's encoders (`selftof.models.loading.init_pose_from_depth`)."""
+    pose_source: Literal["posenet", "dataset"] = "posenet"
+    """Where the self-supervised warp takes the camera motion from: the PoseNet's prediction (the
+    paper), or the camera poses the datasets recorded (`world_T_cam`: a PoseStamped of the camera
+    optical frame in the log, from motion capture, visual-inertial odometry or the simulator).
+    With `dataset` the PoseNet is not trained and every training and validation triplet needs a
+    pose for each of its frames; it measures how much of a fine-tune's result is the PoseNet's."""
     samples: Literal["auto", "triplets", "frames"] = "auto"
     """What a training sample is: a triplet (what self-supervision needs), or one frame with
     ground truth (every such frame, not only triplet targets); auto: frames for the supervised
@@ -178,6 +184,18 @@ class TrainConfig:
             raise UsageError(f"val_every_steps must be >= 0, got {self.val_every_steps}")
         if not 0.0 <= self.photometric_aug <= 1.0:
             raise UsageError(f"photometric_aug must be in [0, 1], got {self.photometric_aug}")
+        if self.pose_source not in ("posenet", "dataset"):
+            raise UsageError(f"pose_source must be posenet or dataset, got {self.pose_source!r}")
+        if self.pose_source == "dataset" and self.optim.freeze_depth_steps:
+            raise UsageError(
+                "optim.freeze_depth_steps holds the DepthNet while the PoseNet trains; with "
+                "pose_source=dataset the PoseNet does not train, so the hold would train nothing"
+            )
+        if self.pose_source == "dataset" and self.objective != "self_supervised":
+            raise UsageError(
+                "pose_source=dataset gives the self-supervised warp the recorded poses; "
+                f"objective={self.objective} does not warp"
+            )
         if self.samples == "frames" and self.objective != "supervised":
             raise UsageError(
                 "samples=frames trains on single frames, which only objective=supervised can "
@@ -272,6 +290,8 @@ def finetune_settings(
     PoseNet was trained."""
     settings = dict(FINETUNE)
     if cfg.objective == "self_supervised":
-        settings.update(TRAINED_POSE_FINETUNE if pose_trained else FRESH_POSE_FINETUNE)
+        # Recorded poses are there from the first step, as a trained PoseNet's are.
+        trained = pose_trained or cfg.pose_source == "dataset"
+        settings.update(TRAINED_POSE_FINETUNE if trained else FRESH_POSE_FINETUNE)
     applied = [f"{k}={v}" for k, v in settings.items() if k not in keep]
     return apply_overrides(cfg, applied), applied

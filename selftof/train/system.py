@@ -6,7 +6,8 @@ supervised objective does not use the PoseNet: it is frozen (DDP then ignores it
 checkpoints of both objectives hold the same weights and either can start the other. The
 supervised_pose objective is the converse: the PoseNet learns ground-truth relative poses (the
 simulator writes them) with the DepthNet frozen, so that a fine-tune starts from poses that are
-already good.
+already good. With `pose_source="dataset"` the self-supervised warp takes the recorded camera
+poses of each triplet instead of the PoseNet's (which is then frozen, as for the supervised one).
 """
 
 from __future__ import annotations
@@ -27,10 +28,20 @@ from selftof.models.depth_net import build_depth_net
 from selftof.models.pose_net import build_pose_net
 from selftof.models.predict import metric_depth
 
-__all__ = ["OBJECTIVES", "SOURCE_OFFSETS", "Objective", "SelfToFSystem"]
+__all__ = [
+    "OBJECTIVES",
+    "POSE_SOURCES",
+    "SOURCE_OFFSETS",
+    "Objective",
+    "PoseSource",
+    "SelfToFSystem",
+    "recorded_source_poses",
+]
 
 Objective = Literal["self_supervised", "supervised", "supervised_pose"]
 OBJECTIVES: tuple[Objective, ...] = ("self_supervised", "supervised", "supervised_pose")
+PoseSource = Literal["posenet", "dataset"]
+POSE_SOURCES: tuple[PoseSource, ...] = ("posenet", "dataset")
 
 SOURCE_OFFSETS: tuple[int, int] = (-1, 1)
 """Offsets of the two source frames in a sample's frame order [t-k, t, t+k], relative to t."""
@@ -44,16 +55,22 @@ class SelfToFSystem(nn.Module):
         model_cfg: ModelConfig,
         loss_cfg: LossConfig,
         objective: Objective = "self_supervised",
+        pose_source: PoseSource = "posenet",
     ) -> None:
         super().__init__()
         if objective not in OBJECTIVES:
             raise ValueError(f"unknown objective {objective!r}; choose from {OBJECTIVES}")
+        if pose_source not in POSE_SOURCES:
+            raise ValueError(f"unknown pose source {pose_source!r}; choose from {POSE_SOURCES}")
+        if pose_source == "dataset" and objective != "self_supervised":
+            raise ValueError("pose_source='dataset' needs the self_supervised objective")
+        self.pose_source = pose_source
         self.model_cfg = model_cfg
         self.loss_cfg = loss_cfg
         self.objective = objective
         self.depth_net = build_depth_net(model_cfg)
         self.pose_net = build_pose_net(model_cfg)
-        if objective == "supervised":
+        if objective == "supervised" or pose_source == "dataset":
             self.pose_net.requires_grad_(False)
         if objective == "supervised_pose":
             self.depth_net.requires_grad_(False)
@@ -75,7 +92,8 @@ class SelfToFSystem(nn.Module):
         single frames, (B, 1, 3, H, W)), zones
         `tof_depth_m`, `tof_sigma_m` (B, 3, R, C), `tof_valid` (B, 3, R, C), `K` (B, 3, 3) and,
         for the supervised objective, `gt_depth_m` (B, 1, H, W) of the target, 0 where invalid;
-        for supervised_pose, `world_T_cam` (B, 3, 4, 4) of the three frames (NaN: no pose).
+        for supervised_pose and pose_source="dataset", `world_T_cam` (B, 3, 4, 4) of the three
+        frames (NaN: no pose).
         """
         images = batch["images"]
         tof = batch["tof_depth_m"].unsqueeze(2)  # (B, 3, 1, R, C)
@@ -99,7 +117,12 @@ class SelfToFSystem(nn.Module):
         target = images[:, 1]
         depth_m, disp, no_scale = metric_depth(self.depth_net, target, tof[:, 1], valid[:, 1])
         sources = [images[:, 1 + off] for off in SOURCE_OFFSETS]
-        poses = self.source_poses(images, tof, valid)
+        if self.pose_source == "dataset":
+            if "world_T_cam" not in batch:
+                raise ShapeError("pose_source='dataset' needs world_T_cam in every batch")
+            poses = recorded_source_poses(batch["world_T_cam"])
+        else:
+            poses = self.source_poses(images, tof, valid)
         uses_tof = self.model_cfg.uses_tof
         terms = self_supervised_loss(
             target,
@@ -151,10 +174,7 @@ class SelfToFSystem(nn.Module):
             raise ShapeError("the supervised_pose objective needs triplets with world_T_cam")
         world_T_cam = batch["world_T_cam"].double()  # relative poses of large coordinates
         preds = self.source_poses(images, tof, valid)
-        truths = [
-            compose(invert_se3(world_T_cam[:, 1 + off]), world_T_cam[:, 1]).float()
-            for off in SOURCE_OFFSETS
-        ]
+        truths = _relative_poses(world_T_cam)
         terms = relative_pose_loss(
             torch.cat(preds), torch.cat(truths), self.loss_cfg.pose_translation_weight
         )
@@ -163,3 +183,27 @@ class SelfToFSystem(nn.Module):
             "rotation_rad": terms.rotation_rad.detach(),
             "translation_m": terms.translation_m.detach(),
         }
+
+
+def _relative_poses(world_T_cam: torch.Tensor) -> list[torch.Tensor]:
+    """Return float32 src_T_tgt (B, 4, 4) of each source, in SOURCE_OFFSETS order, from the
+    triplets' float64 `world_T_cam` (B, 3, 4, 4) (composed in float64: large coordinates)."""
+    return [
+        compose(invert_se3(world_T_cam[:, 1 + off]), world_T_cam[:, 1]).float()
+        for off in SOURCE_OFFSETS
+    ]
+
+
+def recorded_source_poses(world_T_cam: torch.Tensor) -> list[torch.Tensor]:
+    """Return src_T_tgt (B, 4, 4) of each source from the recorded poses of the triplets'
+    frames (B, 3, 4, 4); refuse a triplet with a frame that has no pose (NaN)."""
+    if world_T_cam.ndim != 4 or world_T_cam.shape[1:] != (3, 4, 4):
+        raise ShapeError(f"world_T_cam must be (B, 3, 4, 4), got {tuple(world_T_cam.shape)}")
+    missing = ~torch.isfinite(world_T_cam).flatten(1).all(dim=1)
+    if bool(missing.any()):
+        raise ShapeError(
+            f"{int(missing.sum())} of {len(missing)} triplets in a batch have a frame without a "
+            "camera pose, which pose_source=dataset warps with; ingest a log whose pose topic "
+            "covers every camera frame, or train with pose_source=posenet"
+        )
+    return _relative_poses(world_T_cam.double())

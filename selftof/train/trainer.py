@@ -168,7 +168,7 @@ class _Trainer:
         train_set, val_set = open_training_data(datasets, cfg, dist.world_size)
         self.per_rank_batch = cfg.batch_size // dist.world_size
         seed_everything(cfg.seed)
-        self.system = SelfToFSystem(cfg.model, cfg.loss, cfg.objective)
+        self.system = SelfToFSystem(cfg.model, cfg.loss, cfg.objective, cfg.pose_source)
         state = start_weights(self.system, cfg, self.last_path, resume, init)
         self.run = _Run()
         if state is not None:

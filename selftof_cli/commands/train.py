@@ -35,6 +35,8 @@ guided filter), and --set objective=supervised trains on ground-truth depth (sim
 instead, as a pretraining to fine-tune self-supervised on real logs with --init;
 --set objective=supervised_pose then trains the PoseNet alone on ground-truth poses (simulated
 sessions have them), so that the fine-tune starts with poses that are already good.
+--set pose_source=dataset warps with the camera poses the log recorded (a PoseStamped of the
+camera: motion capture, visual-inertial odometry, the simulator) instead of the PoseNet's.
 
 Runs on a GPU when there is one (--device), on the CPU otherwise; under
 `torchrun --nproc_per_node N` the same command trains with DistributedDataParallel.
@@ -52,6 +54,7 @@ Example:
   selftof train sim_ds/ -o runs/pose --init runs/pre --set objective=supervised_pose
   selftof train new_robot_ds/ -o runs/ft --init runs/a/model.pt --epochs 5
   selftof train my_ds/ -o runs/mine --init default --preset cpu --max-steps 300
+  selftof train mocap_ds/ -o runs/mc --init default --preset cpu --set pose_source=dataset
   torchrun --nproc_per_node 4 -m selftof_cli train ds/ -o runs/big --preset paper
 """
 
@@ -219,10 +222,12 @@ def command(
     )
     cfg, run_dir, datasets, inputs = start.cfg, start.run_dir, start.datasets, start.inputs
     if start.finetune:
-        pose = "a trained" if start.pose_trained else "an untrained"
+        if cfg.pose_source == "dataset":
+            pose = "the datasets' recorded camera poses (pose_source=dataset)"
+        else:
+            pose = ("a trained" if start.pose_trained else "an untrained") + " PoseNet"
         click.echo(
-            f"fine-tuning from {init} with {pose} PoseNet: {' '.join(start.finetune)} "
-            "(change with --set)",
+            f"fine-tuning from {init} with {pose}: {' '.join(start.finetune)} (change with --set)",
             err=True,
         )
 

@@ -63,7 +63,7 @@ def test_supervised_pose_refuses_a_dataset_without_poses(
     manifest["has_pose"] = False
     (copy / "manifest.json").write_text(json.dumps(manifest))
     cfg = tiny_train_config(max_steps=1, objective="supervised_pose")
-    with pytest.raises(TrainError, match="no ground-truth poses"):
+    with pytest.raises(TrainError, match="no camera poses"):
         train([copy], tmp_path / "run", cfg)
     assert not (tmp_path / "run").exists()
 
