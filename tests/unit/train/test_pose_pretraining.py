@@ -54,16 +54,20 @@ def test_supervised_pose_trains_the_pose_net_and_holds_the_depth_net(
     assert init_pose_trained(summary.model_file)
 
 
-def test_supervised_pose_refuses_a_dataset_without_poses(
-    tiny_dataset: Path, tmp_path: Path
+@pytest.mark.parametrize(
+    "setting", [{"objective": "supervised_pose"}, {"pose_source": "dataset"}], ids=str
+)
+def test_a_run_on_poses_refuses_a_dataset_without_them(
+    tiny_dataset: Path, tmp_path: Path, setting: dict[str, str]
 ) -> None:
     copy = tmp_path / "no-pose"
     shutil.copytree(tiny_dataset, copy)
     manifest = json.loads((copy / "manifest.json").read_text())
     manifest["has_pose"] = False
     (copy / "manifest.json").write_text(json.dumps(manifest))
-    cfg = tiny_train_config(max_steps=1, objective="supervised_pose")
-    with pytest.raises(TrainError, match="no camera poses"):
+    cfg = tiny_train_config(max_steps=1, **setting)
+    ((key, value),) = setting.items()
+    with pytest.raises(TrainError, match=f"no camera poses, which {key}={value} needs"):
         train([copy], tmp_path / "run", cfg)
     assert not (tmp_path / "run").exists()
 

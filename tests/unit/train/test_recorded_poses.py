@@ -6,7 +6,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import shutil
 from pathlib import Path
 
 import pytest
@@ -22,7 +21,7 @@ from selftof.losses.total import self_supervised_loss
 from selftof.models.predict import metric_depth
 from selftof.train.config import finetune_settings
 from selftof.train.system import SelfToFSystem, recorded_source_poses
-from selftof.train.trainer import TrainError, train
+from selftof.train.trainer import train
 
 
 def _batch(dataset: Path, count: int = 2) -> dict[str, torch.Tensor]:
@@ -123,15 +122,3 @@ def test_training_with_recorded_poses_moves_the_depth_net_only(
     lines = (tmp_path / "run" / "metrics.jsonl").read_text().split("\n")
     steps = [r for r in map(json.loads, filter(None, lines)) if r["kind"] == "step"]
     assert steps and all(math.isfinite(r["photometric"]) for r in steps)
-
-
-def test_recorded_poses_refuse_a_dataset_without_them(tiny_dataset: Path, tmp_path: Path) -> None:
-    copy = tmp_path / "no-pose"
-    shutil.copytree(tiny_dataset, copy)
-    manifest = json.loads((copy / "manifest.json").read_text())
-    manifest["has_pose"] = False
-    (copy / "manifest.json").write_text(json.dumps(manifest))
-    cfg = tiny_train_config(max_steps=1, pose_source="dataset")
-    with pytest.raises(TrainError, match="no camera poses, which pose_source=dataset needs"):
-        train([copy], tmp_path / "run", cfg)
-    assert not (tmp_path / "run").exists()
