@@ -21,6 +21,7 @@ from selftof.train.variants import variant as find_variant
 __all__ = [
     "FINETUNE",
     "FRESH_POSE_FINETUNE",
+    "RECORDED_POSE_FINETUNE",
     "TRAINED_POSE_FINETUNE",
     "TRAIN_PRESETS",
     "OptimConfig",
@@ -281,17 +282,38 @@ the zones. Not measured yet: FRESH_POSE_FINETUNE without its hold, until a PoseN
 gives poses worth measuring them with (docs/model-card.md, "Fine-tuning on a session")."""
 
 
+RECORDED_POSE_FINETUNE: dict[str, str] = {
+    "optim.freeze_depth_steps": "0",
+    "optim.depth_lr_scale": "1.0",
+    "loss.depth_consistency_weight": "1.0",
+    "loss.smoothness_weight": "0.001",
+    "loss.auto_mask": "true",
+    "loss.min_reprojection": "true",
+    "drop_rate": "0.2",
+    "keep_best": "off",
+}
+"""The fine-tuning settings with the datasets' recorded poses (`pose_source=dataset`): the
+DepthNet at the full rate from the first step, Monodepth2's occlusion and static-pixel handling
+(per-pixel minimum reprojection, auto-mask) and its light smoothness (0.001 rather than the
+paper's 0.1), zones dropped as the bundled model was trained (20 %), and the last weights kept.
+Measured on four simulated sessions, 300 cpu-preset steps from the bundled model
+(benchmarks/finetune_study.py, docs/model-card.md "Fine-tuning with perfect poses"): with the
+paper's losses instead, the same poses made held-92 3.4 % worse. The zone hold-out on the
+validation frames swung widely during these fine-tunes (0.093 -> 0.047 -> 0.092 on one), so the
+last weights, the ones measured, are kept."""
+
+
 def finetune_settings(
     cfg: TrainConfig, keep: set[str], pose_trained: bool
 ) -> tuple[TrainConfig, list[str]]:
     """Return `cfg` with the fine-tuning settings of an `--init` run, except the keys in `keep`
     (set by the user), and the `key=value` texts applied: FINETUNE, and for the self-supervised
-    objective TRAINED_POSE_FINETUNE or FRESH_POSE_FINETUNE by whether the init checkpoint's
-    PoseNet was trained."""
+    objective RECORDED_POSE_FINETUNE with `pose_source=dataset`, else TRAINED_POSE_FINETUNE or
+    FRESH_POSE_FINETUNE by whether the init checkpoint's PoseNet was trained."""
     settings = dict(FINETUNE)
-    if cfg.objective == "self_supervised":
-        # Recorded poses are there from the first step, as a trained PoseNet's are.
-        trained = pose_trained or cfg.pose_source == "dataset"
-        settings.update(TRAINED_POSE_FINETUNE if trained else FRESH_POSE_FINETUNE)
+    if cfg.objective == "self_supervised" and cfg.pose_source == "dataset":
+        settings.update(RECORDED_POSE_FINETUNE)
+    elif cfg.objective == "self_supervised":
+        settings.update(TRAINED_POSE_FINETUNE if pose_trained else FRESH_POSE_FINETUNE)
     applied = [f"{k}={v}" for k, v in settings.items() if k not in keep]
     return apply_overrides(cfg, applied), applied

@@ -95,12 +95,16 @@ def test_settings_that_cannot_use_recorded_poses_are_refused() -> None:
         dataclasses.replace(cfg, pose_source="dataset", optim=held)
 
 
-def test_a_fine_tune_with_recorded_poses_does_not_hold_the_depth_net() -> None:
+def test_a_fine_tune_with_recorded_poses_gets_its_own_settings() -> None:
     cfg = tiny_train_config(pose_source="dataset")
-    tuned, applied = finetune_settings(cfg, set(), pose_trained=False)
-    assert tuned.optim.freeze_depth_steps == 0 and "optim.freeze_depth_steps=0" in applied
+    tuned, applied = finetune_settings(cfg, {"loss.smoothness_weight"}, pose_trained=False)
+    assert tuned.optim.freeze_depth_steps == 0 and tuned.optim.depth_lr_scale == 1.0
+    assert tuned.loss.min_reprojection and tuned.loss.auto_mask and tuned.drop_rate == 0.2
+    assert tuned.keep_best == "off" and "keep_best=off" in applied
+    assert tuned.loss.smoothness_weight == cfg.loss.smoothness_weight  # the user's own kept
+    assert not any(a.startswith("loss.smoothness_weight") for a in applied)
     fresh, _ = finetune_settings(tiny_train_config(), set(), pose_trained=False)
-    assert fresh.optim.freeze_depth_steps > 0  # a blind PoseNet still gets its hold
+    assert fresh.optim.freeze_depth_steps > 0 and fresh.keep_best == "on"  # a blind PoseNet
 
 
 def test_training_with_recorded_poses_moves_the_depth_net_only(
