@@ -298,7 +298,8 @@ DepthNet at the full rate from the first step, Monodepth2's occlusion and static
 paper's 0.1), zones dropped as the bundled model was trained (20 %), and the last weights kept.
 Measured on four simulated sessions, 300 cpu-preset steps from the bundled model
 (benchmarks/finetune_study.py, docs/model-card.md "Fine-tuning with perfect poses"): with the
-paper's losses instead, the same poses made held-92 3.4 % worse. The zone hold-out on the
+paper's losses instead, the same poses made held-92 3.4 % worse but simple-1 15.3 % better
+(against +4.2 %): which losses suit which scene is not settled. The zone hold-out on the
 validation frames swung widely during these fine-tunes (0.093 -> 0.047 -> 0.092 on one), so the
 last weights, the ones measured, are kept."""
 
