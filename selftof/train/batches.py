@@ -10,6 +10,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch.utils.data import ConcatDataset, Dataset, DistributedSampler, Sampler
@@ -119,6 +120,25 @@ def open_datasets(
     return parts[0] if len(parts) == 1 else ConcatDataset(parts)
 
 
+def require_triplet_poses(split: Dataset[dict[str, Any]] | None) -> None:
+    """Raise unless every frame of every triplet of the split has a recorded pose
+    (pose_source=dataset), before the run starts rather than at the first batch without one."""
+    from selftof.data.dataset import TripletDataset
+
+    parts = split.datasets if isinstance(split, ConcatDataset) else [split] if split else []
+    for part in parts:
+        if not isinstance(part, TripletDataset):
+            continue  # a ready Dataset: its batches are checked as they come
+        poses = part.frame_poses(part.frame_rows.ravel()).reshape(-1, 16)
+        missing = int((~np.isfinite(poses).all(axis=1)).sum())
+        if missing:
+            raise TrainError(
+                f"{part.root}: {missing} frames of its {part.split} triplets have no camera pose, "
+                "which pose_source=dataset warps with; ingest a log whose pose topic covers "
+                "every camera frame, or train with pose_source=posenet"
+            )
+
+
 def require_ground_truth(train_set: Dataset[dict[str, Any]]) -> None:
     """Raise unless every part of the training set has ground-truth depth (supervised runs)."""
     parts = train_set.datasets if isinstance(train_set, ConcatDataset) else [train_set]
@@ -167,6 +187,9 @@ def open_training_data(
     if cfg.objective == "supervised":
         require_ground_truth(train_set)
     val_set = open_datasets(datasets, "val", samples, poses)
+    if cfg.pose_source == "dataset":
+        for split in (train_set, val_set):
+            require_triplet_poses(split)
     if len(train_set) < cfg.batch_size:  # type: ignore[arg-type]
         raise TrainError(
             f"{len(train_set)} training {samples} are fewer than one batch of "  # type: ignore[arg-type]

@@ -6,8 +6,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from trainkit import tiny_train_config
@@ -21,7 +23,7 @@ from selftof.losses.total import self_supervised_loss
 from selftof.models.predict import metric_depth
 from selftof.train.config import finetune_settings
 from selftof.train.system import SelfToFSystem, recorded_source_poses
-from selftof.train.trainer import train
+from selftof.train.trainer import TrainError, train
 
 
 def _batch(dataset: Path, count: int = 2) -> dict[str, torch.Tensor]:
@@ -126,3 +128,18 @@ def test_training_with_recorded_poses_moves_the_depth_net_only(
     lines = (tmp_path / "run" / "metrics.jsonl").read_text().split("\n")
     steps = [r for r in map(json.loads, filter(None, lines)) if r["kind"] == "step"]
     assert steps and all(math.isfinite(r["photometric"]) for r in steps)
+
+
+def test_a_dataset_with_a_frame_without_a_pose_is_refused_before_the_run(
+    tiny_dataset: Path, tmp_path: Path
+) -> None:
+    copy = tmp_path / "gap"
+    shutil.copytree(tiny_dataset, copy)
+    rows = TripletDataset(copy, "train", poses=True).frame_rows
+    poses = np.load(copy / "world_T_cam.npy")
+    poses[int(rows[0, 2])] = np.nan  # a source frame of the first training triplet
+    np.save(copy / "world_T_cam.npy", poses)
+    cfg = tiny_train_config(max_steps=1, pose_source="dataset")
+    with pytest.raises(TrainError, match="frames of its train triplets have no camera pose"):
+        train([copy], tmp_path / "run", cfg)
+    assert not (tmp_path / "run").exists()
