@@ -18,13 +18,19 @@ from selftof.losses.config import LossConfig
 from selftof.models.config import ModelConfig, model_preset
 from selftof.train.variants import variant as find_variant
 
+PoseSource = Literal["posenet", "dataset", "aligned"]
+"""Where the self-supervised warp takes the camera motion from (TrainConfig.pose_source)."""
+POSE_SOURCES: tuple[PoseSource, ...] = ("posenet", "dataset", "aligned")
+
 __all__ = [
     "FINETUNE",
     "FRESH_POSE_FINETUNE",
+    "POSE_SOURCES",
     "RECORDED_POSE_FINETUNE",
     "TRAINED_POSE_FINETUNE",
     "TRAIN_PRESETS",
     "OptimConfig",
+    "PoseSource",
     "TrainConfig",
     "apply_variant",
     "finetune_settings",
@@ -119,12 +125,17 @@ class TrainConfig:
     simulated session) with the DepthNet frozen: a pretraining of the PoseNet for fine-tunes
     (`--init`). A PoseNet without trained weights in the init checkpoint starts from the
     DepthNet's encoders (`selftof.models.loading.init_pose_from_depth`)."""
-    pose_source: Literal["posenet", "dataset"] = "posenet"
+    pose_source: PoseSource = "posenet"
     """Where the self-supervised warp takes the camera motion from: the PoseNet's prediction (the
-    paper), or the camera poses the datasets recorded (`world_T_cam`: a PoseStamped of the camera
-    optical frame in the log, from motion capture, visual-inertial odometry or the simulator).
-    With `dataset` the PoseNet is not trained and every training and validation triplet needs a
-    pose for each of its frames; it measures how much of a fine-tune's result is the PoseNet's."""
+    paper); the camera poses the datasets recorded (`dataset`: `world_T_cam`, a PoseStamped of the
+    camera optical frame in the log, from motion capture, visual-inertial odometry or the
+    simulator; every training and validation triplet needs a pose for each of its frames); or
+    poses found before the run by direct photometric alignment of each triplet on the `--init`
+    model's depth (`aligned`: no pose topic needed; selftof.train.pose_alignment). With `dataset`
+    and `aligned` the PoseNet is not trained."""
+    align_steps: int = 100
+    """pose_source=aligned: Adam steps per pyramid level of each pair's alignment (3 levels).
+    Fewer align faster and less exactly (selftof.train.pose_alignment)."""
     samples: Literal["auto", "triplets", "frames"] = "auto"
     """What a training sample is: a triplet (what self-supervision needs), or one frame with
     ground truth (every such frame, not only triplet targets); auto: frames for the supervised
@@ -185,16 +196,21 @@ class TrainConfig:
             raise UsageError(f"val_every_steps must be >= 0, got {self.val_every_steps}")
         if not 0.0 <= self.photometric_aug <= 1.0:
             raise UsageError(f"photometric_aug must be in [0, 1], got {self.photometric_aug}")
-        if self.pose_source not in ("posenet", "dataset"):
-            raise UsageError(f"pose_source must be posenet or dataset, got {self.pose_source!r}")
-        if self.pose_source == "dataset" and self.optim.freeze_depth_steps:
+        if self.align_steps < 1:
+            raise UsageError(f"align_steps must be >= 1, got {self.align_steps}")
+        if self.pose_source not in POSE_SOURCES:
+            raise UsageError(
+                f"pose_source must be one of {', '.join(POSE_SOURCES)}, got {self.pose_source!r}"
+            )
+        if self.pose_source != "posenet" and self.optim.freeze_depth_steps:
             raise UsageError(
                 "optim.freeze_depth_steps holds the DepthNet while the PoseNet trains; with "
-                "pose_source=dataset the PoseNet does not train, so the hold would train nothing"
+                f"pose_source={self.pose_source} the PoseNet does not train, so the hold would "
+                "train nothing"
             )
-        if self.pose_source == "dataset" and self.objective != "self_supervised":
+        if self.pose_source != "posenet" and self.objective != "self_supervised":
             raise UsageError(
-                "pose_source=dataset gives the self-supervised warp the recorded poses; "
+                f"pose_source={self.pose_source} gives the self-supervised warp its poses; "
                 f"objective={self.objective} does not warp"
             )
         if self.samples == "frames" and self.objective != "supervised":
@@ -312,7 +328,7 @@ def finetune_settings(
     objective RECORDED_POSE_FINETUNE with `pose_source=dataset`, else TRAINED_POSE_FINETUNE or
     FRESH_POSE_FINETUNE by whether the init checkpoint's PoseNet was trained."""
     settings = dict(FINETUNE)
-    if cfg.objective == "self_supervised" and cfg.pose_source == "dataset":
+    if cfg.objective == "self_supervised" and cfg.pose_source != "posenet":
         settings.update(RECORDED_POSE_FINETUNE)
     elif cfg.objective == "self_supervised":
         settings.update(TRAINED_POSE_FINETUNE if pose_trained else FRESH_POSE_FINETUNE)

@@ -7,7 +7,9 @@ checkpoints of both objectives hold the same weights and either can start the ot
 supervised_pose objective is the converse: the PoseNet learns ground-truth relative poses (the
 simulator writes them) with the DepthNet frozen, so that a fine-tune starts from poses that are
 already good. With `pose_source="dataset"` the self-supervised warp takes the recorded camera
-poses of each triplet instead of the PoseNet's (which is then frozen, as for the supervised one).
+poses of each triplet instead of the PoseNet's (which is then frozen, as for the supervised one);
+`pose_source="aligned"` takes poses found by alignment before the run, as the same per-triplet
+`world_T_cam` (selftof.train.pose_alignment).
 """
 
 from __future__ import annotations
@@ -27,21 +29,18 @@ from selftof.models.config import ModelConfig
 from selftof.models.depth_net import build_depth_net
 from selftof.models.pose_net import build_pose_net
 from selftof.models.predict import metric_depth
+from selftof.train.config import POSE_SOURCES, PoseSource
 
 __all__ = [
     "OBJECTIVES",
-    "POSE_SOURCES",
     "SOURCE_OFFSETS",
     "Objective",
-    "PoseSource",
     "SelfToFSystem",
     "recorded_source_poses",
 ]
 
 Objective = Literal["self_supervised", "supervised", "supervised_pose"]
 OBJECTIVES: tuple[Objective, ...] = ("self_supervised", "supervised", "supervised_pose")
-PoseSource = Literal["posenet", "dataset"]
-POSE_SOURCES: tuple[PoseSource, ...] = ("posenet", "dataset")
 
 SOURCE_OFFSETS: tuple[int, int] = (-1, 1)
 """Offsets of the two source frames in a sample's frame order [t-k, t, t+k], relative to t."""
@@ -62,15 +61,15 @@ class SelfToFSystem(nn.Module):
             raise ValueError(f"unknown objective {objective!r}; choose from {OBJECTIVES}")
         if pose_source not in POSE_SOURCES:
             raise ValueError(f"unknown pose source {pose_source!r}; choose from {POSE_SOURCES}")
-        if pose_source == "dataset" and objective != "self_supervised":
-            raise ValueError("pose_source='dataset' needs the self_supervised objective")
+        if pose_source != "posenet" and objective != "self_supervised":
+            raise ValueError(f"pose_source={pose_source!r} needs the self_supervised objective")
         self.pose_source = pose_source
         self.model_cfg = model_cfg
         self.loss_cfg = loss_cfg
         self.objective = objective
         self.depth_net = build_depth_net(model_cfg)
         self.pose_net = build_pose_net(model_cfg)
-        if objective == "supervised" or pose_source == "dataset":
+        if objective == "supervised" or pose_source != "posenet":
             self.pose_net.requires_grad_(False)
         if objective == "supervised_pose":
             self.depth_net.requires_grad_(False)
@@ -117,9 +116,11 @@ class SelfToFSystem(nn.Module):
         target = images[:, 1]
         depth_m, disp, no_scale = metric_depth(self.depth_net, target, tof[:, 1], valid[:, 1])
         sources = [images[:, 1 + off] for off in SOURCE_OFFSETS]
-        if self.pose_source == "dataset":
+        if self.pose_source != "posenet":
             if "world_T_cam" not in batch:
-                raise ShapeError("pose_source='dataset' needs world_T_cam in every batch")
+                raise ShapeError(
+                    f"pose_source={self.pose_source!r} needs world_T_cam in every batch"
+                )
             poses = recorded_source_poses(batch["world_T_cam"])
         else:
             poses = self.source_poses(images, tof, valid)

@@ -19,8 +19,10 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
+import numpy as np
+import numpy.typing as npt
 import torch
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
@@ -28,7 +30,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 from selftof.config import to_dict
 from selftof.device import autocast_dtype
 from selftof.io.checkpoint import save_checkpoint
-from selftof.io.outputs import atomic_write_json
+from selftof.io.outputs import atomic_file, atomic_write_json
 from selftof.models.loading import LAST_CHECKPOINT, MODEL_FILE
 from selftof.train.batches import (
     Augmented,
@@ -47,6 +49,7 @@ from selftof.train.distributed import (
 )
 from selftof.train.errors import TrainError
 from selftof.train.metrics_log import MetricsLog
+from selftof.train.pose_alignment import AlignedPoses, align_triplets
 from selftof.train.rng import rng_state, seed_everything, set_rng_state
 from selftof.train.schedule import group_lr_scale, lr_at, param_groups
 from selftof.train.selection import BestKeeper
@@ -66,6 +69,8 @@ __all__ = [
 log = logging.getLogger("selftof.train")
 
 CHECKPOINT_KIND = "train"
+ALIGNED_POSES_FILE = "aligned_poses.npz"
+"""pose_source=aligned: the triplet poses aligned at the run's start (per split), for resuming."""
 EPOCH_SAVE_MIN_S = 60.0
 """An epoch end saves a checkpoint only when the last save is at least this old: on a small
 dataset (a few steps an epoch) a save per epoch, optimiser state included, cost more than the
@@ -109,17 +114,19 @@ def train(
     resume: bool = False,
     init: Path | None = None,
     progress: Callable[[StepReport], None] | None = None,
+    notice: Callable[[str], None] | None = None,
 ) -> TrainSummary:
     """Train on `datasets` into `run_dir`; return how the run ended.
 
     `resume` continues the run in `run_dir` from its last checkpoint (its saved config wins);
-    `init` starts from another checkpoint's weights (fine-tuning). Call it the same way in every
-    process of a `torchrun` launch.
+    `init` starts from another checkpoint's weights (fine-tuning). `notice` gets one-line news
+    of the set-up work before the first step (pose alignment); by default it is logged. Call it
+    the same way in every process of a `torchrun` launch.
     """
     start_time = time.monotonic()
     dist = init_distributed(cfg.device)
     try:
-        trainer = _Trainer(datasets, run_dir, cfg, resume, init, progress, dist)
+        trainer = _Trainer(datasets, run_dir, cfg, resume, init, progress, dist, notice)
         return trainer.train(start_time)
     finally:
         shutdown_distributed()
@@ -159,9 +166,16 @@ class _Trainer:
         init: Path | None,
         progress: Callable[[StepReport], None] | None,
         dist: DistInfo,
+        notice: Callable[[str], None] | None = None,
     ) -> None:
         self.datasets, self.run_dir, self.cfg = datasets, run_dir, cfg
         self.resume, self.init, self.progress, self.dist = resume, init, progress, dist
+        self.notice: Callable[[str], None] = notice if notice is not None else log.info
+        if cfg.pose_source == "aligned" and not resume and init is None:
+            raise TrainError(
+                "pose_source=aligned aligns each triplet on the depth of the model the run "
+                "starts from: give --init (e.g. --init default)"
+            )
         self.device = dist.device
         self.last_path = run_dir / LAST_CHECKPOINT
         self.size = (cfg.height, cfg.width)
@@ -175,8 +189,17 @@ class _Trainer:
             self.run.step, self.run.epoch = int(state["step"]), int(state["epoch"])
         self._place_system()
         self._make_optimizer(state)
+        aligned: dict[str, npt.NDArray[np.float64]] = {}
+        if cfg.pose_source == "aligned":
+            aligned = self._aligned_poses({"train": train_set, "val": val_set})
+            train_set = AlignedPoses(train_set, aligned["train"])
+            if val_set is not None:
+                val_set = AlignedPoses(val_set, aligned["val"])
         self._make_loaders(train_set, val_set)
         self._start_logs()
+        if aligned and not resume and dist.is_main:
+            with atomic_file(run_dir / ALIGNED_POSES_FILE) as out:
+                np.savez(out, **cast(dict[str, Any], aligned))
         run = self.run
         run.last_val_step = run.step
         if resume:
@@ -198,6 +221,48 @@ class _Trainer:
             self.model = nn.parallel.DistributedDataParallel(
                 system, device_ids=[device.index] if device.type == "cuda" else None
             )
+
+    def _aligned_poses(
+        self, splits: dict[str, Dataset[dict[str, Any]] | None]
+    ) -> dict[str, npt.NDArray[np.float64]]:
+        """Return the aligned triplet poses of each split: read back when resuming (they were
+        aligned on the init weights, which a resumed run no longer has), else aligned now."""
+        path = self.run_dir / ALIGNED_POSES_FILE
+        present = {name: split for name, split in splits.items() if split is not None}
+        if self.resume:
+            try:
+                with np.load(path, allow_pickle=False) as data:
+                    tables = {name: np.asarray(data[name], np.float64) for name in present}
+            except (OSError, KeyError, ValueError) as err:
+                raise TrainError(
+                    f"cannot resume {self.run_dir}: pose_source=aligned needs the poses its "
+                    f"start aligned, {path.name} ({err}); start a new run with --init"
+                ) from err
+            for name, split in present.items():
+                if tables[name].shape != (len(split), 3, 4, 4):  # type: ignore[arg-type]
+                    raise TrainError(
+                        f"cannot resume {self.run_dir}: {path.name} holds poses for "
+                        f"{len(tables[name])} {name} triplets, the datasets have "
+                        f"{len(split)}"  # type: ignore[arg-type]
+                    )
+            return tables
+        tables = {}
+        for name, split in present.items():
+            total = len(split)  # type: ignore[arg-type]
+            self.notice(
+                f"aligning the camera poses of {total} {name} triplets on the init model's depth"
+            )
+            began = time.monotonic()
+            result = align_triplets(
+                self.system.depth_net, split, self.device, steps=self.cfg.align_steps
+            )
+            tables[name] = result.world_T_cam
+            self.notice(
+                f"aligned {total} {name} triplets in {time.monotonic() - began:.0f} s: "
+                f"photometric error {float(result.identity_error.mean()):.4f} without motion, "
+                f"{float(result.error.mean()):.4f} aligned"
+            )
+        return tables
 
     def _make_optimizer(self, state: dict[str, Any] | None) -> None:
         """Make the optimiser and gradient scaler; a resumed run restores them and the RNG."""

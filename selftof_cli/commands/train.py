@@ -224,6 +224,8 @@ def command(
     if start.finetune:
         if cfg.pose_source == "dataset":
             pose = "the datasets' recorded camera poses (pose_source=dataset)"
+        elif cfg.pose_source == "aligned":
+            pose = "camera poses aligned on the init model's depth (pose_source=aligned)"
         else:
             pose = ("a trained" if start.pose_trained else "an untrained") + " PoseNet"
         click.echo(
@@ -266,6 +268,7 @@ def command(
                 resume=start.resume,
                 init=start.init_file,
                 progress=on_step,
+                notice=lambda line: click.echo(line, err=True),
             )
     if summary.interrupted:
         click.echo(

@@ -16,13 +16,6 @@ from selftof.models.loading import init_pose_trained
 from selftof.train.trainer import TrainError, train
 
 
-@pytest.fixture(scope="module")
-def init_run(tiny_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    run = tmp_path_factory.mktemp("pose-init") / "sup"
-    train([tiny_dataset], run, tiny_train_config(max_steps=1, objective="supervised"))
-    return run / "model.pt"
-
-
 def _weights(state: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
     return {k: v for k, v in state.items() if k.startswith(prefix) and v.is_floating_point()}
 

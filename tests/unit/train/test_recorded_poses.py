@@ -88,7 +88,7 @@ def test_a_triplet_without_a_pose_is_refused() -> None:
 
 def test_settings_that_cannot_use_recorded_poses_are_refused() -> None:
     cfg = tiny_train_config()
-    with pytest.raises(UsageError, match="posenet or dataset"):
+    with pytest.raises(UsageError, match="one of posenet, dataset, aligned"):
         dataclasses.replace(cfg, pose_source="odometry")
     with pytest.raises(UsageError, match="does not warp"):
         dataclasses.replace(cfg, pose_source="dataset", objective="supervised")
@@ -110,14 +110,12 @@ def test_a_fine_tune_with_recorded_poses_gets_its_own_settings() -> None:
 
 
 def test_training_with_recorded_poses_moves_the_depth_net_only(
-    tiny_dataset: Path, tmp_path: Path
+    tiny_dataset: Path, init_run: Path, tmp_path: Path
 ) -> None:
-    init = tmp_path / "init"
-    train([tiny_dataset], init, tiny_train_config(max_steps=1, objective="supervised"))
     cfg = tiny_train_config(max_steps=2, pose_source="dataset", log_every_steps=1)
-    summary = train([tiny_dataset], tmp_path / "run", cfg, init=init / "model.pt")
+    summary = train([tiny_dataset], tmp_path / "run", cfg, init=init_run)
     assert summary.steps == 2 and summary.model_file is not None
-    before = load_checkpoint(init / "model.pt")["model"]
+    before = load_checkpoint(init_run)["model"]
     after = load_checkpoint(summary.model_file)["model"]
 
     def floats(prefix: str) -> list[str]:

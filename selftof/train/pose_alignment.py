@@ -1,0 +1,219 @@
+"""Camera motion without a PoseNet: direct photometric alignment on the init model's depth.
+
+`pose_source="aligned"`: before a fine-tune trains, the relative pose src_T_tgt of each source
+frame of each triplet is found by direct image alignment, as visual odometry does it: the target's
+metric depth comes from the `--init` model (MMS-scaled by the zones), and the 6 parameters of the
+motion (axis-angle, translation in metres) minimise the masked mean photometric error the
+self-supervised loss uses (0.85 DSSIM + 0.15 L1) between the target and the source warped into
+it. They start at the identity and are refined coarse to fine over an image pyramid (1/4, 1/2,
+full size) with Adam. The poses then stay fixed while the DepthNet trains, as recorded poses do
+(`pose_source="dataset"`); the PoseNet is not trained.
+
+Why: a PoseNet that starts untrained predicts nearly the same motion for every pair and drags
+the depth away (docs/model-card.md, "Fine-tuning on a session"), while the bundled model's depth
+is good enough (abs_rel ~0.05) for an alignment of a fraction of a degree (docs/training.md).
+
+The poses are stored triplet-locally as `world_T_cam` (3, 4, 4) of the frames [t-k, t, t+k]
+with the target at the identity, so the whole recorded-pose path (flip augmentation, the warp)
+takes them unchanged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import torch
+import torch.nn.functional as F
+from torch.utils.data import Dataset
+
+from selftof.geometry.camera import scale_intrinsics
+from selftof.geometry.errors import ShapeError
+from selftof.geometry.pose import invert_se3, se3_from_axis_angle
+from selftof.geometry.warp import inverse_warp
+from selftof.losses.photometric import photometric_error
+from selftof.models.depth_net import DepthNet
+from selftof.models.predict import metric_depth
+
+__all__ = [
+    "ALIGN_LEVELS",
+    "ALIGN_STEPS",
+    "AlignedPoses",
+    "AlignedTriplets",
+    "PoseAlignment",
+    "align_relative_poses",
+    "align_triplets",
+]
+
+ALIGN_LEVELS: tuple[int, ...] = (4, 2, 1)
+"""The pyramid's downsampling factors, coarse to fine: a coarse level widens the basin of
+convergence (a motion of several pixels at full size is about one at 1/4)."""
+ALIGN_STEPS = 100
+"""Adam steps per pyramid level."""
+ALIGN_LR: tuple[float, ...] = (3e-3, 3e-3, 1e-3)
+"""Adam's step per level, in radians and metres (the parameters' units)."""
+ALIGN_BATCH = 32
+"""Triplets aligned at once (each contributes two pairs)."""
+
+
+@dataclass(frozen=True)
+class PoseAlignment:
+    """Relative poses found by alignment, and how well they explain the images."""
+
+    src_T_tgt: torch.Tensor
+    """(B, 4, 4) target-camera points in the source camera (metres)."""
+    error: torch.Tensor
+    """(B,) the final masked mean photometric error of the warped source."""
+    identity_error: torch.Tensor
+    """(B,) the same error with no motion: alignment helped where error < identity_error."""
+
+
+def _level(x: torch.Tensor, factor: int) -> torch.Tensor:
+    if factor == 1:
+        return x
+    height, width = x.shape[-2:]
+    return F.interpolate(x, size=(max(height // factor, 1), max(width // factor, 1)), mode="area")
+
+
+def _masked_error(
+    source: torch.Tensor,
+    target: torch.Tensor,
+    depth_m: torch.Tensor,
+    K: torch.Tensor,
+    T: torch.Tensor,
+) -> torch.Tensor:
+    """(B,) mean photometric error over the pixels whose reprojection lands in the source."""
+    warp = inverse_warp(source, depth_m, K, T)
+    err = photometric_error(warp.image, target)
+    mask = (warp.valid & (depth_m > 0)).float()
+    return (err * mask).sum(dim=(1, 2, 3)) / mask.sum(dim=(1, 2, 3)).clamp(min=1.0)
+
+
+def align_relative_poses(
+    target: torch.Tensor,
+    source: torch.Tensor,
+    depth_m: torch.Tensor,
+    K: torch.Tensor,
+    steps: int = ALIGN_STEPS,
+    levels: Sequence[int] = ALIGN_LEVELS,
+    lrs: Sequence[float] = ALIGN_LR,
+) -> PoseAlignment:
+    """Return src_T_tgt of each pair (target, source) (B, 3, H, W) in [0, 1] by direct alignment
+    on the target's metric z-depth `depth_m` (B, 1, H, W; 0: unknown, left out) with intrinsics
+    `K` (B, 3, 3) of both images. Pairs are independent (Adam is per parameter)."""
+    if target.dim() != 4 or source.shape != target.shape:
+        raise ShapeError(
+            f"target and source must be the same (B, 3, H, W), got {tuple(target.shape)} and "
+            f"{tuple(source.shape)}"
+        )
+    batch, _, height, width = target.shape
+    if depth_m.shape != (batch, 1, height, width) or K.shape != (batch, 3, 3):
+        raise ShapeError(
+            f"depth_m must be ({batch}, 1, {height}, {width}) and K ({batch}, 3, 3), got "
+            f"{tuple(depth_m.shape)} and {tuple(K.shape)}"
+        )
+    if len(lrs) != len(levels) or steps < 0:
+        raise ValueError("align_relative_poses needs one learning rate per level and steps >= 0")
+    target, source = target.detach().float(), source.detach().float()
+    depth_m, K = depth_m.detach().float(), K.detach().float()
+    axis_angle = torch.zeros(batch, 3, device=target.device, requires_grad=True)
+    translation = torch.zeros(batch, 3, device=target.device, requires_grad=True)
+    with torch.enable_grad():
+        for factor, lr in zip(levels, lrs, strict=True):
+            tgt, src = _level(target, factor), _level(source, factor)
+            depth = _level(depth_m, factor)
+            scale_x, scale_y = tgt.shape[-1] / width, tgt.shape[-2] / height
+            K_level = scale_intrinsics(K, scale_x, scale_y)
+            optimizer = torch.optim.Adam([axis_angle, translation], lr=lr)
+            for _ in range(steps):
+                motion = se3_from_axis_angle(axis_angle, translation)
+                err = _masked_error(src, tgt, depth, K_level, motion)
+                optimizer.zero_grad(set_to_none=True)
+                err.sum().backward()
+                optimizer.step()
+    with torch.no_grad():
+        src_T_tgt = se3_from_axis_angle(axis_angle, translation)
+        error = _masked_error(source, target, depth_m, K, src_T_tgt)
+        eye = torch.eye(4, device=target.device).expand(batch, 4, 4)
+        identity_error = _masked_error(source, target, depth_m, K, eye)
+    return PoseAlignment(src_T_tgt.detach(), error, identity_error)
+
+
+@dataclass(frozen=True)
+class AlignedTriplets:
+    """The aligned poses of a split's triplets, and the photometric errors they reach."""
+
+    world_T_cam: npt.NDArray[np.float64]
+    """(N, 3, 4, 4) triplet-local camera poses of [t-k, t, t+k], the target at the identity."""
+    error: npt.NDArray[np.float64]
+    """(N, 2) the masked mean photometric error of each source warped with its aligned pose."""
+    identity_error: npt.NDArray[np.float64]
+    """(N, 2) the same with no motion."""
+
+
+def align_triplets(
+    depth_net: DepthNet,
+    triplets: Dataset[dict[str, Any]],
+    device: torch.device | str = "cpu",
+    batch_size: int = ALIGN_BATCH,
+    steps: int = ALIGN_STEPS,
+    progress: Callable[[int, int], None] | None = None,
+) -> AlignedTriplets:
+    """Align every triplet of `triplets` (items as `selftof.data.dataset.TripletDataset`'s): each
+    source's src_T_tgt on the depth `depth_net` predicts for the target, returned as
+    triplet-local poses (the target at the identity, each source at the inverse of its
+    src_T_tgt). `progress(done, total)` is called after each batch of triplets."""
+    total = len(triplets)  # type: ignore[arg-type]
+    out = np.zeros((total, 3, 4, 4), np.float64)
+    error = np.zeros((total, 2), np.float64)
+    identity_error = np.zeros((total, 2), np.float64)
+    was_training = depth_net.training
+    depth_net.eval()
+    try:
+        for start in range(0, total, batch_size):
+            items = [triplets[i] for i in range(start, min(start + batch_size, total))]
+            images = torch.stack([it["images"] for it in items]).to(device)
+            if images.shape[1] != 3:
+                raise ShapeError(f"aligning poses needs triplets, got {images.shape[1]} frames")
+            tof = torch.stack([it["tof_depth_m"][1] for it in items]).unsqueeze(1).to(device)
+            valid = torch.stack([it["tof_valid"][1] for it in items]).unsqueeze(1).to(device)
+            K = torch.stack([it["K"] for it in items]).to(device)
+            with torch.no_grad():
+                depth_m = metric_depth(depth_net, images[:, 1], tof, valid).depth_m.float()
+            rows = slice(start, start + len(items))
+            world_T_cam = torch.eye(4, dtype=torch.float64).repeat(len(items), 3, 1, 1)
+            for pair, slot in enumerate((0, 2)):
+                pairs = align_relative_poses(images[:, 1], images[:, slot], depth_m, K, steps=steps)
+                world_T_cam[:, slot] = invert_se3(pairs.src_T_tgt.double().cpu())
+                error[rows, pair] = pairs.error.double().cpu().numpy()
+                identity_error[rows, pair] = pairs.identity_error.double().cpu().numpy()
+            out[rows] = world_T_cam.numpy()
+            if progress is not None:
+                progress(start + len(items), total)
+    finally:
+        depth_net.train(was_training)
+    return AlignedTriplets(out, error, identity_error)
+
+
+class AlignedPoses(Dataset[dict[str, Any]]):
+    """A triplet dataset whose items carry aligned poses as `world_T_cam` (3, 4, 4)."""
+
+    def __init__(self, base: Dataset[dict[str, Any]], world_T_cam: npt.NDArray[np.float64]) -> None:
+        if world_T_cam.shape != (len(base), 3, 4, 4):  # type: ignore[arg-type]
+            raise ShapeError(
+                f"{len(base)} triplets need ({len(base)}, 3, 4, 4) poses, got "  # type: ignore[arg-type]
+                f"{world_T_cam.shape}"
+            )
+        self.base = base
+        self.world_T_cam = world_T_cam
+
+    def __len__(self) -> int:
+        return len(self.world_T_cam)
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        item = dict(self.base[index])
+        item["world_T_cam"] = torch.from_numpy(self.world_T_cam[index].copy())
+        return item

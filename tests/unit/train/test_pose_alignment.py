@@ -1,0 +1,132 @@
+"""pose_source=aligned: relative poses by direct photometric alignment on the init model's depth,
+found before the run, kept for a resume, and refused without a model to align on."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from trainkit import tiny_train_config
+
+from selftof.data.dataset import TripletDataset
+from selftof.errors import UsageError
+from selftof.evaluation.pose import rotation_error_deg, translation_direction_error_deg
+from selftof.geometry import ShapeError
+from selftof.geometry.pose import se3_from_axis_angle
+from selftof.geometry.warp import inverse_warp
+from selftof.io.checkpoint import load_checkpoint
+from selftof.train.config import finetune_settings
+from selftof.train.pose_alignment import AlignedPoses, align_relative_poses, align_triplets
+from selftof.train.system import SelfToFSystem
+from selftof.train.trainer import ALIGNED_POSES_FILE, TrainError, train
+
+SIZE = 64
+
+
+def _scene(seed: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A textured source image, a slanted-plane depth (m) and intrinsics, 64x64."""
+    gen = torch.Generator().manual_seed(seed)
+    coarse = torch.rand(1, 3, 8, 8, generator=gen)
+    fine = torch.rand(1, 3, 32, 32, generator=gen)
+    image = 0.6 * F.interpolate(coarse, size=(SIZE, SIZE), mode="bicubic", align_corners=False)
+    image = image + 0.4 * F.interpolate(fine, size=(SIZE, SIZE), mode="bilinear")
+    u = torch.linspace(0.0, 1.0, SIZE).reshape(1, 1, 1, SIZE)
+    depth = (2.0 + 1.0 * u).expand(1, 1, SIZE, SIZE).contiguous()
+    K = torch.tensor([[[60.0, 0.0, 31.5], [0.0, 60.0, 31.5], [0.0, 0.0, 1.0]]])
+    return image.clamp(0, 1), depth, K
+
+
+def test_alignment_recovers_a_known_motion() -> None:
+    source, depth, K = _scene(0)
+    truth = se3_from_axis_angle(
+        torch.tensor([[0.01, -0.015, 0.005]]), torch.tensor([[0.08, -0.02, 0.03]])
+    )
+    target = inverse_warp(source, depth, K, truth).image  # what the target camera sees
+    result = align_relative_poses(target, source, depth, K)
+    pred = result.src_T_tgt.double().numpy()[0]
+    true = truth.double().numpy()[0]
+    assert rotation_error_deg(pred, true)[0] < 0.2
+    assert translation_direction_error_deg(pred[:3, 3], true[:3, 3])[0] < 5.0
+    assert math.isclose(np.linalg.norm(pred[:3, 3]), np.linalg.norm(true[:3, 3]), rel_tol=0.1)
+    assert float(result.error[0]) < 0.5 * float(result.identity_error[0])
+
+
+def test_pairs_of_a_batch_are_aligned_independently() -> None:
+    source, depth, K = _scene(1)
+    motions = [
+        se3_from_axis_angle(torch.tensor([[0.0, 0.01, 0.0]]), torch.tensor([[0.05, 0.0, 0.0]])),
+        torch.eye(4)[None],
+    ]
+    targets = torch.cat([inverse_warp(source, depth, K, m).image for m in motions])
+    both = align_relative_poses(
+        targets, source.repeat(2, 1, 1, 1), depth.repeat(2, 1, 1, 1), K.repeat(2, 1, 1)
+    )
+    alone = align_relative_poses(targets[1:], source, depth, K)
+    assert torch.allclose(both.src_T_tgt[1], alone.src_T_tgt[0], atol=1e-5)
+    assert float(both.src_T_tgt[1, :3, 3].norm()) < 0.01  # no motion found where there is none
+
+
+def test_alignment_checks_its_inputs() -> None:
+    source, depth, K = _scene(2)
+    with pytest.raises(ShapeError, match="same"):
+        align_relative_poses(source, source[:, :, :32], depth, K)
+    with pytest.raises(ShapeError, match="depth_m"):
+        align_relative_poses(source, source, depth[:, :, :32], K)
+
+
+def test_aligned_triplet_poses_are_triplet_local(
+    tiny_dataset: Path, init_run: Path
+) -> None:
+    system = SelfToFSystem(tiny_train_config().model, tiny_train_config().loss)
+    system.load_state_dict(load_checkpoint(init_run)["model"])
+    system.depth_net.train()
+    triplets = TripletDataset(tiny_dataset, "train", poses=True)
+    result = align_triplets(system.depth_net, triplets, steps=20)
+    assert system.depth_net.training  # its mode is given back
+    assert result.world_T_cam.shape == (len(triplets), 3, 4, 4)
+    assert np.allclose(result.world_T_cam[:, 1], np.eye(4))  # the target at the identity
+    assert np.all(result.error <= result.identity_error + 1e-6)
+    wrapped = AlignedPoses(triplets, result.world_T_cam)
+    assert torch.equal(wrapped[0]["world_T_cam"], torch.from_numpy(result.world_T_cam[0]))
+    with pytest.raises(ShapeError, match="poses"):
+        AlignedPoses(triplets, result.world_T_cam[:-1])
+
+
+def test_aligned_fine_tune_saves_its_poses_and_resumes_with_them(
+    tiny_dataset: Path, init_run: Path, tmp_path: Path
+) -> None:
+    cfg = tiny_train_config(max_steps=1, pose_source="aligned", align_steps=5)
+    cfg, _ = finetune_settings(cfg, set(), pose_trained=False)
+    assert cfg.keep_best == "off" and cfg.optim.freeze_depth_steps == 0  # the recorded-pose set
+    notices: list[str] = []
+    run = tmp_path / "run"
+    summary = train([tiny_dataset], run, cfg, init=init_run, notice=notices.append)
+    assert summary.steps == 1
+    assert any(n.startswith("aligned ") and "photometric error" in n for n in notices)
+    with np.load(run / ALIGNED_POSES_FILE) as saved:
+        poses = saved["train"]
+    assert poses.shape == (len(TripletDataset(tiny_dataset, "train")), 3, 4, 4)
+    before = load_checkpoint(init_run)["model"]
+    after = load_checkpoint(run / "model.pt")["model"]
+    assert all(after[k].equal(v) for k, v in before.items() if k.startswith("pose_net."))
+
+    longer = dataclasses.replace(cfg, max_steps=2)
+    resumed = train([tiny_dataset], run, longer, resume=True, notice=notices.append)
+    assert resumed.steps == 2
+    assert sum(n.startswith("aligned ") for n in notices) == len(saved.files)  # not aligned again
+    (run / ALIGNED_POSES_FILE).unlink()
+    with pytest.raises(TrainError, match="poses its start aligned"):
+        train([tiny_dataset], run, longer, resume=True)
+
+
+def test_aligned_poses_need_a_model_to_align_on(tiny_dataset: Path, tmp_path: Path) -> None:
+    with pytest.raises(UsageError, match="align_steps must be >= 1"):
+        tiny_train_config(pose_source="aligned", align_steps=0)
+    with pytest.raises(TrainError, match="give --init"):
+        train([tiny_dataset], tmp_path / "run", tiny_train_config(pose_source="aligned"))
+    assert not (tmp_path / "run").exists()
