@@ -9,8 +9,10 @@ from typing import Any
 
 import pytest
 import torch
+from torch.utils.data import Subset
 from trainkit import tiny_train_config
 
+from selftof.data.dataset import TripletDataset
 from selftof.errors import UsageError
 from selftof.io.checkpoint import load_checkpoint
 from selftof.train.config import OptimConfig, TrainConfig
@@ -106,7 +108,9 @@ def test_epoch_ends_save_only_when_the_last_save_is_old_enough(
     monkeypatch.setattr(trainer, "save_checkpoint", counting)
     monkeypatch.setattr(trainer, "EPOCH_SAVE_MIN_S", min_s)
     cfg = dataclasses.replace(_cfg(), max_steps=0, epochs=3)
-    summary = train([tiny_dataset], tmp_path / "run", cfg)
+    # Two triplets (a ready dataset, no validation split): one step an epoch.
+    two = Subset(TripletDataset(tiny_dataset, "train"), [0, 1])
+    summary = train([two], tmp_path / "run", cfg)
     assert summary.epochs_done == 3 and summary.checkpoint is not None
     # Every epoch end saves when due; otherwise the first one (no save yet) and the run's end.
     expected = 3 if saves_per_epoch else 2

@@ -79,9 +79,7 @@ def test_alignment_checks_its_inputs() -> None:
         align_relative_poses(source, source, depth[:, :, :32], K)
 
 
-def test_aligned_triplet_poses_are_triplet_local(
-    tiny_dataset: Path, init_run: Path
-) -> None:
+def test_aligned_triplet_poses_are_triplet_local(tiny_dataset: Path, init_run: Path) -> None:
     system = SelfToFSystem(tiny_train_config().model, tiny_train_config().loss)
     system.load_state_dict(load_checkpoint(init_run)["model"])
     system.depth_net.train()

@@ -1,24 +1,24 @@
 """The variant registry: each variant is the documented change, applies to every training preset,
-and trains for two steps on the CPU; the registry is data that imports nothing of the trainer."""
+and takes an optimiser step on the CPU; the registry is data that imports nothing of the trainer."""
 
 from __future__ import annotations
 
 import ast
 import dataclasses
-import json
 from pathlib import Path
 
-import numpy as np
 import pytest
+import torch
 from trainkit import tiny_train_config
 
+from selftof.data.dataset import TripletDataset
 from selftof.errors import UsageError
 from selftof.losses.config import LossConfig
 from selftof.models.config import MODEL_PRESETS
 from selftof.train import variants as variants_module
 from selftof.train.config import TRAIN_PRESETS, TrainConfig, apply_variant, train_preset
-from selftof.train.start import load_train_config
-from selftof.train.trainer import train
+from selftof.train.schedule import param_groups
+from selftof.train.system import SelfToFSystem
 from selftof.train.variants import VARIANTS, variant
 
 ROWS = [name for name, v in VARIANTS.items() if v.row]
@@ -133,21 +133,32 @@ def test_unknown_preset_is_a_usage_error() -> None:
         train_preset("cpu", "td-x")
 
 
-@pytest.mark.slow
+@pytest.fixture(scope="module")
+def tiny_batch(tiny_dataset: Path) -> dict[str, torch.Tensor]:
+    """Two training triplets of the tiny dataset, as one batch."""
+    data = TripletDataset(tiny_dataset, "train")
+    items = [data[i] for i in range(2)]
+    return {key: torch.stack([item[key] for item in items]) for key in items[0]}
+
+
 @pytest.mark.parametrize("name", ROWS)
-def test_two_steps_of_training_per_preset(tiny_dataset: Path, tmp_path: Path, name: str) -> None:
-    cfg = tiny_train_config(
-        name,
-        max_steps=2,
-        log_every_steps=1,
-        val_max_frames=2,
-        drop_rate=0.2 if VARIANTS[name].base == "selftof-star" else 0.0,
-    )
-    run = tmp_path / "run"
-    summary = train([tiny_dataset], run, cfg)
-    assert summary.steps == 2 and summary.model_file is not None
-    saved = load_train_config(run)
-    assert saved.model.name == name and saved == cfg
-    records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
-    totals = [r["total"] for r in records if r["kind"] == "step"]
-    assert len(totals) == 2 and all(np.isfinite(totals))
+def test_every_row_takes_an_optimiser_step(tiny_batch: dict[str, torch.Tensor], name: str) -> None:
+    # Each row's nets and losses, one step of what the trainer does (the trainer itself runs
+    # end to end in test_trainer.py and, with an ablation row, in tests/cli/test_train_variants.py).
+    torch.manual_seed(0)
+    cfg = tiny_train_config(name)
+    system = SelfToFSystem(cfg.model, cfg.loss, cfg.objective).train()
+    batch = dict(tiny_batch)
+    if VARIANTS[name].base == "selftof-star":  # the missing-zone path: drop a third of the zones
+        batch["tof_valid"] = batch["tof_valid"].clone()
+        batch["tof_valid"][..., ::3] = False
+    optimizer = torch.optim.Adam(param_groups(system), lr=1e-3)
+    before = [p.detach().clone() for p in system.depth_net.parameters()]
+    terms = system(batch)
+    assert all(torch.isfinite(v).all() for v in terms.values())
+    terms["total"].backward()
+    optimizer.step()
+    moved = [
+        not torch.equal(a, p) for a, p in zip(before, system.depth_net.parameters(), strict=True)
+    ]
+    assert sum(moved) > len(moved) // 2
