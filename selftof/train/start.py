@@ -155,6 +155,11 @@ def plan_run(
             cfg = dataclasses.replace(cfg, model=init_model_config(init))
     cfg = apply_overrides(cfg, list(overrides))
     check_settings(cfg)
+    if cfg.pose_source == "aligned" and init is None and resume is None:
+        raise UsageError(
+            "pose_source=aligned aligns each triplet on the depth of the model the run starts "
+            "from: give --init (e.g. --init default)"
+        )
     init_file = resolve_model_file(init) if init is not None else None
     inputs = (*datasets, init_file, cfg.pretrained if cfg.pretrained != "imagenet" else None)
     if resume is None:

@@ -101,3 +101,14 @@ def test_max_steps_trains_that_many_steps_on_a_short_session(
     result = CliRunner().invoke(cli, [*args, "--max-steps", "5", "--epochs", "2", *cheap])
     assert result.exit_code == 0, result.output
     assert "trained 2 steps (2 epochs)" in result.output
+
+
+def test_aligned_poses_without_init_are_refused_before_anything_is_made(
+    tiny_dataset: Path, tmp_path: Path
+) -> None:
+    run = tmp_path / "run"
+    args = ["train", str(tiny_dataset), "-o", str(run), *SMALL, "--set", "pose_source=aligned"]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 2
+    assert "give --init" in result.output and "training " not in result.output
+    assert not run.exists()
