@@ -435,7 +435,7 @@ def _pose_rows(
     """Return the PoseNet's pose rows, or none and why (no PoseNet, no poses, no triplet)."""
     from selftof.device import resolve_device
     from selftof.inference.evaluate_pose import evaluate_poses
-    from selftof.models.loading import load_pose_net
+    from selftof.models.loading import init_pose_trained, load_pose_net
 
     if not frames.manifest.get("has_pose"):
         return [], "the dataset has no ground-truth poses (ingest a log with a pose topic)"
@@ -444,6 +444,11 @@ def _pose_rows(
         return [], (
             f"{loaded.path.name} holds no PoseNet (a DepthNet-only export): no pose errors; "
             "give a training run's model.pt or run directory"
+        )
+    if not init_pose_trained(loaded.path):
+        return [], (
+            f"the PoseNet in {loaded.path.name} was never trained (a supervised run, or one that "
+            "warped with recorded or aligned poses): no pose errors"
         )
     rows = evaluate_poses(
         root,

@@ -31,7 +31,7 @@ from selftof.config import to_dict
 from selftof.device import autocast_dtype
 from selftof.io.checkpoint import save_checkpoint
 from selftof.io.outputs import atomic_file, atomic_write_json
-from selftof.models.loading import LAST_CHECKPOINT, MODEL_FILE
+from selftof.models.loading import LAST_CHECKPOINT, MODEL_FILE, init_pose_trained
 from selftof.train.batches import (
     Augmented,
     DatasetSource,
@@ -154,6 +154,19 @@ class _Run:
     """This epoch's summed losses."""
 
 
+def _pose_trained(cfg: TrainConfig, state: dict[str, Any] | None, init: Path | None) -> bool:
+    """Whether the run's PoseNet is (or will be) trained, as its checkpoints record it: it learns
+    in a supervised_pose run and a self-supervised one on its own poses; otherwise (supervised,
+    recorded or aligned poses) it stays as it started, trained only if the init's was."""
+    if state is not None and "pose_trained" in state:
+        return bool(state["pose_trained"])
+    if cfg.objective == "supervised_pose" or (
+        cfg.objective == "self_supervised" and cfg.pose_source == "posenet"
+    ):
+        return True
+    return init is not None and init_pose_trained(init)
+
+
 class _Trainer:
     """One training run, set up on construction; `train` trains it and returns its summary."""
 
@@ -184,6 +197,7 @@ class _Trainer:
         seed_everything(cfg.seed)
         self.system = SelfToFSystem(cfg.model, cfg.loss, cfg.objective, cfg.pose_source)
         state = start_weights(self.system, cfg, self.last_path, resume, init)
+        self.pose_trained = _pose_trained(cfg, state, init)
         self.run = _Run()
         if state is not None:
             self.run.step, self.run.epoch = int(state["step"]), int(state["epoch"])
@@ -357,6 +371,7 @@ class _Trainer:
                 "kind": CHECKPOINT_KIND,
                 "config": to_dict(self.cfg),
                 "model": self.system.state_dict(),
+                "pose_trained": self.pose_trained,
                 "optimizer": self.optimizer.state_dict(),
                 "scaler": self.scaler.state_dict() if self.scaler.is_enabled() else {},
                 "rng": rng_state(),
@@ -460,6 +475,7 @@ class _Trainer:
         record: dict[str, Any] = {
             "kind": "model",
             "config": to_dict(self.cfg),
+            "pose_trained": self.pose_trained,
             "model": best if best is not None else self.system.state_dict(),
             "step": chosen.step if chosen is not None else self.run.step,
             "epoch": self.run.epoch,

@@ -19,7 +19,10 @@ from selftof.evaluation.pose import rotation_error_deg, translation_direction_er
 from selftof.geometry import ShapeError
 from selftof.geometry.pose import se3_from_axis_angle
 from selftof.geometry.warp import inverse_warp
+from selftof.inference.evaluate import EvaluateConfig
+from selftof.inference.evaluate_run import run_evaluation
 from selftof.io.checkpoint import load_checkpoint
+from selftof.models.loading import init_pose_trained
 from selftof.train.config import finetune_settings
 from selftof.train.pose_alignment import AlignedPoses, align_relative_poses, align_triplets
 from selftof.train.system import SelfToFSystem
@@ -110,8 +113,14 @@ def test_aligned_fine_tune_saves_its_poses_and_resumes_with_them(
         poses = saved["train"]
     assert poses.shape == (len(TripletDataset(tiny_dataset, "train")), 3, 4, 4)
     before = load_checkpoint(init_run)["model"]
-    after = load_checkpoint(run / "model.pt")["model"]
+    saved_model = load_checkpoint(run / "model.pt")
+    after = saved_model["model"]
     assert all(after[k].equal(v) for k, v in before.items() if k.startswith("pose_net."))
+    assert saved_model["pose_trained"] is False and not init_pose_trained(run / "model.pt")
+    # ... so an evaluation gives no pose errors for it, and says why.
+    eval_cfg = EvaluateConfig(methods=("selftof",), max_frames=2, figure_frames=0)
+    evaluated = run_evaluation(tiny_dataset, eval_cfg, out_dir=tmp_path / "eval", model=run)
+    assert not evaluated.pose_rows and "never trained" in (evaluated.pose_note or "")
 
     longer = dataclasses.replace(cfg, max_steps=2)
     resumed = train([tiny_dataset], run, longer, resume=True, notice=notices.append)
