@@ -30,6 +30,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "LogOptions",
+    "flip_average_option",
     "lazy_progress",
     "log_options",
     "option_given",
@@ -104,6 +105,16 @@ def _valid_status_option(log_only: bool) -> Decorator:
 def valid_status_option(func: Any) -> Any:
     """Add --valid-status (the ST target statuses counted as valid)."""
     return _valid_status_option(log_only=False)(func)
+
+
+def flip_average_option(func: Any) -> Any:
+    """Add --flip-average/--no-flip-average (None when not given: the model decides)."""
+    return click.option(
+        "--flip-average/--no-flip-average",
+        default=None,
+        help="Average each frame's depth with its mirror image's (twice the network's "
+        "compute) [default: as the model's config says; the bundled model does].",
+    )(func)
 
 
 def _log_options(ground_truth: bool, pose: bool, sync: bool, log_only: bool) -> list[Decorator]:

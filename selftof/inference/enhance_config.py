@@ -69,6 +69,10 @@ class EnhanceConfig:
     threads: int | None = None
     """CPU threads for the network; None: torch's default (one per core). Reading and writing
     take two more threads, so fewer than the cores can be faster on a many-core machine."""
+    flip_average: bool | None = None
+    """Average each frame's depth with its mirror image's, at twice the network's compute
+    (`selftof.models.config.ModelConfig.flip_average`); None: as the model's config says. An
+    ONNX graph has it built in or not (`selftof export`)."""
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     stream: StreamSyncConfig = field(default_factory=StreamSyncConfig)
     queue_mb: float = 64.0

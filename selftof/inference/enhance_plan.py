@@ -139,7 +139,7 @@ def _estimation(
         )
     device = resolve_device(cfg.device)
     model = load_depth_model(cfg.model or DEFAULT_MODEL, device)
-    described = model.describe()
+    described = model.describe(cfg.flip_average)
     if announce is not None:
         announce(described)
     if model.config.scale_recovery == "none" or not model.config.uses_tof:
@@ -150,7 +150,7 @@ def _estimation(
     layout = _model_layout(model.path, model.config, model.input_size, layout_for)
     dtype = autocast_dtype(cfg.precision, device)
     channels_last = dtype is not None or device.type == "cuda"
-    estimator = ModelEstimator(model, device, dtype, channels_last)
+    estimator = ModelEstimator(model, device, dtype, channels_last, flip_average=cfg.flip_average)
     record = _model_record(model, described, {"model_bundled": model.bundled or ""})
     precision = "fp32" if dtype is None else str(dtype).removeprefix("torch.")
     out_layout = _output_layout(layout, parse_output_size(cfg.output_size))
@@ -222,6 +222,12 @@ def _onnx_estimation(
     if cfg.precision not in ("auto", "fp32"):
         raise UsageError(f"--backend onnxruntime runs in fp32, not --precision {cfg.precision}")
     model = read_onnx_model(cfg.model)
+    if cfg.flip_average is not None and cfg.flip_average != model.config.flip_average:
+        built = "averages" if model.config.flip_average else "does not average"
+        raise UsageError(
+            f"{model.path} {built} each frame with its mirror image, built into the graph: "
+            "leave out --flip-average/--no-flip-average, or run the checkpoint with --backend torch"
+        )
     described = model.describe()
     if announce is not None:
         announce(described)

@@ -162,7 +162,9 @@ class ModelEstimator:
     refused when a ToF-input model was made for another. `autocast` is the dtype to run the
     convolutions in (None: float32); the scale recovery runs in float32 either way
     (`metric_depth` casts the disparity first). `channels_last` stores activations NHWC, which
-    oneDNN's bf16/AMX kernels and GPU tensor cores prefer.
+    oneDNN's bf16/AMX kernels and GPU tensor cores prefer. `flip_average` (None: what the
+    model's config says) averages each frame's depth with its mirror image's, at twice the
+    compute (`selftof.models.config.ModelConfig.flip_average`).
     """
 
     def __init__(
@@ -172,6 +174,7 @@ class ModelEstimator:
         autocast: torch.dtype | None = None,
         channels_last: bool = False,
         grid: tuple[int, int] | None = None,
+        flip_average: bool | None = None,
     ) -> None:
         import torch
 
@@ -193,7 +196,8 @@ class ModelEstimator:
         self.net = model.net.to(self.device).eval()
         if channels_last:
             self.net = self.net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
-        self.graph = FrameDepth(self.net, channels_last)
+        self.graph = FrameDepth(self.net, channels_last, flip_average)
+        self.flip_average = self.graph.flip_average
 
     def _autocast(self) -> AbstractContextManager[object]:
         import torch
@@ -223,7 +227,9 @@ class ModelEstimator:
             else:
                 # The zones still go in: a ToF-input net without scale recovery needs them.
                 x = image.permute(0, 3, 1, 2).float().div_(255.0).contiguous()
-                depth = metric_depth(self.net, x, zones_t[:, None], valid_t[:, None]).depth_m[:, 0]
+                depth = metric_depth(
+                    self.net, x, zones_t[:, None], valid_t[:, None], None, self.flip_average
+                ).depth_m[:, 0]
             out = depth.float().cpu().numpy()
         return [np.asarray(d, np.float32) for d in out]
 

@@ -80,6 +80,9 @@ class EvaluateConfig:
     or ZJU-L5; the depth range, guided filter and drop seed are then the paper's."""
     batch_size: int = 8
     """Frames per model forward pass."""
+    flip_average: bool | None = None
+    """Average the model's depth of each frame with its mirror image's
+    (`selftof.models.config.ModelConfig.flip_average`); None: as the model's config says."""
     depth_bin_m: float = 0.25
     """Width of the ground-truth depth bins of the error-against-depth curves."""
     figure_frames: int = 3

@@ -271,6 +271,9 @@ def run_evaluation(
     is_dataset = src.is_dir() and (src / MANIFEST).is_file()
     info: dict[str, Any] = {"input": {"path": str(src), "kind": "dataset"}, "model": None}
     loaded = _load_model(model, device, info) if model is not None else None
+    if loaded is not None:
+        flip = loaded.config.flip_average if cfg.flip_average is None else cfg.flip_average
+        info["model"]["flip_average"] = flip
     with staged_output(out, EVALUATION_OUTPUT, inputs=inputs, force=force) as tmp:
         tmp.mkdir()
         root = src
@@ -300,7 +303,7 @@ def run_evaluation(
         for name in cfg.methods:
             if name == MODEL_METHOD:
                 assert loaded is not None
-                chosen.append(_model_method(loaded, scene))
+                chosen.append(_model_method(loaded, scene, cfg.flip_average))
             else:
                 chosen.extend(cfg.baseline_methods(name))
         chosen.extend(methods or [])
@@ -489,8 +492,10 @@ def _load_model(model: str | os.PathLike[str], device: str, info: dict[str, Any]
     return loaded
 
 
-def _model_method(loaded: LoadedModel, frames: GroundTruthFrames) -> DepthEstimator:
+def _model_method(
+    loaded: LoadedModel, frames: GroundTruthFrames, flip_average: bool | None
+) -> DepthEstimator:
     """Return the loaded model as a method for these frames (checks the zone grid)."""
     from selftof.inference.estimate import ModelEstimator
 
-    return ModelEstimator(loaded, grid=frames.grid)
+    return ModelEstimator(loaded, grid=frames.grid, flip_average=flip_average)

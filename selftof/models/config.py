@@ -72,6 +72,12 @@ class ModelConfig:
     eps 1.0 regularises very little: the first bundled models' base) or 1 (the published
     comparison's [0, 1] guide, where eps 1.0 is close to a box filter of the zones)."""
 
+    flip_average: bool = False
+    """At inference, average the disparity of the image and of its mirror image (with the zone
+    grid mirrored too), as Monodepth2's post-processing does: twice the compute, a smoother and
+    less biased depth. Training never flips; `selftof.models.predict.FrameDepth` (enhance,
+    evaluate, the ONNX graph) follows this unless told otherwise."""
+
     def __post_init__(self) -> None:
         """Reject combinations that do not make a network."""
         if (self.tof_encoder == "none") != (self.fusion == "none"):

@@ -48,6 +48,7 @@ from selftof.models.loading import (
     load_state,
     read_depth_checkpoint,
     resolve_model_file,
+    with_flip_average,
 )
 from selftof.models.pose_net import build_pose_net
 
@@ -90,6 +91,8 @@ class ExportSummary:
     manifest: Path | None = None
     pose_source: Path | None = None
     """The checkpoint whose trained PoseNet the file also holds (None: DepthNet only)."""
+    flip_average: bool = False
+    """Whether inference averages each frame with its mirror image (the model config's)."""
 
     def to_text(self) -> str:
         """Return a few readable lines: what was written, from what."""
@@ -98,7 +101,8 @@ class ExportSummary:
             f"wrote {self.output} ({self.bytes / MB:.1f} MB, sha256 {self.sha256[:SHA_SHOWN]}): "
             f"{self.variant} DepthNet, {self.parameters / 1e6:.1f} M parameters in "
             f"{self.precision}, {width}x{height} px input, step {self.step}",
-            f"from {self.source} (sha256 {self.source_sha256[:SHA_SHOWN]})",
+            f"from {self.source} (sha256 {self.source_sha256[:SHA_SHOWN]})"
+            + (", flip-averaged at inference" if self.flip_average else ""),
             f"PoseNet (trained) from {self.pose_source}"
             if self.pose_source is not None
             else "no trained PoseNet (a fine-tune from it starts one fresh)",
@@ -134,6 +138,7 @@ def export_depth_model(
     description: str = "",
     pose: bool = True,
     pose_source: ModelName | None = None,
+    flip_average: bool | None = None,
 ) -> ExportSummary:
     """Write the DepthNet of `source` (a run, a checkpoint or `default`) to `out` for inference.
 
@@ -142,12 +147,14 @@ def export_depth_model(
     of `selftof.io.outputs` (`EXPORT_OUTPUT`): never over the source; an existing `out` is
     replaced only with `force` and only if it is an export. `bundle` also writes the
     default-model manifest beside `out` (`bundle_manifest`, with `description`).
+    `flip_average` sets whether inference averages each frame with its mirror image
+    (`ModelConfig.flip_average`; None: as the source says).
     """
     if precision not in ("fp16", "fp32"):
         raise UsageError(f"unknown precision {precision!r}; choose fp16 or fp32")
     if "\n" in description:
         raise UsageError("the description is one line")
-    ckpt = read_depth_checkpoint(source)
+    ckpt = with_flip_average(read_depth_checkpoint(source), flip_average)
     out = Path(out)
     pose_input = None if pose_source is None or is_default_name(pose_source) else pose_source
     inputs = (ckpt.path, None if is_default_name(source) else source, pose_input)
@@ -189,6 +196,7 @@ def export_depth_model(
         step=int(data.get("step", 0)),
         manifest=manifest,
         pose_source=pose_file,
+        flip_average=ckpt.config.flip_average,
     )
 
 

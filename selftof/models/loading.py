@@ -10,6 +10,7 @@ file starts its PoseNet fresh (`load_init_weights`).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -57,6 +58,7 @@ __all__ = [
     "read_depth_checkpoint",
     "resolve_model_file",
     "run_is_usable",
+    "with_flip_average",
 ]
 
 MODEL_FILE = "model.pt"
@@ -133,15 +135,18 @@ class LoadedModel:
     provenance: dict[str, Any] = field(default_factory=dict)
     """What an exported file was made from (source file, its sha256, step); {} otherwise."""
 
-    def describe(self) -> str:
-        """Return one line naming the model: where it is, variant, input size, sha256 prefix."""
+    def describe(self, flip_average: bool | None = None) -> str:
+        """Return one line naming the model: where it is, variant, input size, sha256 prefix,
+        and whether each frame is averaged with its mirror image (`flip_average`, None: as
+        the config says)."""
         height, width = self.input_size
         rows, cols = self.config.grid
         where = f"bundled default model {self.bundled}" if self.bundled else str(self.path)
+        flip = self.config.flip_average if flip_average is None else flip_average
         return (
             f"{where} ({self.config.name}, {width}x{height} px input, {rows}x{cols} zones, "
             f"{self.weights_precision} weights, step {self.step}, "
-            f"sha256 {self.sha256[:SHA_SHOWN]})"
+            f"{'flip-averaged, ' if flip else ''}sha256 {self.sha256[:SHA_SHOWN]})"
         )
 
 
@@ -232,6 +237,18 @@ def read_depth_checkpoint(path: ModelName) -> DepthCheckpoint:
     if not depth_state:
         raise CheckpointError(f"{file} holds no DepthNet weights")
     return DepthCheckpoint(file, data, config, depth_state, sha256, manifest)
+
+
+def with_flip_average(ckpt: DepthCheckpoint, flip_average: bool | None) -> DepthCheckpoint:
+    """Return the checkpoint with its model config's `flip_average` set (None: as it is), in
+    the config and in the data an export writes, so the exported file says it."""
+    if flip_average is None or flip_average == ckpt.config.flip_average:
+        return ckpt
+    config = dataclasses.replace(ckpt.config, flip_average=flip_average)
+    train_config = {**ckpt.data["config"]}
+    train_config["model"] = {**train_config["model"], "flip_average": flip_average}
+    data = {**ckpt.data, "config": train_config}
+    return dataclasses.replace(ckpt, data=data, config=config)
 
 
 def _parse_checkpoint(

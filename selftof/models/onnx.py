@@ -41,7 +41,13 @@ from selftof.models.bundled import SHA_SHOWN, is_default_name
 from selftof.models.config import ModelConfig
 from selftof.models.depth_net import DepthNet, build_depth_net
 from selftof.models.export import source_provenance
-from selftof.models.loading import ModelName, load_state, model_config, read_depth_checkpoint
+from selftof.models.loading import (
+    ModelName,
+    load_state,
+    model_config,
+    read_depth_checkpoint,
+    with_flip_average,
+)
 from selftof.models.predict import FrameDepth
 
 __all__ = [
@@ -278,6 +284,8 @@ class OnnxExportSummary:
     step: int
     max_error_m: float
     """Largest depth difference from the PyTorch net on the check frames."""
+    flip_average: bool = False
+    """Whether the graph averages each frame with its mirror image."""
 
     def to_text(self) -> str:
         """Return a few readable lines: what was written, from what, and how it was checked."""
@@ -292,7 +300,8 @@ class OnnxExportSummary:
                 f"dynamic batch, step {self.step}",
                 f"inputs: image (B, {height}, {width}, 3) uint8 RGB, zones_m (B, {rows}, {cols})"
                 f" float32 m, valid (B, {rows}, {cols}) bool; output: depth_m (B, {height}, "
-                f"{width}) float32 m, NaN where no zone gives a scale",
+                f"{width}) float32 m, NaN where no zone gives a scale"
+                + ("; each frame averaged with its mirror image" if self.flip_average else ""),
                 f"checked with onnxruntime on {CHECK_FRAMES} frames (all, some, no valid zones):"
                 f" max |depth - PyTorch| {self.max_error_m:.2g} m",
                 f"from {self.source} (sha256 {self.source_sha256[:SHA_SHOWN]})",
@@ -301,7 +310,10 @@ class OnnxExportSummary:
 
 
 def export_onnx_model(
-    source: ModelName, out: str | os.PathLike[str], force: bool = False
+    source: ModelName,
+    out: str | os.PathLike[str],
+    force: bool = False,
+    flip_average: bool | None = None,
 ) -> OnnxExportSummary:
     """Write the DepthNet of `source` (a run, a checkpoint, an export or `default`) with its
     scale recovery as an ONNX graph at `out` (see the module), checked against PyTorch.
@@ -309,10 +321,12 @@ def export_onnx_model(
     Written atomically under the output rule of `selftof.io.outputs` (`ONNX_OUTPUT_KIND`):
     never over the source; an existing `out` is replaced only with `force` and only if it is a
     selftof ONNX export. Needs the `onnx` extra (onnx, onnxscript, onnxruntime).
+    `flip_average` builds the mirror-image average into the graph or leaves it out
+    (`ModelConfig.flip_average`; None: as the source says).
     """
     for module in ("onnx", "onnxscript", "onnxruntime"):
         _require(module)
-    ckpt = read_depth_checkpoint(source)
+    ckpt = with_flip_average(read_depth_checkpoint(source), flip_average)
     out = Path(out)
     inputs = (ckpt.path, None if is_default_name(source) else source)
     check_output(out, ONNX_OUTPUT_KIND, inputs=inputs, force=force)
@@ -355,6 +369,7 @@ def export_onnx_model(
         grid=(int(ckpt.config.grid[0]), int(ckpt.config.grid[1])),
         step=int(data.get("step", 0)),
         max_error_m=error,
+        flip_average=ckpt.config.flip_average,
     )
 
 
@@ -417,6 +432,7 @@ class OnnxModel:
         return (
             f"{self.path} (ONNX opset {self.opset}, {self.config.name}, {width}x{height} px "
             f"input, {rows}x{cols} zones, fp32 weights, step {self.step}, "
+            f"{'flip-averaged, ' if self.config.flip_average else ''}"
             f"sha256 {self.sha256[:SHA_SHOWN]})"
         )
 

@@ -10,7 +10,7 @@ from torch import nn
 from selftof.geometry import apply_scale, mms_scale, ms_scale
 from selftof.models.depth_net import DepthNet
 
-__all__ = ["FrameDepth", "MetricDepth", "metric_depth"]
+__all__ = ["FrameDepth", "MetricDepth", "flip_averaged_disp", "metric_depth"]
 
 
 class MetricDepth(NamedTuple):
@@ -25,20 +25,47 @@ class MetricDepth(NamedTuple):
     recovery such as the Monodepth2 preset); its depth got the fallback scale."""
 
 
+def flip_averaged_disp(
+    net: DepthNet,
+    image: torch.Tensor,
+    tof_depth_m: torch.Tensor | None = None,
+    tof_valid: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Return the mean of the net's disparity for the frames and for their mirror images.
+
+    The mirrored frames (image and zone grid flipped left-right) run as a second pass (one
+    batch of twice the frames would fix the batch size of an exported graph); their disparity is
+    flipped back before the mean, so every output pixel sees the same scene point.
+    """
+
+    def mirror(x: torch.Tensor | None) -> torch.Tensor | None:
+        return None if x is None else torch.flip(x, dims=[-1])
+
+    direct = net(image, tof_depth_m, tof_valid).float()
+    mirrored = net(mirror(image), mirror(tof_depth_m), mirror(tof_valid)).float()
+    return 0.5 * (direct + torch.flip(mirrored, dims=[-1]))
+
+
 def metric_depth(
     net: DepthNet,
     image: torch.Tensor,
     tof_depth_m: torch.Tensor | None = None,
     tof_valid: torch.Tensor | None = None,
     fallback_scale: float | torch.Tensor | None = None,
+    flip_average: bool = False,
 ) -> MetricDepth:
     """Run the DepthNet and scale its depth with the zones (MMS, MS or none, per its config).
 
     `image` (B, 3, H, W), `tof_depth_m` and `tof_valid` (B, 1, R, C). A frame without a usable
     zone gets `fallback_scale`, or by default the median scale of the batch's other frames
     (1.0 when no frame has one). Like the published code the scale is not detached.
+    `flip_average`: the disparity is `flip_averaged_disp`'s (inference only; training never
+    flips).
     """
-    disp = net(image, tof_depth_m, tof_valid).float()
+    if flip_average:
+        disp = flip_averaged_disp(net, image, tof_depth_m, tof_valid)
+    else:
+        disp = net(image, tof_depth_m, tof_valid).float()
     depth = net.disp_to_depth(disp)
     method = net.cfg.scale_recovery
     if method == "none" or tof_depth_m is None:
@@ -61,13 +88,18 @@ class FrameDepth(nn.Module):
     Inputs: `image` (B, H, W, 3) uint8 RGB, `zones_m` (B, R, C) float32 metres, `valid`
     (B, R, C) bool; output (B, H, W) float32 metres, all NaN for a frame whose zones give no
     scale (no frame borrows another's). This is the graph `selftof export --format onnx` writes.
-    `channels_last` keeps the image NHWC in memory, as the camera delivers it.
+    `channels_last` keeps the image NHWC in memory, as the camera delivers it. `flip_average`
+    (None: the model config's `flip_average`) averages each frame's disparity with its mirror
+    image's.
     """
 
-    def __init__(self, net: DepthNet, channels_last: bool = False) -> None:
+    def __init__(
+        self, net: DepthNet, channels_last: bool = False, flip_average: bool | None = None
+    ) -> None:
         super().__init__()
         self.net = net
         self.channels_last = channels_last
+        self.flip_average = net.cfg.flip_average if flip_average is None else flip_average
 
     def forward(
         self, image: torch.Tensor, zones_m: torch.Tensor, valid: torch.Tensor
@@ -78,7 +110,12 @@ class FrameDepth(nn.Module):
         if not self.channels_last:
             x = x.contiguous()
         result = metric_depth(
-            self.net, x, zones_m[:, None], valid[:, None], fallback_scale=float("nan")
+            self.net,
+            x,
+            zones_m[:, None],
+            valid[:, None],
+            fallback_scale=float("nan"),
+            flip_average=self.flip_average,
         )
         depth = result.depth_m[:, 0].float()
         return torch.where(result.no_scale[:, None, None], float("nan"), depth)

@@ -8,7 +8,7 @@ from typing import Any
 import click
 
 from selftof.evaluation.methods import METHODS, MODEL_METHOD
-from selftof_cli.options import LogOptions, lazy_progress, log_options
+from selftof_cli.options import LogOptions, flip_average_option, lazy_progress, log_options
 
 HELP = """\
 Write a copy of LOG with dense metric depth added: every message, schema, channel, metadata
@@ -133,6 +133,7 @@ Example:
 @click.option(
     "--threads", type=click.IntRange(1), help="CPU threads for the network [default: torch's]."
 )
+@flip_average_option
 @log_options(ground_truth=False)
 @click.option(
     "--size",
@@ -168,6 +169,7 @@ def command(
     precision: str,
     backend: str,
     threads: int | None,
+    flip_average: bool | None,
     reading: LogOptions,
     size: str | None,
     compression: str,
@@ -188,6 +190,8 @@ def command(
         raise UsageError("give -o OUT.mcap or --output-dir DIR, not both")
     if model is not None and method != "selftof":
         raise UsageError(f"--model is for --method selftof, not {method}")
+    if flip_average is not None and method != "selftof":
+        raise UsageError(f"--flip-average is for --method selftof, not {method}")
     if size is not None and method == "selftof":
         raise UsageError("--size is for the baselines; a model runs at its training size")
     cfg = EnhanceConfig(
@@ -204,6 +208,7 @@ def command(
         precision=precision,
         backend=backend,  # type: ignore[arg-type]
         threads=threads,
+        flip_average=flip_average,
         compression=compression,  # type: ignore[arg-type]
     )
 

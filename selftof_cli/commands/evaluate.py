@@ -8,7 +8,14 @@ from pathlib import Path
 import click
 
 from selftof.evaluation.methods import METHODS
-from selftof_cli.options import LogOptions, lazy_progress, log_options, option_given, parse_floats
+from selftof_cli.options import (
+    LogOptions,
+    flip_average_option,
+    lazy_progress,
+    log_options,
+    option_given,
+    parse_floats,
+)
 
 HELP = """\
 Score dense depth against ground truth: a trained model (--model) and the baselines that need
@@ -182,6 +189,7 @@ def _whole(value: float) -> int:
     "--batch-size", type=click.IntRange(1), default=8, show_default=True, help="Frames per forward."
 )
 @click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda, cuda:1, ...")
+@flip_average_option
 @click.option("-o", "--output", type=click.Path(path_type=Path), help="Results folder.")
 @click.option(
     "--force",
@@ -211,6 +219,7 @@ def command(
     holdout_frames: int,
     batch_size: int,
     device: str,
+    flip_average: bool | None,
     output: Path | None,
     force: bool,
     reading: LogOptions,
@@ -252,11 +261,14 @@ def command(
         baselines=BaselineConfig(guided_radius_px=radii[0], guided_eps=eps_values[0]),
         guided_sweep=sweep,
         batch_size=batch_size,
+        flip_average=flip_average,
         figure_frames=figure_frames,
         paper_protocol=protocol == "paper",
         holdout=HoldoutConfig(share=holdout_share, seed=seed),
         holdout_max_frames=holdout_frames,
     )
+    if flip_average is not None and model is None:
+        raise UsageError("--flip-average/--no-flip-average is for a model (--model)")
     is_dataset = source.is_dir() and (source / MANIFEST).is_file()
     given = sorted([*reading.given, *(["--size"] if option_given("size") else [])])
     if is_dataset and given:

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from selftof_cli.options import flip_average_option
+
 HELP = """\
 Write the DepthNet of SOURCE (a run directory from `selftof train`, a checkpoint file, an earlier
 export, or `default`) as a slim inference file: the DepthNet's weights, the training config
@@ -31,6 +33,10 @@ zone. The file is checked with onnxruntime against PyTorch (within 1e-4 m, on fr
 some and no valid zones) before it is put in place. `selftof enhance --backend onnxruntime
 --model OUT` runs it; needs the onnx extra (pip install 'selftof[onnx]').
 
+--flip-average / --no-flip-average set whether inference averages each frame's depth with its
+mirror image's (twice the network's compute; the bundled model does, docs/model-card.md), in the
+file's model config or built into the ONNX graph; by default OUT does as SOURCE does.
+
 --manifest also writes manifest.json beside OUT (name, file, sha256, size, variant, zones,
 input size, --description): how a model is bundled as selftof's default, in
 selftof/models/default/. An existing manifest.json is replaced only with --force and only if it
@@ -42,6 +48,7 @@ Example:
   selftof export runs/star -o star.pt
   selftof export runs/star/checkpoints/last.pt -o star-fp32.pt --fp32
   selftof export runs/star -o star.onnx --format onnx
+  selftof export default -o fast.onnx --no-flip-average        # half the compute per frame
   selftof export runs/sup -o sup-pose.pt --pose-from runs/pose   # DepthNet + trained PoseNet
   selftof export runs/star -o selftof/models/default/selftof-star.pt --manifest \\
       --description "SelfToF*, 8x8 zones, 256x256, simulated rooms"
@@ -85,6 +92,7 @@ Example:
     is_flag=True,
     help="Replace OUT (and manifest.json) if selftof export wrote them (never another file).",
 )
+@flip_average_option
 @click.pass_context
 def command(
     ctx: click.Context,
@@ -97,6 +105,7 @@ def command(
     manifest: bool,
     description: str,
     force: bool,
+    flip_average: bool | None,
 ) -> None:
     from selftof.errors import UsageError
     from selftof.models.export import export_depth_model
@@ -112,7 +121,7 @@ def command(
             raise UsageError("--half/--fp32 is for .pt exports; the ONNX graph stores fp32")
         from selftof.models.onnx import export_onnx_model
 
-        click.echo(export_onnx_model(source, output, force=force).to_text())
+        click.echo(export_onnx_model(source, output, force, flip_average).to_text())
         return
     summary = export_depth_model(
         source,
@@ -123,5 +132,6 @@ def command(
         description=description,
         pose=pose,
         pose_source=pose_from,
+        flip_average=flip_average,
     )
     click.echo(summary.to_text())

@@ -81,6 +81,7 @@ def test_evaluate_a_log_with_the_ingest_options(tiny_dataset: Path, tmp_path: Pa
         (["--guided-eps", "-1"], "--guided-eps > 0"),
         (["--guided-eps", "nan"], "--guided-eps takes finite numbers"),
         (["--guided-radius", "auto", "--guided-eps", "1,0.1"], "cannot be swept"),
+        (["--flip-average"], "is for a model (--model)"),
     ],
 )
 def test_refusals_are_one_line_usage_errors(
@@ -107,6 +108,25 @@ def test_evaluate_the_bundled_default_model(
     assert result.exit_code == 0, result.output
     metrics = json.loads((out / "metrics.json").read_text())
     assert any(row["method"] == "selftof" for row in metrics["results"])
+
+
+def test_flip_averaging_is_the_models_unless_told(
+    tiny_dataset: Path, model_run: Path, tmp_path: Path
+) -> None:
+    scores = {}
+    for flag in ([], ["--flip-average"], ["--no-flip-average"]):
+        out = tmp_path / f"eval{len(scores)}"
+        args = ["evaluate", str(tiny_dataset), "--model", str(model_run), "-o", str(out)]
+        more = ["--methods", "selftof", "--max-frames", "3", "--figure-frames", "0"]
+        result = CliRunner().invoke(cli, [*args, *more, "--holdout-frames", "0", *flag])
+        assert result.exit_code == 0, result.output
+        data = json.loads((out / "metrics.json").read_text())
+        (row,) = [r for r in data["results"] if r["region"] == "all"]
+        scores[" ".join(flag)] = (data["model"]["flip_average"], row["abs_rel"])
+    # The tiny run's config does not flip; told to, the same weights give another depth.
+    assert scores[""] == scores["--no-flip-average"] and scores[""][0] is False
+    assert scores["--flip-average"][0] is True
+    assert scores["--flip-average"][1] != pytest.approx(scores[""][1], rel=1e-6)
 
 
 def test_evaluate_names_a_missing_model(tiny_dataset: Path, tmp_path: Path) -> None:

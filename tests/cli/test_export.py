@@ -27,6 +27,29 @@ def test_export_a_run_in_half_and_full_precision(tmp_path: Path) -> None:
     assert weights["depth_net.encoder.conv1.weight"].dtype.is_floating_point
     assert str(weights["depth_net.encoder.conv1.weight"].dtype) == "torch.float32"
     assert not (tmp_path / MANIFEST_FILE).exists()
+    assert "flip-averaged" not in half.output
+
+
+def test_export_sets_flip_averaging_for_inference(tmp_path: Path) -> None:
+    from selftof.models.loading import load_depth_model
+
+    source = tiny_checkpoint(tmp_path / "m.pt", "selftof-star")
+    runner = CliRunner()
+    on = runner.invoke(
+        cli, ["export", str(source), "-o", str(tmp_path / "on.pt"), "--flip-average"]
+    )
+    assert on.exit_code == 0 and ", flip-averaged at inference" in on.output, on.output
+    model = load_depth_model(tmp_path / "on.pt")
+    assert model.config.flip_average and "flip-averaged, sha256" in model.describe()
+    assert "flip-averaged" not in model.describe(flip_average=False)
+    back = [str(tmp_path / "on.pt"), "-o", str(tmp_path / "off.pt"), "--no-flip-average"]
+    off = runner.invoke(cli, ["export", *back])
+    assert off.exit_code == 0 and "flip-averaged" not in off.output
+    assert not load_depth_model(tmp_path / "off.pt").config.flip_average
+    same = load_checkpoint(tmp_path / "off.pt")["model"]
+    assert all(
+        (same[k] == v).all() for k, v in load_checkpoint(tmp_path / "on.pt")["model"].items()
+    )
 
 
 def test_manifest_bundles_the_export(tmp_path: Path) -> None:

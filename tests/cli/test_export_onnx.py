@@ -29,8 +29,8 @@ def _restore_omp_policy(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def _checkpoint(path: Path) -> Path:
     """Write a SelfToF* DepthNet with the residual head on the blend of the guided filter and
-    bilinear upsampling (the default model's design: masked ToF encoder, GFF, blend base, MMS),
-    its head and gate not at their start."""
+    bilinear upsampling (the default model's design: masked ToF encoder, GFF, blend base, MMS,
+    flip averaging), its head and gate not at their start."""
     import torch
 
     from selftof.config import to_dict
@@ -45,6 +45,7 @@ def _checkpoint(path: Path) -> Path:
         residual_base="blend",
         residual_guided_eps=1e-4,
         residual_guide_range=1.0,
+        flip_average=True,
     )
     net = build_depth_net(cfg)
     with torch.no_grad():  # a fresh residual head outputs its base exactly: make it work
@@ -74,6 +75,7 @@ def test_export_states_the_graph_and_its_check(exported: tuple[Path, Path, str])
     assert "dynamic batch, step 3" in output
     assert f"image (B, {SIZE}, {SIZE}, 3) uint8 RGB, zones_m (B, 8, 8) float32 m" in output
     assert "checked with onnxruntime on 3 frames (all, some, no valid zones)" in output
+    assert "each frame averaged with its mirror image" in output
     import onnx
 
     model = onnx.load(str(out))
@@ -138,6 +140,7 @@ def test_enhance_with_onnxruntime_writes_pytorchs_depth(
     )
     assert onnx_run.exit_code == 0, onnx_run.output
     assert f"model: {out} (ONNX opset 18, selftof-star" in onnx_run.output
+    assert "flip-averaged, sha256" in onnx_run.output and "flip-averaged" in torch_run.output
     a = np.stack([f.depth_m for f, _ in read_depth(tmp_path / "pt.mcap").depth])
     b = np.stack([f.depth_m for f, _ in read_depth(tmp_path / "ort.mcap").depth])
     np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
@@ -167,6 +170,9 @@ def test_refusals_are_one_line(exported: tuple[Path, Path, str], log: Path, tmp_
         ([*e, "--model", str(out), "--backend", "onnxruntime", "--precision", "bf16"],
          "runs in fp32"),
         ([*e, "--model", str(foreign), "--backend", "onnxruntime"], "not a readable ONNX"),
+        ([*e, "--model", str(out), "--backend", "onnxruntime", "--no-flip-average"],
+         "averages each frame with its mirror image, built into the graph"),
+        ([*e, "--method", "guided", "--flip-average"], "--flip-average is for --method selftof"),
     ]  # fmt: skip
     for args, message in cases:
         result = runner.invoke(cli, args)

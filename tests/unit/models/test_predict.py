@@ -48,3 +48,59 @@ def test_monodepth2_depth_is_not_scaled_and_says_so() -> None:
         out = metric_depth(net, images, tof, valid)
         torch.testing.assert_close(out.depth_m, net.disp_to_depth(net(images)))
     assert out.no_scale.all()
+
+
+def _residual_star(flip_average: bool) -> torch.nn.Module:
+    """A SelfToF* residual net whose head is not at its start (so its output is not symmetric)."""
+    import dataclasses
+
+    cfg = dataclasses.replace(
+        model_preset("selftof-star", grid=(2, 2)), head="residual", flip_average=flip_average
+    )
+    torch.manual_seed(1)
+    net = build_depth_net(cfg).eval()
+    with torch.no_grad():
+        net.decoder.head.conv.weight.normal_(0.0, 0.05)
+    return net
+
+
+def test_flip_averaging_is_the_mean_of_the_frame_and_its_mirror() -> None:
+    from selftof.models.predict import flip_averaged_disp
+
+    net = _residual_star(flip_average=False)
+    images, tof, valid = _inputs()
+    tof[:, :, :, 1] *= 1.7  # zones that differ left to right
+    valid[1, 0, 0, 0] = False
+    mirror = [torch.flip(x, dims=[-1]) for x in (images, tof, valid)]
+    with torch.no_grad():
+        direct = net(images, tof, valid)
+        mirrored = torch.flip(net(*mirror), dims=[-1])
+        averaged = flip_averaged_disp(net, images, tof, valid)
+        # Mirroring the input mirrors the output: the zones are mirrored with the image.
+        torch.testing.assert_close(
+            flip_averaged_disp(net, *mirror), torch.flip(averaged, dims=[-1])
+        )
+        on = metric_depth(net, images, tof, valid, flip_average=True)
+    torch.testing.assert_close(averaged, 0.5 * (direct + mirrored))
+    assert (direct - mirrored).abs().max() > 1e-4  # the test means something
+    torch.testing.assert_close(on.disp, averaged)
+    torch.testing.assert_close(mms_scale(on.depth_m, tof, valid).scale, torch.ones(2))
+
+
+def test_frame_depth_flips_as_the_model_config_says_unless_told() -> None:
+    from selftof.models.predict import FrameDepth
+
+    images = (torch.rand(2, 64, 64, 3, generator=torch.Generator().manual_seed(2)) * 255).to(
+        torch.uint8
+    )
+    zones = torch.tensor([[[1.0, 2.0], [1.5, 3.0]]]).repeat(2, 1, 1)
+    valid = torch.ones(2, 2, 2, dtype=torch.bool)
+    flipping, plain = _residual_star(True), _residual_star(False)
+    with torch.no_grad():
+        by_config = FrameDepth(flipping)(images, zones, valid)
+        told = FrameDepth(plain, flip_average=True)(images, zones, valid)
+        off = FrameDepth(flipping, flip_average=False)(images, zones, valid)
+        reference = FrameDepth(plain)(images, zones, valid)
+    torch.testing.assert_close(by_config, told)
+    torch.testing.assert_close(off, reference)
+    assert (by_config - reference).abs().max() > 1e-4
