@@ -14,7 +14,8 @@ times, taking turns, best of `--repeat`:
 The aim is end-to-end frames/s >= 0.9 x model-only frames/s on the same machine.
 `--backend onnxruntime` times the model exported as an ONNX graph (`selftof export --format
 onnx`) instead; `--compare-backends` also times the network alone with torch in fp32 and with
-onnxruntime, taking turns, and says which is faster on this machine.
+onnxruntime, taking turns, and says which is faster on this machine. `--compare-flip` also
+times the network alone with flip averaging on and off (`--flip-average`), taking turns.
 Like the `selftof` command, the script lets OpenMP threads sleep while they wait
 (OMP_WAIT_POLICY=PASSIVE) unless the environment says otherwise.
 Then it compares the depth of a bf16 run with an fp32 run (relative difference) and both with
@@ -133,6 +134,18 @@ def onnx_model(model: str, work: Path) -> str:
     return str(path)
 
 
+def compare_flip(cfg: EnhanceConfig, frames: int, repeat: int) -> None:
+    """Print the network-alone frames/s with flip averaging on and off (torch, taking turns)."""
+    best = {True: float("inf"), False: float("inf")}
+    for _ in range(repeat):
+        for flip in best:
+            wall, _ = model_only(dataclasses.replace(cfg, flip_average=flip), frames)
+            best[flip] = min(best[flip], wall)
+    on, off = frames / best[True], frames / best[False]
+    print(f"\nnetwork alone, best of {repeat}: flip averaging on {on:.1f} frames/s, off {off:.1f}")
+    print(f"  one pass is {off / on:.2f}x as fast")
+
+
 def model_only(cfg: EnhanceConfig, frames: int) -> tuple[float, float]:
     """Return (wall s, CPU s) of `frames` frames through the estimator enhance builds."""
     assert cfg.model is not None
@@ -148,7 +161,9 @@ def model_only(cfg: EnhanceConfig, frames: int) -> tuple[float, float]:
         model = load_depth_model(cfg.model, device)
         dtype = autocast_dtype(cfg.precision, device)
         channels_last = dtype is not None or device.type == "cuda"
-        estimator = ModelEstimator(model, device, dtype, channels_last)
+        estimator = ModelEstimator(
+            model, device, dtype, channels_last, flip_average=cfg.flip_average
+        )
         height, width = model.input_size
     rng = np.random.default_rng(0)
     batch = [
@@ -264,6 +279,11 @@ def main() -> None:
         action="store_true",
         help="also time the network alone with torch (fp32) and onnxruntime, taking turns",
     )
+    parser.add_argument(
+        "--compare-flip",
+        action="store_true",
+        help="also time the network alone with flip averaging on and off, taking turns",
+    )
     parser.add_argument("--no-accuracy", action="store_true", help="skip bf16 vs fp32")
     parser.add_argument("--repeat", type=int, default=2, help="timed runs of each, best kept")
     parser.add_argument("--work", type=Path, help="folder for the log and the outputs")
@@ -319,6 +339,8 @@ def main() -> None:
 
     if args.compare_backends:
         compare_backends(cfg, model, exported, frames, args.repeat)
+    if args.compare_flip:
+        compare_flip(cfg, frames, args.repeat)
     if args.no_accuracy or args.backend == "onnxruntime":
         return
     fp32_out, bf16_out = work / "fp32.mcap", work / "bf16.mcap"
