@@ -60,11 +60,49 @@ def _scores(eval_dir: Path) -> dict[str, Any]:
     return out
 
 
+def aligned_pose_errors(session: Path, run: Path) -> dict[str, float] | None:
+    """Rotation and translation-direction errors (degrees, means) of the poses a
+    `pose_source=aligned` run aligned, against the session's true poses (None when the run has
+    no aligned poses or the session no poses): the poses that fine-tune trained with."""
+    import numpy as np
+
+    from selftof.data.dataset import TripletDataset
+    from selftof.evaluation.pose import pose_errors, relative_pose
+    from selftof.train.trainer import ALIGNED_POSES_FILE
+
+    path = run / ALIGNED_POSES_FILE
+    if not path.is_file():
+        return None
+    pred, true = [], []
+    with np.load(path, allow_pickle=False) as data:
+        for split in ("train", "val"):
+            if split not in data:
+                continue
+            dataset = TripletDataset(session, split, poses=True)
+            truth = dataset.frame_poses(dataset.frame_rows.reshape(-1)).reshape(-1, 3, 4, 4)
+            aligned = np.asarray(data[split], np.float64)
+            for source in (0, 2):
+                pred.append(relative_pose(aligned[:, 1], aligned[:, source]))
+                true.append(relative_pose(truth[:, 1], truth[:, source]))
+    if not pred:
+        return None
+    summary = pose_errors(np.concatenate(pred), np.concatenate(true)).summary()
+    return None if summary is None else {"rot_deg": summary["rot_deg"], "tr_deg": summary["tr_deg"]}
+
+
 def study_session(
-    session: Path, model: str, steps: int, work: Path, threads: int, sets: list[str]
+    session: Path,
+    model: str,
+    steps: int,
+    work: Path,
+    threads: int,
+    sets: list[str],
+    also_last: bool = False,
 ) -> dict[str, Any]:
-    """Score, fine-tune and score again one session; return the figures."""
+    """Score, fine-tune and score again one session; return the figures. `also_last`: when the
+    fine-tune kept other weights than its last, score the last ones too (`result["last"]`)."""
     from selftof.io.checkpoint import load_checkpoint
+    from selftof.models.loading import LAST_CHECKPOINT
 
     folder = work / session.name
     done = folder / "result.json"
@@ -105,41 +143,72 @@ def study_session(
         threads,
         log,
     )
+    selection = load_checkpoint(run / "model.pt").get("selection")
     result = {
         "session": session.name,
         "before": _scores(before),
         "after": _scores(after),
         "train_s": seconds,
-        "selection": load_checkpoint(run / "model.pt").get("selection"),
+        "selection": selection,
     }
+    aligned = aligned_pose_errors(session, run)
+    if aligned is not None:
+        result["aligned_pose"] = aligned
+    best = (selection or {}).get("best") or {}
+    if also_last and selection and selection.get("kept") and best.get("step") != steps:
+        last = folder / "eval-last"
+        checkpoint = run / LAST_CHECKPOINT
+        _selftof(
+            [
+                "evaluate",
+                str(session),
+                "--model",
+                str(checkpoint),
+                "-o",
+                str(last),
+                "--force",
+                *common,
+            ],
+            threads,
+            log,
+        )
+        result["last"] = _scores(last)
     done.write_text(json.dumps(result, indent=2))
     return result
 
 
 def markdown(results: list[dict[str, Any]], steps: int) -> str:
-    """One row per session: abs_rel before/after and change, hold-out, pose errors after."""
+    """One row per session: abs_rel before/after and change, hold-out, pose errors after (of
+    the fine-tuned PoseNet, or of the aligned poses a pose_source=aligned run trained with), the
+    step kept (and the last weights' abs_rel when other weights were kept and scored)."""
     lines = [
         f"| session | abs_rel before | after {steps} steps | change | hold-out before | after "
-        "| rot° after | tr° after |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| rot° after | tr° after | kept step | last weights |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     changes = []
+
+    def fmt(value: Any, spec: str) -> str:
+        return "-" if value is None else format(value, spec)
+
     for r in results:
         b, a = r["before"], r["after"]
         change = a["abs_rel"] / b["abs_rel"] - 1
         changes.append(change)
-
-        def fmt(value: Any, spec: str) -> str:
-            return "-" if value is None else format(value, spec)
-
+        selection = r.get("selection") or {}
+        kept = (selection.get("best") or {}).get("step") if selection.get("kept") else None
+        last = (r.get("last") or {}).get("abs_rel")
+        last_text = "-" if last is None else f"{last:.4f} ({last / b['abs_rel'] - 1:+.1%})"
+        pose = a if a.get("rot_deg") is not None else r.get("aligned_pose") or {}
         lines.append(
             f"| {r['session']} | {b['abs_rel']:.4f} | {a['abs_rel']:.4f} | {change:+.1%} | "
             f"{fmt(b.get('holdout_abs_rel'), '.4f')} | {fmt(a.get('holdout_abs_rel'), '.4f')} | "
-            f"{fmt(a.get('rot_deg'), '.2f')} | {fmt(a.get('tr_deg'), '.1f')} |"
+            f"{fmt(pose.get('rot_deg'), '.2f')} | {fmt(pose.get('tr_deg'), '.1f')} | "
+            f"{fmt(kept, 'd')} | {last_text} |"
         )
     if changes:
         mean = sum(changes) / len(changes)
-        lines.append(f"| **mean** | | | **{mean:+.1%}** | | | | |")
+        lines.append(f"| **mean** | | | **{mean:+.1%}** | | | | | | |")
     return "\n".join(lines)
 
 
@@ -152,12 +221,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--threads", type=int, default=1, help="torch threads per session")
     parser.add_argument("--set", dest="sets", action="append", default=[])
+    parser.add_argument(
+        "--also-last",
+        action="store_true",
+        help="also score the last weights of a fine-tune that kept earlier ones",
+    )
     args = parser.parse_args(argv)
     args.work.mkdir(parents=True, exist_ok=True)
     with concurrent.futures.ThreadPoolExecutor(max_workers=args.jobs) as pool:
         futures = [
             pool.submit(
-                study_session, s, args.model, args.steps, args.work, args.threads, args.sets
+                study_session,
+                s,
+                args.model,
+                args.steps,
+                args.work,
+                args.threads,
+                args.sets,
+                args.also_last,
             )
             for s in args.session
         ]

@@ -22,8 +22,8 @@ from selftof.errors import DatasetError
 __all__ = ["SAMPLES", "Samples", "Split", "TripletDataset"]
 
 Split = Literal["train", "val", "all"]
-Samples = Literal["triplets", "frames"]
-SAMPLES: tuple[Samples, ...] = ("triplets", "frames")
+Samples = Literal["triplets", "frames", "zone_frames"]
+SAMPLES: tuple[Samples, ...] = ("triplets", "frames", "zone_frames")
 _FRAME_ARRAYS = ("images", "K", "tof_depth_m", "tof_sigma_m", "tof_valid", "gt_index")
 
 
@@ -34,7 +34,8 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
     `tof_sigma_m` (3, R, C) float32 (0 where invalid); `tof_valid` (3, R, C) bool; `K` (3, 3)
     float32 of the target at the model input size; `gt_depth_m` (1, H, W) float32 of the
     target, 0 where invalid (only when the dataset has ground truth); `index` int64, the
-    triplet's row in the dataset's `triplets.npy`. With `poses` (for pose evaluation; the
+    triplet's row in the dataset's `triplets.npy`; `frame_rows` (3,) int64, the dataset rows of
+    the three frames. With `poses` (for pose evaluation; the
     dataset must have them): `world_T_cam` (3, 4, 4) float64 of the three frames, NaN for a
     frame without a pose; training leaves it out, since augmentation does not mirror it.
 
@@ -42,7 +43,9 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
     not only triplet targets) an item is one frame: the same keys with a frame axis of 1
     (`images` (1, 3, H, W), zones (1, R, C)) and `index` the frame's row; the frames are those
     with ground truth and at least one valid zone, split by time as evaluation splits them
-    (`selftof.data.triplets.val_frames`).
+    (`selftof.data.triplets.val_frames`). With `samples="zone_frames"` (the zone hold-out of a
+    fine-tune) an item is one frame likewise, for every frame with at least one valid zone,
+    ground truth or not; `split` is ignored (every such frame).
     """
 
     def __init__(
@@ -62,13 +65,21 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
         if triplets.ndim != 2 or triplets.shape[1] != 3 or codes.shape != triplets.shape[:1]:
             raise DatasetError(f"{self.root}: triplets.npy and split.npy do not match")
         if samples not in SAMPLES:
-            raise DatasetError(f"unknown samples {samples!r}; choose triplets or frames")
+            raise DatasetError(
+                f"unknown samples {samples!r}; choose triplets, frames or zone_frames"
+            )
         self.samples = samples
         frames = int(self.manifest["frames"])
         if triplets.size and (np.min(triplets) < 0 or np.max(triplets) >= frames):
             raise DatasetError(f"{self.root}: triplets point outside the {frames} frames")
         self.has_gt = bool(self.manifest.get("has_gt"))
-        if samples == "frames":
+        if samples == "zone_frames":
+            if poses:
+                raise DatasetError("poses are read with triplets, not with samples='zone_frames'")
+            any_zone = np.asarray(self._load("tof_valid")).reshape(frames, -1).any(axis=1)
+            self._index = np.flatnonzero(any_zone).astype(np.int64)
+            self._triplets = self._index[:, None]
+        elif samples == "frames":
             if poses:
                 raise DatasetError("poses are read with triplets, not with samples='frames'")
             if not self.has_gt:
@@ -154,6 +165,7 @@ class TripletDataset(Dataset[dict[str, torch.Tensor]]):
             "tof_valid": torch.from_numpy(np.array(arrays["tof_valid"][rows], np.bool_)),
             "K": torch.from_numpy(np.array(arrays["K"][target], np.float32)),
             "index": torch.tensor(int(self._index[i]), dtype=torch.int64),
+            "frame_rows": torch.from_numpy(np.array(rows, np.int64)),
         }
         if self.has_gt:
             gt_row = int(arrays["gt_index"][target])

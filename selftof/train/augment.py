@@ -14,7 +14,16 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["drop_zones", "fixed_mask_generator", "hflip_sample", "photometric"]
+from selftof.evaluation.holdout import HoldoutConfig, hidden_zones
+
+__all__ = [
+    "drop_zones",
+    "fixed_mask_generator",
+    "hflip_sample",
+    "photometric",
+    "reserved_zones",
+    "withhold_reserved_zones",
+]
 
 BRIGHTNESS = (0.75, 1.3)
 """Range of the image gain of the colour jitter."""
@@ -157,4 +166,34 @@ def drop_zones(sample: dict[str, Any], rate: float, generator: torch.Generator) 
         out["tof_sigma_m"] = torch.where(
             keep, sample["tof_sigma_m"], torch.zeros_like(sample["tof_sigma_m"])
         )
+    return out
+
+
+def reserved_zones(
+    tof_valid: torch.Tensor, frame_rows: torch.Tensor, cfg: HoldoutConfig | None = None
+) -> torch.Tensor:
+    """Return (..., R, C) bool the zones the zone hold-out hides of frames `tof_valid`
+    (..., R, C) with dataset rows `frame_rows` (...): `hidden_zones` with the hold-out's share
+    and seed (`HoldoutConfig`, `selftof evaluate`'s defaults), keyed by each frame's row, so a
+    frame reserves the same zones wherever it appears and whichever split it is in."""
+    cfg = cfg or HoldoutConfig()
+    grid = tof_valid.shape[-2:]
+    valid = tof_valid.detach().cpu().numpy().reshape(-1, *grid)
+    rows = frame_rows.detach().cpu().numpy().reshape(-1)
+    hidden = hidden_zones(valid, rows, cfg.share, cfg.seed)
+    return torch.from_numpy(hidden).reshape(tof_valid.shape).to(tof_valid.device)
+
+
+def withhold_reserved_zones(sample: dict[str, Any]) -> dict[str, Any]:
+    """Invalidate, in every frame of a sample, the zones the zone hold-out hides
+    (`reserved_zones`; the sample needs `frame_rows`), so training neither shows them to the
+    network nor compares its depth with them, and the hold-out on these frames stays a test."""
+    if "frame_rows" not in sample:
+        raise KeyError("withholding the hold-out's zones needs each sample's frame_rows")
+    keep = ~reserved_zones(sample["tof_valid"], sample["frame_rows"])
+    out = dict(sample)
+    out["tof_valid"] = sample["tof_valid"] & keep
+    for key in ("tof_depth_m", "tof_sigma_m"):
+        if key in sample:
+            out[key] = torch.where(keep, sample[key], torch.zeros_like(sample[key]))
     return out

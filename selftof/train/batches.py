@@ -13,12 +13,18 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
-from torch.utils.data import ConcatDataset, Dataset, DistributedSampler, Sampler
+from torch.utils.data import ConcatDataset, Dataset, DistributedSampler, Sampler, Subset
 
 from selftof.data.store import read_manifest
 from selftof.errors import UsageError
 from selftof.geometry.camera import scale_intrinsics
-from selftof.train.augment import drop_zones, fixed_mask_generator, hflip_sample, photometric
+from selftof.train.augment import (
+    drop_zones,
+    fixed_mask_generator,
+    hflip_sample,
+    photometric,
+    withhold_reserved_zones,
+)
 from selftof.train.config import TrainConfig
 from selftof.train.errors import TrainError
 
@@ -26,6 +32,7 @@ __all__ = [
     "Augmented",
     "DatasetSource",
     "EpochKeys",
+    "holdout_frames",
     "loader_kwargs",
     "no_ground_truth",
     "open_datasets",
@@ -37,7 +44,8 @@ __all__ = [
 
 class Augmented(Dataset[dict[str, Any]]):
     """Wrap a triplet dataset with flips and zone drops drawn from (seed, epoch, index) alone, so
-    the data a step sees does not depend on workers, ranks or interruptions."""
+    the data a step sees does not depend on workers, ranks or interruptions; with
+    `reserve_holdout_zones` the hold-out's zones are withheld first."""
 
     def __init__(self, base: Dataset[dict[str, Any]], cfg: TrainConfig) -> None:
         self.base = base
@@ -50,6 +58,8 @@ class Augmented(Dataset[dict[str, Any]]):
         """Return sample `index` augmented as for `epoch`; `key` is (epoch, index) (EpochKeys)."""
         epoch, index = key
         sample = self.base[index]
+        if self.cfg.reserve_holdout_zones:
+            sample = withhold_reserved_zones(sample)
         gen = torch.Generator().manual_seed(
             (self.cfg.seed * 1_000_003 + epoch) * 10_000_019 + index
         )
@@ -196,6 +206,31 @@ def open_training_data(
             f"{cfg.batch_size}; lower --batch-size or ingest more"
         )
     return train_set, val_set
+
+
+def holdout_frames(
+    sources: Sequence[DatasetSource], max_frames: int
+) -> Dataset[dict[str, Any]] | None:
+    """Return the frames a `reserve_holdout_zones` run measures the zone hold-out on: every
+    frame of its dataset folders with a valid zone (triplet targets or not, either split; not
+    augmented), evenly spread down to `max_frames` (0: all), so the signal covers the whole
+    session rather than its last tenth. A ready Dataset source gives its own samples. None when
+    there is nothing to measure."""
+    from selftof.data.dataset import TripletDataset
+
+    parts: list[Dataset[dict[str, Any]]] = [
+        source if isinstance(source, Dataset) else TripletDataset(source, samples="zone_frames")
+        for source in sources
+    ]
+    parts = [p for p in parts if len(p) > 0]  # type: ignore[arg-type]
+    if not parts:
+        return None
+    every: Dataset[dict[str, Any]] = parts[0] if len(parts) == 1 else ConcatDataset(parts)
+    count = len(every)  # type: ignore[arg-type]
+    if not max_frames or count <= max_frames:
+        return every
+    picks = np.unique(np.round(np.linspace(0, count - 1, max_frames)).astype(np.int64))
+    return Subset(every, picks.tolist())
 
 
 def loader_kwargs(cfg: TrainConfig, per_rank_batch: int, device: torch.device) -> dict[str, Any]:

@@ -149,6 +149,13 @@ class TrainConfig:
     (`selftof.train.selection`): measured at the start and at every validation, and `model.pt`
     is the best of them, which may be the starting weights; auto: on for a run started with
     `--init` (a fine-tune), off otherwise. The last checkpoint stays the last weights (resume)."""
+    reserve_holdout_zones: bool = False
+    """Withhold from training the zones the zone hold-out hides (`selftof.evaluation.holdout`
+    with its defaults, a seeded quarter of each frame's valid zones, keyed by the frame's row):
+    training never shows them to the network nor compares its depth with them. The hold-out on
+    the run's own frames then tests zones the run never used: keep-best measures it over the
+    whole dataset (training and validation triplets), not only the validation frames, and
+    `selftof evaluate` on the same dataset afterwards hides the same zones."""
     val_every_steps: int = 0
     """Validate (and measure the hold-out) at an epoch end only when this many steps have passed
     since the last validation (0: at every epoch end); fine-tunes on a short session have epochs

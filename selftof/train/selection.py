@@ -4,7 +4,8 @@ Two signals on the validation frames, neither reading ground truth:
 
 - the zone hold-out (`selftof.evaluation.holdout`): a seeded quarter of each target frame's valid
   zones hidden from the DepthNet, its MMS-scaled depth over them against the sensor's readings
-  (abs_rel and metres);
+  (abs_rel and metres). With `TrainConfig.reserve_holdout_zones` training never uses those
+  zones, and it is measured on frames spread over the whole dataset instead;
 - the validation photometric loss (self-supervised runs): the training objective's
   reprojection term on the validation triplets.
 
@@ -63,10 +64,13 @@ def holdout_signal(
     max_frames: int,
     autocast: torch.dtype | None,
     cfg: HoldoutConfig | None = None,
+    by_frame: bool = False,
 ) -> dict[str, float] | None:
     """Return the zone hold-out summary (`HoldoutScore.summary`) of the DepthNet on the target
     frames of `batches` (`prepare(batch)` moves and resizes one), at most `max_frames` (0: all).
-    Seeded by each sample's `index`, so every call hides the same zones."""
+    Seeded by each sample's `index`, so every call hides the same zones; `by_frame`: by the
+    target frame's dataset row instead (`frame_rows`), as `selftof evaluate` and
+    `TrainConfig.reserve_holdout_zones` hide them."""
     cfg = cfg or HoldoutConfig()
     score = HoldoutScore()
     frames = 0
@@ -78,7 +82,8 @@ def holdout_signal(
             mid = batch["images"].shape[1] // 2
             zones = batch["tof_depth_m"][:, mid]
             valid = batch["tof_valid"][:, mid]
-            hidden_np = hidden_zones(valid.cpu().numpy(), raw["index"].numpy(), cfg.share, cfg.seed)
+            rows = raw["frame_rows"][:, mid] if by_frame else raw["index"]
+            hidden_np = hidden_zones(valid.cpu().numpy(), rows.numpy(), cfg.share, cfg.seed)
             hidden = torch.from_numpy(hidden_np).to(valid.device)
             shown = valid & ~hidden
             seen = torch.where(shown, zones, torch.zeros_like(zones))
@@ -131,7 +136,12 @@ def photometric_signal(
 
 
 class BestKeeper:
-    """Measure the signals at each validation; keep the weights best by the zone hold-out."""
+    """Measure the signals at each validation; keep the weights best by the zone hold-out.
+
+    The photometric loss is measured on `batches` (the validation triplets); the hold-out on
+    `holdout_batches` when given (with `by_frame`: the run's reserved zones, hidden by frame
+    row), else on `batches` too.
+    """
 
     def __init__(
         self,
@@ -141,9 +151,13 @@ class BestKeeper:
         max_frames: int,
         autocast: torch.dtype | None,
         keep: bool,
+        holdout_batches: DataLoader[dict[str, Any]] | None = None,
+        by_frame: bool = False,
     ) -> None:
         self.system = system
         self.batches = batches
+        self.holdout_batches = holdout_batches if holdout_batches is not None else batches
+        self.by_frame = by_frame
         self.prepare = prepare
         self.max_frames = max_frames
         self.autocast = autocast
@@ -155,7 +169,12 @@ class BestKeeper:
     def measure(self, step: int) -> SignalPoint:
         """Measure both signals now; keep the weights if they are the best so far."""
         holdout = holdout_signal(
-            self.system, self.batches, self.prepare, self.max_frames, self.autocast
+            self.system,
+            self.holdout_batches,
+            self.prepare,
+            self.max_frames,
+            self.autocast,
+            by_frame=self.by_frame,
         )
         point = SignalPoint(
             step,

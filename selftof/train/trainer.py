@@ -36,6 +36,7 @@ from selftof.train.batches import (
     Augmented,
     DatasetSource,
     EpochKeys,
+    holdout_frames,
     loader_kwargs,
     open_training_data,
     to_device,
@@ -326,6 +327,16 @@ class _Trainer:
             if val_set is not None and dist.is_main
             else None
         )
+        frames = (
+            holdout_frames(self.datasets, cfg.val_max_frames)
+            if cfg.reserve_holdout_zones and dist.is_main
+            else None
+        )
+        self.holdout_loader = (
+            DataLoader(frames, batch_size=self.per_rank_batch, shuffle=False, num_workers=0)
+            if frames is not None
+            else None
+        )
 
     def _start_logs(self) -> None:
         """Write a new run's config and datasets, open the metrics log, set up keep-best."""
@@ -347,6 +358,8 @@ class _Trainer:
             cfg.val_max_frames,
             self.autocast,
             keep=keep,
+            holdout_batches=self.holdout_loader,
+            by_frame=cfg.reserve_holdout_zones,
         )
         if not self.resume and (keep or self.init is not None):
             start = self.keeper.measure(self.run.step)

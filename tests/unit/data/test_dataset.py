@@ -44,6 +44,7 @@ def test_items_have_the_agreed_shapes(dataset_dir: Path) -> None:
     assert item["index"].dtype == torch.int64
     # The middle frame is the target: its image is the one the triplet's second row names.
     rows = np.load(dataset_dir / "triplets.npy")[int(item["index"])]
+    assert item["frame_rows"].dtype == torch.int64 and item["frame_rows"].tolist() == list(rows)
     images = np.load(dataset_dir / "images.npy", mmap_mode="r")
     np.testing.assert_allclose(
         item["images"][1].permute(1, 2, 0).numpy() * 255, images[rows[1]], atol=1e-3
