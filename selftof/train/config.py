@@ -23,6 +23,7 @@ PoseSource = Literal["posenet", "dataset", "aligned"]
 POSE_SOURCES: tuple[PoseSource, ...] = ("posenet", "dataset", "aligned")
 
 __all__ = [
+    "ALIGNED_POSE_FINETUNE",
     "FINETUNE",
     "FRESH_POSE_FINETUNE",
     "POSE_SOURCES",
@@ -327,17 +328,40 @@ validation frames swung widely during these fine-tunes (0.093 -> 0.047 -> 0.092 
 last weights, the ones measured, are kept."""
 
 
+ALIGNED_POSE_FINETUNE: dict[str, str] = {
+    **RECORDED_POSE_FINETUNE,
+    "keep_best": "on",
+    "reserve_holdout_zones": "true",
+}
+"""The fine-tuning settings with poses aligned on the init model's depth (`pose_source=aligned`,
+what `--init` from a model without a trained PoseNet gets): the recorded-pose settings, but the
+zones the hold-out hides are withheld from training and the weights best by the hold-out over
+the whole session are kept. Measured on six simulated sessions (four held-out rooms, two
+domain-shifted), 300 cpu-preset steps from the bundled model (benchmarks/finetune_study.py,
+docs/model-card.md "Fine-tuning on a session with aligned poses")."""
+
+
 def finetune_settings(
     cfg: TrainConfig, keep: set[str], pose_trained: bool
 ) -> tuple[TrainConfig, list[str]]:
     """Return `cfg` with the fine-tuning settings of an `--init` run, except the keys in `keep`
     (set by the user), and the `key=value` texts applied: FINETUNE, and for the self-supervised
-    objective RECORDED_POSE_FINETUNE with `pose_source=dataset`, else TRAINED_POSE_FINETUNE or
-    FRESH_POSE_FINETUNE by whether the init checkpoint's PoseNet was trained."""
+    objective RECORDED_POSE_FINETUNE with `pose_source=dataset`, ALIGNED_POSE_FINETUNE with
+    `pose_source=aligned` (which an init checkpoint without a trained PoseNet gets unless the
+    user sets pose_source), else TRAINED_POSE_FINETUNE."""
     settings = dict(FINETUNE)
-    if cfg.objective == "self_supervised" and cfg.pose_source != "posenet":
+    self_supervised = cfg.objective == "self_supervised"
+    if self_supervised and cfg.pose_source == "posenet" and not pose_trained:
+        if "pose_source" in keep:
+            settings.update(FRESH_POSE_FINETUNE)
+        else:
+            settings["pose_source"] = "aligned"
+            settings.update(ALIGNED_POSE_FINETUNE)
+    elif self_supervised and cfg.pose_source == "aligned":
+        settings.update(ALIGNED_POSE_FINETUNE)
+    elif self_supervised and cfg.pose_source == "dataset":
         settings.update(RECORDED_POSE_FINETUNE)
-    elif cfg.objective == "self_supervised":
-        settings.update(TRAINED_POSE_FINETUNE if pose_trained else FRESH_POSE_FINETUNE)
+    elif self_supervised:
+        settings.update(TRAINED_POSE_FINETUNE)
     applied = [f"{k}={v}" for k, v in settings.items() if k not in keep]
     return apply_overrides(cfg, applied), applied

@@ -38,7 +38,10 @@ sessions have them), so that the fine-tune starts with poses that are already go
 --set pose_source=dataset warps with the camera poses the log recorded (a PoseStamped of the
 camera: motion capture, visual-inertial odometry, the simulator) instead of the PoseNet's.
 --set pose_source=aligned (with --init) warps with poses found before the run by aligning each
-triplet's frames on the init model's depth: no pose topic, no PoseNet (docs/training.md).
+triplet's frames on the init model's depth: no pose topic, no PoseNet (docs/training.md). A
+fine-tune from a model without a trained PoseNet (--init default) does this unless
+pose_source is set, withholds the zones the zone hold-out hides and keeps the weights best by it
+(reserve_holdout_zones=true keep_best=on); --set pose_source=posenet trains a fresh PoseNet.
 
 Runs on a GPU when there is one (--device), on the CPU otherwise; under
 `torchrun --nproc_per_node N` the same command trains with DistributedDataParallel.
@@ -57,7 +60,7 @@ Example:
   selftof train new_robot_ds/ -o runs/ft --init runs/a/model.pt --epochs 5
   selftof train my_ds/ -o runs/mine --init default --preset cpu --max-steps 300
   selftof train mocap_ds/ -o runs/mc --init default --preset cpu --set pose_source=dataset
-  selftof train my_ds/ -o runs/al --init default --preset cpu --set pose_source=aligned
+  selftof train my_ds/ -o runs/pn --init default --preset cpu --set pose_source=posenet
   torchrun --nproc_per_node 4 -m selftof_cli train ds/ -o runs/big --preset paper
 """
 

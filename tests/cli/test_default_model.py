@@ -32,18 +32,22 @@ def _fine_tune_default(
 def test_init_default_fine_tunes_the_bundled_network(
     tiny_dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    # The DepthNet trains from step 1 here (the fine-tuning default would hold it 40 steps), and
-    # model.pt is the last weights (the default keeps the best, which may be the start).
-    hold = ["--set", "optim.freeze_depth_steps=0", "--set", "keep_best=off"]
-    file, run, result = _fine_tune_default(tiny_dataset, tmp_path, monkeypatch, *hold)
+    # The bundle has no trained PoseNet, so the fine-tune aligns its poses on the bundled
+    # DepthNet's depth (few alignment steps here); model.pt is the last weights (the default
+    # keeps the best, which may be the start).
+    quick = ["--set", "align_steps=2", "--set", "keep_best=off"]
+    file, run, result = _fine_tune_default(tiny_dataset, tmp_path, monkeypatch, *quick)
     # The other fine-tuning defaults still apply, and are said.
-    said = "untrained PoseNet: val_every_steps=25 optim.depth_lr_scale=0.1 "
-    assert said + "loss.depth_consistency_weight=1.0" in result.output
+    said = "(pose_source=aligned): val_every_steps=25 pose_source=aligned "
+    said += "optim.freeze_depth_steps=0"
+    assert said in result.output and "reserve_holdout_zones=true" in result.output
     saved = json.loads((run / "config.json").read_text())
-    assert saved["optim"]["freeze_depth_steps"] == 0 and saved["optim"]["depth_lr_scale"] == 0.1
+    assert saved["pose_source"] == "aligned" and saved["reserve_holdout_zones"] is True
+    assert saved["optim"]["depth_lr_scale"] == 1.0 and saved["keep_best"] == "off"
+    assert (run / "aligned_poses.npz").is_file()
     # The network is the bundled one (SelfToF*), though --variant's default is selftof.
     assert "training selftof-star" in result.output
-    assert json.loads((run / "config.json").read_text())["model"]["name"] == "selftof-star"
+    assert saved["model"]["name"] == "selftof-star"
     tuned = load_depth_model(run)
     assert tuned.step == 2 and tuned.config.name == "selftof-star"
     start = load_checkpoint(file)["model"]
@@ -69,7 +73,9 @@ def test_init_default_holds_the_depth_net_while_the_fresh_pose_net_catches_up(
 ) -> None:
     from selftof.train.config import FRESH_POSE_FINETUNE
 
-    file, run, result = _fine_tune_default(tiny_dataset, tmp_path, monkeypatch)
+    posenet = ["--set", "pose_source=posenet"]  # the PoseNet, as the user asked, not aligned
+    file, run, result = _fine_tune_default(tiny_dataset, tmp_path, monkeypatch, *posenet)
+    assert "an untrained PoseNet" in result.output
     saved = json.loads((run / "config.json").read_text())
     for key, value in FRESH_POSE_FINETUNE.items():
         section, field = key.split(".")

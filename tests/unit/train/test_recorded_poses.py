@@ -105,8 +105,16 @@ def test_a_fine_tune_with_recorded_poses_gets_its_own_settings() -> None:
     assert tuned.keep_best == "off" and "keep_best=off" in applied
     assert tuned.loss.smoothness_weight == cfg.loss.smoothness_weight  # the user's own kept
     assert not any(a.startswith("loss.smoothness_weight") for a in applied)
-    fresh, _ = finetune_settings(tiny_train_config(), set(), pose_trained=False)
-    assert fresh.optim.freeze_depth_steps > 0 and fresh.keep_best == "on"  # a blind PoseNet
+    # A blind PoseNet the user asked for gets the hold; unasked, the poses are aligned instead.
+    fresh, _ = finetune_settings(tiny_train_config(), {"pose_source"}, pose_trained=False)
+    assert fresh.pose_source == "posenet" and fresh.optim.freeze_depth_steps > 0
+    assert fresh.keep_best == "on" and not fresh.reserve_holdout_zones
+    aligned, applied = finetune_settings(tiny_train_config(), set(), pose_trained=False)
+    assert aligned.pose_source == "aligned" and "pose_source=aligned" in applied
+    assert aligned.optim.freeze_depth_steps == 0 and aligned.optim.depth_lr_scale == 1.0
+    assert aligned.keep_best == "on" and aligned.reserve_holdout_zones
+    trained, _ = finetune_settings(tiny_train_config(), set(), pose_trained=True)
+    assert trained.pose_source == "posenet" and trained.optim.freeze_depth_steps == 0
 
 
 def test_training_with_recorded_poses_moves_the_depth_net_only(
