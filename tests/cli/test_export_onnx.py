@@ -130,8 +130,10 @@ def test_enhance_with_onnxruntime_writes_pytorchs_depth(
     runner = CliRunner()
     # A short range drops the far zones: frames with missing zones.
     common = ["--max-range", "2.5", "--batch-size", "3"]
+    # fp32 like the graph (auto precision would take bf16 on a CPU with AMX).
+    torch_args = ["--model", str(ckpt), "--precision", "fp32"]
     torch_run = runner.invoke(
-        cli, ["enhance", str(log), "-o", str(tmp_path / "pt.mcap"), "--model", str(ckpt), *common]
+        cli, ["enhance", str(log), "-o", str(tmp_path / "pt.mcap"), *torch_args, *common]
     )
     assert torch_run.exit_code == 0, torch_run.output
     onnx_args = ["--model", str(out), "--backend", "onnxruntime"]
