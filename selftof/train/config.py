@@ -329,16 +329,27 @@ last weights, the ones measured, are kept."""
 
 
 ALIGNED_POSE_FINETUNE: dict[str, str] = {
-    **RECORDED_POSE_FINETUNE,
+    "optim.freeze_depth_steps": "0",
+    "optim.depth_lr_scale": "1.0",
+    "loss.depth_consistency_weight": "1.0",
+    "loss.smoothness_weight": "0.1",
+    "loss.auto_mask": "false",
+    "loss.min_reprojection": "false",
+    "drop_rate": "0.2",
     "keep_best": "on",
     "reserve_holdout_zones": "true",
 }
 """The fine-tuning settings with poses aligned on the init model's depth (`pose_source=aligned`,
-what `--init` from a model without a trained PoseNet gets): the recorded-pose settings, but the
-zones the hold-out hides are withheld from training and the weights best by the hold-out over
-the whole session are kept. Measured on six simulated sessions (four held-out rooms, two
-domain-shifted), 300 cpu-preset steps from the bundled model (benchmarks/finetune_study.py,
-docs/model-card.md "Fine-tuning on a session with aligned poses")."""
+what `--init` from a model without a trained PoseNet gets): the DepthNet at the full rate, tied
+to the zones (1.0), the paper's photometric losses (smoothness 0.1, no auto-mask, no per-pixel
+minimum), zones dropped as the bundled model was trained (20 %); the zones the hold-out hides
+are withheld from training and the weights best by the hold-out over the whole session are
+kept. Measured on six simulated sessions (four held-out rooms, two domain-shifted), 300
+cpu-preset steps from the bundled model (benchmarks/finetune_study.py, docs/model-card.md
+"Fine-tuning on a session with aligned poses"): the paper's losses averaged -3.4 % (held-out
+rooms -12.4 %), the recorded-pose (Monodepth2-style) ones +1.3 %; with the paper's, keeping
+the best weights rather than the last averaged -3.4 % against -2.8 %. A clean room
+(`--scene simple`) still got 28 % worse, and the hold-out did not see it."""
 
 
 def finetune_settings(

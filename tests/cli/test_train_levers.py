@@ -35,18 +35,20 @@ def test_pretrain_supervised_then_fine_tune_then_evaluate(
     assert all("l1" in r and "photometric" not in r for r in _steps(pre))
 
     # Fine-tune from the run: the network (residual head) comes with the checkpoint, the
-    # objective is the default self-supervised one.
+    # objective is the default self-supervised one; its PoseNet was never trained, so the poses
+    # are aligned on the pretrained depth instead (few alignment steps here).
     args = ["train", str(tiny_dataset), "-o", str(ft), *SMALL, "--max-steps", "2", "--init"]
-    result = runner.invoke(cli, [*args, str(pre)])
+    quick = ["--set", "align_steps=3", "--set", "keep_best=off"]
+    result = runner.invoke(cli, [*args, str(pre), *quick])
     assert result.exit_code == 0, result.output
     config = json.loads((ft / "config.json").read_text())
     assert config["objective"] == "self_supervised" and config["model"]["head"] == "residual"
+    assert config["pose_source"] == "aligned"
     assert all("photometric" in r and "l1" not in r for r in _steps(ft))
     before = load_checkpoint(pre / "model.pt")["model"]
     after = load_checkpoint(ft / "model.pt")["model"]
-    pose = [k for k in before if k.startswith("pose_net.") and before[k].is_floating_point()]
-    # The PoseNet trains only now (it started from the pretraining run's untouched one).
-    assert any(not torch.equal(before[k], after[k]) for k in pose)
+    depth = [k for k in before if k.startswith("depth_net.") and k.endswith(".weight")]
+    assert any(not torch.equal(before[k], after[k]) for k in depth)  # the DepthNet trained
 
     loaded = load_depth_model(ft)
     assert loaded.config.head == "residual" and loaded.step == 2

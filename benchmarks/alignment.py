@@ -1,0 +1,100 @@
+"""How good are the poses `pose_source=aligned` gives a fine-tune? Against a session's true poses.
+
+For each session dataset (simulated, so it has true camera poses and depth): align every
+training triplet's two relative poses as `selftof train --init MODEL --set pose_source=aligned`
+does (`selftof.train.pose_alignment.align_triplets`, on the model's MMS-scaled depth), and again
+on the session's **true depth** instead, which separates what the model's depth costs from what
+the photometric alignment itself cannot resolve. Prints, per session, the mean rotation error
+and translation-direction error (degrees; `selftof.evaluation.pose`) of both, and the mean
+length of the true translations.
+
+    .venv/bin/python benchmarks/alignment.py --model default --session held-91 --session simple-1
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from selftof.data.dataset import TripletDataset
+from selftof.evaluation.pose import pose_errors, relative_pose
+from selftof.models.loading import load_depth_model
+from selftof.train.pose_alignment import ALIGN_STEPS, align_relative_poses, align_triplets
+
+
+def _true_relative(dataset: TripletDataset) -> list[np.ndarray]:
+    """Return the true src_T_tgt of the t-k and the t+k source of every triplet."""
+    truth = dataset.frame_poses(dataset.frame_rows.reshape(-1)).reshape(-1, 3, 4, 4)
+    return [relative_pose(truth[:, 1], truth[:, slot]) for slot in (0, 2)]
+
+
+def session_errors(session: Path, model: str, steps: int) -> dict[str, Any]:
+    """Return the pose errors of the alignment on the model's depth and on the true depth."""
+    dataset = TripletDataset(session, "train", poses=True)
+    if not dataset.has_gt:
+        raise SystemExit(f"{session} has no ground-truth depth to align on")
+    truth = np.concatenate(_true_relative(dataset))
+    start = time.monotonic()
+    net = load_depth_model(model).net.float()
+    aligned = align_triplets(net, dataset, steps=steps)
+    model_s = time.monotonic() - start
+    on_model = np.concatenate(
+        [relative_pose(aligned.world_T_cam[:, 1], aligned.world_T_cam[:, s]) for s in (0, 2)]
+    )
+    items = [dataset[i] for i in range(len(dataset))]
+    images = torch.stack([it["images"] for it in items])
+    K = torch.stack([it["K"] for it in items])
+    depth = torch.stack([it["gt_depth_m"] for it in items])
+    on_truth = np.concatenate(
+        [
+            align_relative_poses(images[:, 1], images[:, s], depth, K, steps=steps)
+            .src_T_tgt.double()
+            .numpy()
+            for s in (0, 2)
+        ]
+    )
+    model_errors = pose_errors(on_model, truth).summary() or {}
+    truth_errors = pose_errors(on_truth, truth).summary() or {}
+    return {
+        "session": session.name,
+        "pairs": len(truth),
+        "true_translation_mm": float(np.linalg.norm(truth[:, :3, 3], axis=1).mean() * 1000),
+        "model": model_errors,
+        "true_depth": truth_errors,
+        "model_s": model_s,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", default="default", help="the --init model whose depth is used")
+    parser.add_argument("--session", type=Path, action="append", required=True)
+    parser.add_argument("--steps", type=int, default=ALIGN_STEPS, help="Adam steps per level")
+    parser.add_argument("--threads", type=int, default=int(os.environ.get("OMP_NUM_THREADS", 1)))
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    print(
+        "| session | pairs | true translation mm | rot° (model depth) | tr° (model depth) "
+        "| rot° (true depth) | tr° (true depth) | align s |"
+    )
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for session in args.session:
+        r = session_errors(session, args.model, args.steps)
+        m, t = r["model"], r["true_depth"]
+        print(
+            f"| {r['session']} | {r['pairs']} | {r['true_translation_mm']:.0f} | "
+            f"{m['rot_deg']:.2f} | {m['tr_deg']:.1f} | {t['rot_deg']:.2f} | {t['tr_deg']:.1f} | "
+            f"{r['model_s']:.0f} |",
+            flush=True,
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
