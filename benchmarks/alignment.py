@@ -23,15 +23,9 @@ import numpy as np
 import torch
 
 from selftof.data.dataset import TripletDataset
-from selftof.evaluation.pose import pose_errors, relative_pose
+from selftof.evaluation.pose import pose_errors, source_relative_poses
 from selftof.models.loading import load_depth_model
 from selftof.train.pose_alignment import ALIGN_STEPS, align_relative_poses, align_triplets
-
-
-def _true_relative(dataset: TripletDataset) -> list[np.ndarray]:
-    """Return the true src_T_tgt of the t-k and the t+k source of every triplet."""
-    truth = dataset.frame_poses(dataset.frame_rows.reshape(-1)).reshape(-1, 3, 4, 4)
-    return [relative_pose(truth[:, 1], truth[:, slot]) for slot in (0, 2)]
 
 
 def session_errors(session: Path, model: str, steps: int) -> dict[str, Any]:
@@ -39,14 +33,14 @@ def session_errors(session: Path, model: str, steps: int) -> dict[str, Any]:
     dataset = TripletDataset(session, "train", poses=True)
     if not dataset.has_gt:
         raise SystemExit(f"{session} has no ground-truth depth to align on")
-    truth = np.concatenate(_true_relative(dataset))
+    truth = source_relative_poses(
+        dataset.frame_poses(dataset.frame_rows.reshape(-1)).reshape(-1, 3, 4, 4)
+    )
     start = time.monotonic()
     net = load_depth_model(model).net.float()
     aligned = align_triplets(net, dataset, steps=steps)
     model_s = time.monotonic() - start
-    on_model = np.concatenate(
-        [relative_pose(aligned.world_T_cam[:, 1], aligned.world_T_cam[:, s]) for s in (0, 2)]
-    )
+    on_model = source_relative_poses(aligned.world_T_cam)
     items = [dataset[i] for i in range(len(dataset))]
     images = torch.stack([it["images"] for it in items])
     K = torch.stack([it["K"] for it in items])

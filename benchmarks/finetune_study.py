@@ -67,7 +67,7 @@ def aligned_pose_errors(session: Path, run: Path) -> dict[str, float] | None:
     import numpy as np
 
     from selftof.data.dataset import TripletDataset
-    from selftof.evaluation.pose import pose_errors, relative_pose
+    from selftof.evaluation.pose import pose_errors, source_relative_poses
     from selftof.train.trainer import ALIGNED_POSES_FILE
 
     path = run / ALIGNED_POSES_FILE
@@ -80,10 +80,8 @@ def aligned_pose_errors(session: Path, run: Path) -> dict[str, float] | None:
                 continue
             dataset = TripletDataset(session, split, poses=True)
             truth = dataset.frame_poses(dataset.frame_rows.reshape(-1)).reshape(-1, 3, 4, 4)
-            aligned = np.asarray(data[split], np.float64)
-            for source in (0, 2):
-                pred.append(relative_pose(aligned[:, 1], aligned[:, source]))
-                true.append(relative_pose(truth[:, 1], truth[:, source]))
+            pred.append(source_relative_poses(data[split]))
+            true.append(source_relative_poses(truth))
     if not pred:
         return None
     summary = pose_errors(np.concatenate(pred), np.concatenate(true)).summary()

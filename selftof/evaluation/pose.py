@@ -34,6 +34,7 @@ __all__ = [
     "pose_rows_to_csv",
     "relative_pose",
     "rotation_error_deg",
+    "source_relative_poses",
     "translation_direction_error_deg",
 ]
 
@@ -66,6 +67,15 @@ def relative_pose(world_T_tgt: npt.ArrayLike, world_T_src: npt.ArrayLike) -> Flo
     src_T_world[:, 3, 3] = 1.0
     out: FloatArray = src_T_world @ tgt
     return out
+
+
+def source_relative_poses(world_T_cam: npt.ArrayLike) -> FloatArray:
+    """Return (2N, 4, 4) the src_T_tgt of both sources of N triplets' camera poses
+    `world_T_cam` (N, 3, 4, 4) ([t-k, t, t+k]): every t-k source, then every t+k one."""
+    poses = np.asarray(world_T_cam, np.float64)
+    if poses.ndim != 4 or poses.shape[1:] != (3, 4, 4):
+        raise ShapeError(f"world_T_cam must be (N, 3, 4, 4), got {poses.shape}")
+    return np.concatenate([relative_pose(poses[:, 1], poses[:, slot]) for slot in (0, 2)])
 
 
 def rotation_error_deg(pred_T: npt.ArrayLike, gt_T: npt.ArrayLike) -> FloatArray:

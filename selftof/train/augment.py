@@ -157,15 +157,17 @@ def drop_zones(sample: dict[str, Any], rate: float, generator: torch.Generator) 
     if not keep.any():
         flat = keep.view(-1)
         flat[int(torch.randint(flat.numel(), (1,), generator=generator))] = True
+    return _keep_zones(sample, keep)
+
+
+def _keep_zones(sample: dict[str, Any], keep: torch.Tensor) -> dict[str, Any]:
+    """Return `sample` with only the zones `keep` (broadcast over its frames) valid: the others
+    invalid, their depth and sigma 0."""
     out = dict(sample)
     out["tof_valid"] = sample["tof_valid"] & keep
-    out["tof_depth_m"] = torch.where(
-        keep, sample["tof_depth_m"], torch.zeros_like(sample["tof_depth_m"])
-    )
-    if "tof_sigma_m" in sample:
-        out["tof_sigma_m"] = torch.where(
-            keep, sample["tof_sigma_m"], torch.zeros_like(sample["tof_sigma_m"])
-        )
+    for key in ("tof_depth_m", "tof_sigma_m"):
+        if key in sample:
+            out[key] = torch.where(keep, sample[key], torch.zeros_like(sample[key]))
     return out
 
 
@@ -190,10 +192,4 @@ def withhold_reserved_zones(sample: dict[str, Any]) -> dict[str, Any]:
     network nor compares its depth with them, and the hold-out on these frames stays a test."""
     if "frame_rows" not in sample:
         raise KeyError("withholding the hold-out's zones needs each sample's frame_rows")
-    keep = ~reserved_zones(sample["tof_valid"], sample["frame_rows"])
-    out = dict(sample)
-    out["tof_valid"] = sample["tof_valid"] & keep
-    for key in ("tof_depth_m", "tof_sigma_m"):
-        if key in sample:
-            out[key] = torch.where(keep, sample[key], torch.zeros_like(sample[key]))
-    return out
+    return _keep_zones(sample, ~reserved_zones(sample["tof_valid"], sample["frame_rows"]))

@@ -15,6 +15,7 @@ from selftof.evaluation.pose import (
     pose_rows_to_csv,
     relative_pose,
     rotation_error_deg,
+    source_relative_poses,
     translation_direction_error_deg,
 )
 from selftof.geometry.errors import ShapeError
@@ -131,3 +132,17 @@ def test_shapes_are_checked() -> None:
         pose_errors(np.eye(3), np.eye(3))
     with pytest.raises(ShapeError, match="differ"):
         pose_errors(np.stack([np.eye(4)] * 2), np.eye(4))
+
+
+def test_source_relative_poses_gives_each_sources_src_T_tgt_in_order() -> None:
+    rng = np.random.default_rng(0)
+    poses = np.tile(np.eye(4), (2, 3, 1, 1))
+    poses[:, :, :3, 3] = rng.normal(size=(2, 3, 3))  # cameras translated only
+    out = source_relative_poses(poses)
+    assert out.shape == (4, 4, 4)
+    for n in range(2):
+        for k, slot in enumerate((0, 2)):
+            expected = poses[n, 1, :3, 3] - poses[n, slot, :3, 3]  # target in the source frame
+            np.testing.assert_allclose(out[k * 2 + n, :3, 3], expected)
+    with pytest.raises(ShapeError, match="N, 3, 4, 4"):
+        source_relative_poses(poses[:, :2])
