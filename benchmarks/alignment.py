@@ -5,8 +5,11 @@ training triplet's two relative poses as `selftof train --init MODEL --set pose_
 does (`selftof.train.pose_alignment.align_triplets`, on the model's MMS-scaled depth), and again
 on the session's **true depth** instead, which separates what the model's depth costs from what
 the photometric alignment itself cannot resolve. Prints, per session, the mean rotation error
-and translation-direction error (degrees; `selftof.evaluation.pose`) of both, and the mean
-length of the true translations.
+and translation-direction error (degrees; `selftof.evaluation.pose`) of both, the mean length
+of the true translations, the median motion ambiguity of the triplets on the model's depth
+(`selftof.train.pose_alignment.motion_ambiguity`, the larger of each triplet's two), how many
+triplets a fine-tune trains on at `--max-ambiguity` (the `align_max_ambiguity` default), and
+the pose errors of those triplets' pairs.
 
     .venv/bin/python benchmarks/alignment.py --model default --session held-91 --session simple-1
 """
@@ -25,11 +28,13 @@ import torch
 from selftof.data.dataset import TripletDataset
 from selftof.evaluation.pose import pose_errors, source_relative_poses
 from selftof.models.loading import load_depth_model
+from selftof.train.config import TrainConfig
 from selftof.train.pose_alignment import ALIGN_STEPS, align_relative_poses, align_triplets
 
 
-def session_errors(session: Path, model: str, steps: int) -> dict[str, Any]:
-    """Return the pose errors of the alignment on the model's depth and on the true depth."""
+def session_errors(session: Path, model: str, steps: int, bar: float) -> dict[str, Any]:
+    """Return the pose errors of the alignment on the model's depth and on the true depth, and
+    the motion ambiguities on the model's depth with the errors of the triplets under `bar`."""
     dataset = TripletDataset(session, "train", poses=True)
     if not dataset.has_gt:
         raise SystemExit(f"{session} has no ground-truth depth to align on")
@@ -55,12 +60,19 @@ def session_errors(session: Path, model: str, steps: int) -> dict[str, Any]:
     )
     model_errors = pose_errors(on_model, truth).summary() or {}
     truth_errors = pose_errors(on_truth, truth).summary() or {}
+    per_triplet = aligned.ambiguity.max(axis=1)
+    pinned = np.tile(per_triplet <= bar, 2)  # source_relative_poses: every t-k pair, then t+k
+    pinned_errors = pose_errors(on_model[pinned], truth[pinned]).summary() if pinned.any() else None
     return {
         "session": session.name,
         "pairs": len(truth),
         "true_translation_mm": float(np.linalg.norm(truth[:, :3, 3], axis=1).mean() * 1000),
         "model": model_errors,
         "true_depth": truth_errors,
+        "ambiguity": float(np.median(per_triplet)),
+        "pinned": int(pinned.sum() // 2),
+        "triplets": len(per_triplet),
+        "pinned_errors": pinned_errors,
         "model_s": model_s,
     }
 
@@ -70,20 +82,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model", default="default", help="the --init model whose depth is used")
     parser.add_argument("--session", type=Path, action="append", required=True)
     parser.add_argument("--steps", type=int, default=ALIGN_STEPS, help="Adam steps per level")
+    parser.add_argument(
+        "--max-ambiguity",
+        type=float,
+        default=TrainConfig.align_max_ambiguity,
+        help="the align_max_ambiguity bar a fine-tune trains under",
+    )
     parser.add_argument("--threads", type=int, default=int(os.environ.get("OMP_NUM_THREADS", 1)))
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     print(
         "| session | pairs | true translation mm | rot° (model depth) | tr° (model depth) "
-        "| rot° (true depth) | tr° (true depth) | align s |"
+        "| rot° (true depth) | tr° (true depth) | median ambiguity | triplets trained "
+        "| rot° / tr° of those | align s |"
     )
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for session in args.session:
-        r = session_errors(session, args.model, args.steps)
-        m, t = r["model"], r["true_depth"]
+        r = session_errors(session, args.model, args.steps, args.max_ambiguity)
+        m, t, p = r["model"], r["true_depth"], r["pinned_errors"]
+        kept = f"{p['rot_deg']:.2f} / {p['tr_deg']:.1f}" if p else "none"
         print(
             f"| {r['session']} | {r['pairs']} | {r['true_translation_mm']:.0f} | "
             f"{m['rot_deg']:.2f} | {m['tr_deg']:.1f} | {t['rot_deg']:.2f} | {t['tr_deg']:.1f} | "
+            f"{r['ambiguity']:.2f} | {r['pinned']}/{r['triplets']} | {kept} | "
             f"{r['model_s']:.0f} |",
             flush=True,
         )

@@ -137,6 +137,13 @@ class TrainConfig:
     align_steps: int = 100
     """pose_source=aligned: Adam steps per pyramid level of each pair's alignment (3 levels).
     Fewer align faster and less exactly (selftof.train.pose_alignment)."""
+    align_max_ambiguity: float = 0.3
+    """pose_source=aligned: train only on the triplets whose two aligned motions the images pin
+    down, each with a `motion_ambiguity` at most this (0.3: known to about a third of the
+    translation along the least certain direction; selftof.train.pose_alignment). A depth
+    trained on a guessed motion learns the guess: texture-poor or dark sessions, and a robot
+    standing still, give such triplets. When no triplet passes the run trains no step and keeps
+    the start weights. 0: keep every triplet."""
     samples: Literal["auto", "triplets", "frames"] = "auto"
     """What a training sample is: a triplet (what self-supervision needs), or one frame with
     ground truth (every such frame, not only triplet targets); auto: frames for the supervised
@@ -206,6 +213,11 @@ class TrainConfig:
             raise UsageError(f"photometric_aug must be in [0, 1], got {self.photometric_aug}")
         if self.align_steps < 1:
             raise UsageError(f"align_steps must be >= 1, got {self.align_steps}")
+        if not 0.0 <= self.align_max_ambiguity < math.inf:
+            raise UsageError(
+                f"align_max_ambiguity must be a number >= 0 (0: keep every triplet), got "
+                f"{self.align_max_ambiguity}"
+            )
         if self.pose_source not in POSE_SOURCES:
             raise UsageError(
                 f"pose_source must be one of {', '.join(POSE_SOURCES)}, got {self.pose_source!r}"

@@ -9,6 +9,12 @@ it. They start at the identity and are refined coarse to fine over an image pyra
 full size) with Adam. The poses then stay fixed while the DepthNet trains, as recorded poses do
 (`pose_source="dataset"`); the PoseNet is not trained.
 
+How well the images pin each motion down is measured too (`motion_ambiguity`): the curvature
+of the photometric error around the aligned pose, along its flattest direction, as a length
+relative to the translation. Texture-poor or dark images, or a camera standing still, leave the
+error nearly flat in some direction of motion (the aperture problem), and a depth trained on such
+a motion learns the guess: a fine-tune leaves such triplets out (`TrainConfig.align_max_ambiguity`).
+
 Why: a PoseNet that starts untrained predicts nearly the same motion for every pair and drags
 the depth away (docs/model-card.md, "Fine-tuning on a session"), while the bundled model's depth
 is good enough (abs_rel ~0.05) for an alignment of a fraction of a degree (docs/training.md).
@@ -41,11 +47,13 @@ from selftof.models.predict import metric_depth
 __all__ = [
     "ALIGN_LEVELS",
     "ALIGN_STEPS",
+    "AMBIGUITY_ERROR_RISE",
     "AlignedPoses",
     "AlignedTriplets",
     "PoseAlignment",
     "align_relative_poses",
     "align_triplets",
+    "motion_ambiguity",
 ]
 
 ALIGN_LEVELS: tuple[int, ...] = (4, 2, 1)
@@ -57,6 +65,13 @@ ALIGN_LR: tuple[float, ...] = (3e-3, 3e-3, 1e-3)
 """Adam's step per level, in radians and metres (the parameters' units)."""
 ALIGN_BATCH = 32
 """Triplets aligned at once (each contributes two pairs)."""
+AMBIGUITY_ERROR_RISE = 0.01
+"""motion_ambiguity's yardstick: the motion that raises the photometric error by 1 %."""
+AMBIGUITY_ERROR_FLOOR = 0.005
+"""The least error the 1 % is taken of: two captures of one view differ by about this much
+(sensor noise), so a perfect synthetic match (error 0) is not taken for a certain one."""
+AMBIGUITY_STEP_M = 0.003
+"""The finite-difference step of the error's Hessian (metres; rotations at the scene's depth)."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +84,9 @@ class PoseAlignment:
     """(B,) the final masked mean photometric error of the warped source."""
     identity_error: torch.Tensor
     """(B,) the same error with no motion: alignment helped where error < identity_error."""
+    ambiguity: torch.Tensor
+    """(B,) `motion_ambiguity` at the aligned pose: how loosely the images pin the motion down,
+    relative to the translation (inf where they do not at all)."""
 
 
 def _level(x: torch.Tensor, factor: int) -> torch.Tensor:
@@ -134,12 +152,72 @@ def align_relative_poses(
                 optimizer.zero_grad(set_to_none=True)
                 err.sum().backward()
                 optimizer.step()
+    ambiguity = motion_ambiguity(
+        target, source, depth_m, K, axis_angle.detach(), translation.detach()
+    )
     with torch.no_grad():
         src_T_tgt = se3_from_axis_angle(axis_angle, translation)
         error = _masked_error(source, target, depth_m, K, src_T_tgt)
         eye = torch.eye(4, device=target.device).expand(batch, 4, 4)
         identity_error = _masked_error(source, target, depth_m, K, eye)
-    return PoseAlignment(src_T_tgt.detach(), error, identity_error)
+    return PoseAlignment(src_T_tgt.detach(), error, identity_error, ambiguity)
+
+
+def motion_ambiguity(
+    target: torch.Tensor,
+    source: torch.Tensor,
+    depth_m: torch.Tensor,
+    K: torch.Tensor,
+    axis_angle: torch.Tensor,
+    translation_m: torch.Tensor,
+) -> torch.Tensor:
+    """Return (B,) how loosely the images pin down each pair's motion (axis-angle, translation
+    (B, 3), src_T_tgt), relative to the translation's length.
+
+    The masked photometric error E of the pair is a function of the 6 motion parameters, with
+    rotations counted in metres at the target's median depth (a rotation of w rad moves the
+    image about as much as a sideways translation of w x depth). Its Hessian H at the aligned
+    motion (central differences of the gradient) gives, along its flattest direction (smallest
+    eigenvalue l), the motion sqrt(2 x AMBIGUITY_ERROR_RISE x E / l) that raises E by 1 % (E at
+    least AMBIGUITY_ERROR_FLOOR); the ambiguity is that length over the translation's. 0.1: the
+    motion is known to about a tenth of its length; inf: the error does not rise that way
+    (l <= 0: no minimum, or no texture) or there is no translation. A measure
+    of the image information, as visual odometry's pose covariance is; it is not an error.
+    """
+    batch = target.shape[0]
+    target, source = target.detach().float(), source.detach().float()
+    depth_m, K = depth_m.detach().float(), K.detach().float()
+    valid_depth = torch.where(depth_m > 0, depth_m, torch.nan).flatten(1)
+    median_m = torch.nanmedian(valid_depth, dim=1).values.nan_to_num(1.0).clamp(min=1e-3)
+    metres = torch.cat(
+        [median_m[:, None].expand(batch, 3), torch.ones_like(median_m)[:, None].expand(batch, 3)], 1
+    )
+    # Parameters in metres: y = (axis_angle x median depth, translation).
+    y0 = torch.cat([axis_angle.float() * median_m[:, None], translation_m.float()], 1)
+
+    def gradient(y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        y = y.detach().requires_grad_(True)
+        with torch.enable_grad():
+            x = y / metres
+            err = _masked_error(source, target, depth_m, K, se3_from_axis_angle(x[:, :3], x[:, 3:]))
+            (grad,) = torch.autograd.grad(err.sum(), y)
+        return grad, err.detach()
+
+    _, err0 = gradient(y0)
+    hessian = torch.zeros(batch, 6, 6, device=target.device)
+    for axis in range(6):
+        step = torch.zeros_like(y0)
+        step[:, axis] = AMBIGUITY_STEP_M
+        plus, _ = gradient(y0 + step)
+        minus, _ = gradient(y0 - step)
+        hessian[:, :, axis] = (plus - minus) / (2 * AMBIGUITY_STEP_M)
+    hessian = (hessian + hessian.transpose(1, 2)) / 2
+    flattest = torch.linalg.eigvalsh(hessian.double().cpu())[:, 0].float().to(target.device)
+    yardstick = AMBIGUITY_ERROR_RISE * err0.clamp(min=AMBIGUITY_ERROR_FLOOR)
+    rise_m = torch.sqrt(2 * yardstick / flattest.clamp(min=1e-12))
+    length_m = translation_m.float().norm(dim=1)
+    ambiguity = rise_m / length_m.clamp(min=1e-12)
+    return torch.where((flattest > 0) & (length_m > 0), ambiguity, torch.inf)
 
 
 @dataclass(frozen=True)
@@ -152,6 +230,8 @@ class AlignedTriplets:
     """(N, 2) the masked mean photometric error of each source warped with its aligned pose."""
     identity_error: npt.NDArray[np.float64]
     """(N, 2) the same with no motion."""
+    ambiguity: npt.NDArray[np.float64]
+    """(N, 2) each source's `motion_ambiguity` (inf: the images do not pin the motion down)."""
 
 
 def align_triplets(
@@ -170,6 +250,7 @@ def align_triplets(
     out = np.zeros((total, 3, 4, 4), np.float64)
     error = np.zeros((total, 2), np.float64)
     identity_error = np.zeros((total, 2), np.float64)
+    ambiguity = np.zeros((total, 2), np.float64)
     was_training = depth_net.training
     depth_net.eval()
     try:
@@ -190,12 +271,13 @@ def align_triplets(
                 world_T_cam[:, slot] = invert_se3(pairs.src_T_tgt.double().cpu())
                 error[rows, pair] = pairs.error.double().cpu().numpy()
                 identity_error[rows, pair] = pairs.identity_error.double().cpu().numpy()
+                ambiguity[rows, pair] = pairs.ambiguity.double().cpu().numpy()
             out[rows] = world_T_cam.numpy()
             if progress is not None:
                 progress(start + len(items), total)
     finally:
         depth_net.train(was_training)
-    return AlignedTriplets(out, error, identity_error)
+    return AlignedTriplets(out, error, identity_error, ambiguity)
 
 
 class AlignedPoses(Dataset[dict[str, Any]]):

@@ -25,7 +25,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 from torch import nn
-from torch.utils.data import DataLoader, Dataset, DistributedSampler
+from torch.utils.data import DataLoader, Dataset, DistributedSampler, Subset
 
 from selftof.config import to_dict
 from selftof.device import autocast_dtype
@@ -72,6 +72,8 @@ log = logging.getLogger("selftof.train")
 CHECKPOINT_KIND = "train"
 ALIGNED_POSES_FILE = "aligned_poses.npz"
 """pose_source=aligned: the triplet poses aligned at the run's start (per split), for resuming."""
+TRAIN_AMBIGUITY = "train_ambiguity"
+"""ALIGNED_POSES_FILE's entry of the training triplets' motion ambiguities (N, 2)."""
 EPOCH_SAVE_MIN_S = 60.0
 """An epoch end saves a checkpoint only when the last save is at least this old: on a small
 dataset (a few steps an epoch) a save per epoch, optimiser state included, cost more than the
@@ -205,12 +207,18 @@ class _Trainer:
         self._place_system()
         self._make_optimizer(state)
         aligned: dict[str, npt.NDArray[np.float64]] = {}
+        trains_nothing = False
         if cfg.pose_source == "aligned":
             aligned = self._aligned_poses({"train": train_set, "val": val_set})
             train_set = AlignedPoses(train_set, aligned["train"])
             if val_set is not None:
                 val_set = AlignedPoses(val_set, aligned["val"])
+            train_set, trains_nothing = self._pinned_triplets(
+                train_set, aligned.get(TRAIN_AMBIGUITY)
+            )
         self._make_loaders(train_set, val_set)
+        if trains_nothing:
+            self.total_steps = self.run.step
         self._start_logs()
         if aligned and not resume and dist.is_main:
             with atomic_file(run_dir / ALIGNED_POSES_FILE) as out:
@@ -248,6 +256,8 @@ class _Trainer:
             try:
                 with np.load(path, allow_pickle=False) as data:
                     tables = {name: np.asarray(data[name], np.float64) for name in present}
+                    if TRAIN_AMBIGUITY in data:
+                        tables[TRAIN_AMBIGUITY] = np.asarray(data[TRAIN_AMBIGUITY], np.float64)
             except (OSError, KeyError, ValueError) as err:
                 raise TrainError(
                     f"cannot resume {self.run_dir}: pose_source=aligned needs the poses its "
@@ -272,12 +282,45 @@ class _Trainer:
                 self.system.depth_net, split, self.device, steps=self.cfg.align_steps
             )
             tables[name] = result.world_T_cam
+            if name == "train":
+                tables[TRAIN_AMBIGUITY] = result.ambiguity
             self.notice(
                 f"aligned {total} {name} triplets in {time.monotonic() - began:.0f} s: "
                 f"photometric error {float(result.identity_error.mean()):.4f} without motion, "
                 f"{float(result.error.mean()):.4f} aligned"
             )
         return tables
+
+    def _pinned_triplets(
+        self, train_set: Dataset[dict[str, Any]], ambiguity: npt.NDArray[np.float64] | None
+    ) -> tuple[Dataset[dict[str, Any]], bool]:
+        """Return the training triplets whose aligned motions the images pin down
+        (`align_max_ambiguity`), repeated to fill a batch, and whether none is (then the run
+        trains no step). Every triplet with the gate off or a resumed run's poses without it."""
+        bar = self.cfg.align_max_ambiguity
+        total = len(train_set)  # type: ignore[arg-type]
+        if bar == 0 or ambiguity is None or ambiguity.shape != (total, 2):
+            return train_set, False
+        pinned = np.flatnonzero(np.nan_to_num(ambiguity, nan=np.inf).max(axis=1) <= bar)
+        if len(pinned) == total:
+            self.notice(f"all {total} training triplets' motions are pinned down by their images")
+            return train_set, False
+        if len(pinned) == 0:
+            self.notice(
+                f"warning: none of the {total} training triplets has a camera motion its images "
+                f"pin down (motion ambiguity <= {bar:g}; median here "
+                f"{float(np.median(ambiguity.max(axis=1))):.2f}): texture-poor or dark frames, "
+                "or a camera standing still. A photometric fine-tune would learn guessed motion, "
+                "so this run trains no step and keeps the start weights "
+                "(--set align_max_ambiguity=0 trains on them anyway)"
+            )
+            return train_set, True
+        self.notice(
+            f"training on the {len(pinned)} of {total} triplets whose camera motion the images "
+            f"pin down (motion ambiguity <= {bar:g}); {total - len(pinned)} left out"
+        )
+        repeats = np.resize(pinned, max(len(pinned), self.cfg.batch_size))
+        return Subset(train_set, repeats.tolist()), False
 
     def _make_optimizer(self, state: dict[str, Any] | None) -> None:
         """Make the optimiser and gradient scaler; a resumed run restores them and the RNG."""

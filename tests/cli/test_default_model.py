@@ -33,9 +33,9 @@ def test_init_default_fine_tunes_the_bundled_network(
     tiny_dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     # The bundle has no trained PoseNet, so the fine-tune aligns its poses on the bundled
-    # DepthNet's depth (few alignment steps here); model.pt is the last weights (the default
-    # keeps the best, which may be the start).
-    quick = ["--set", "align_steps=2", "--set", "keep_best=off"]
+    # DepthNet's depth (few alignment steps here, which pin no motion down: the gate on that is
+    # off); model.pt is the last weights (the default keeps the best, which may be the start).
+    quick = ["--set", "align_steps=2", "--set", "keep_best=off", "--set", "align_max_ambiguity=0"]
     file, run, result = _fine_tune_default(tiny_dataset, tmp_path, monkeypatch, *quick)
     # The other fine-tuning defaults still apply, and are said.
     said = "(pose_source=aligned): val_every_steps=25 pose_source=aligned "

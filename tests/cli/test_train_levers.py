@@ -36,9 +36,10 @@ def test_pretrain_supervised_then_fine_tune_then_evaluate(
 
     # Fine-tune from the run: the network (residual head) comes with the checkpoint, the
     # objective is the default self-supervised one; its PoseNet was never trained, so the poses
-    # are aligned on the pretrained depth instead (few alignment steps here).
+    # are aligned on the pretrained depth instead (few alignment steps here, which pin no
+    # motion down: the gate on that is off).
     args = ["train", str(tiny_dataset), "-o", str(ft), *SMALL, "--max-steps", "2", "--init"]
-    quick = ["--set", "align_steps=3", "--set", "keep_best=off"]
+    quick = ["--set", "align_steps=3", "--set", "keep_best=off", "--set", "align_max_ambiguity=0"]
     result = runner.invoke(cli, [*args, str(pre), *quick])
     assert result.exit_code == 0, result.output
     config = json.loads((ft / "config.json").read_text())

@@ -24,9 +24,14 @@ from selftof.inference.evaluate_run import run_evaluation
 from selftof.io.checkpoint import load_checkpoint
 from selftof.models.loading import init_pose_trained
 from selftof.train.config import finetune_settings
-from selftof.train.pose_alignment import AlignedPoses, align_relative_poses, align_triplets
+from selftof.train.pose_alignment import (
+    AlignedPoses,
+    align_relative_poses,
+    align_triplets,
+    motion_ambiguity,
+)
 from selftof.train.system import SelfToFSystem
-from selftof.train.trainer import ALIGNED_POSES_FILE, TrainError, train
+from selftof.train.trainer import ALIGNED_POSES_FILE, TRAIN_AMBIGUITY, TrainError, train
 
 SIZE = 64
 
@@ -74,6 +79,29 @@ def test_pairs_of_a_batch_are_aligned_independently() -> None:
     assert float(both.src_T_tgt[1, :3, 3].norm()) < 0.01  # no motion found where there is none
 
 
+def test_motion_ambiguity_is_low_on_texture_and_infinite_without_it() -> None:
+    source, depth, K = _scene(3)
+    axis_angle, translation = torch.tensor([[0.0, 0.01, 0.0]]), torch.tensor([[0.06, 0.0, 0.02]])
+    target = inverse_warp(source, depth, K, se3_from_axis_angle(axis_angle, translation)).image
+    target = target + 0.01 * torch.randn(target.shape, generator=torch.Generator().manual_seed(0))
+    textured = align_relative_poses(target, source, depth, K)
+    assert float(textured.ambiguity[0]) < 0.3
+    # The same motion measured at the true pose: the texture pins it down there too.
+    at_truth = motion_ambiguity(target, source, depth, K, axis_angle, translation)
+    assert 0 < float(at_truth[0]) < 0.3
+    # A plain grey wall: no motion raises the error, so nothing is pinned down.
+    grey = torch.full_like(source, 0.5)
+    assert math.isinf(float(motion_ambiguity(grey, grey, depth, K, axis_angle, translation)[0]))
+    # A camera standing still has no translation to know.
+    still = motion_ambiguity(source, source, depth, K, torch.zeros(1, 3), torch.zeros(1, 3))
+    assert math.isinf(float(still[0]))
+    # A weaker texture leaves the motion less certain.
+    faint = 0.5 + 0.1 * (source - 0.5)
+    faint_target = inverse_warp(faint, depth, K, se3_from_axis_angle(axis_angle, translation)).image
+    weaker = motion_ambiguity(faint_target, faint, depth, K, axis_angle, translation)
+    assert float(weaker[0]) > float(at_truth[0])
+
+
 def test_alignment_checks_its_inputs() -> None:
     source, depth, K = _scene(2)
     with pytest.raises(ShapeError, match="same"):
@@ -101,7 +129,9 @@ def test_aligned_triplet_poses_are_triplet_local(tiny_dataset: Path, init_run: P
 def test_aligned_fine_tune_saves_its_poses_and_resumes_with_them(
     tiny_dataset: Path, init_run: Path, tmp_path: Path
 ) -> None:
-    cfg = tiny_train_config(max_steps=1, pose_source="aligned", align_steps=5)
+    cfg = tiny_train_config(
+        max_steps=1, pose_source="aligned", align_steps=5, align_max_ambiguity=0.0
+    )
     cfg, _ = finetune_settings(cfg, set(), pose_trained=False)
     assert cfg.keep_best == "on" and cfg.reserve_holdout_zones  # ALIGNED_POSE_FINETUNE
     assert cfg.optim.freeze_depth_steps == 0 and cfg.loss.smoothness_weight == 0.1
@@ -126,10 +156,51 @@ def test_aligned_fine_tune_saves_its_poses_and_resumes_with_them(
     longer = dataclasses.replace(cfg, max_steps=2)
     resumed = train([tiny_dataset], run, longer, resume=True, notice=notices.append)
     assert resumed.steps == 2
-    assert sum(n.startswith("aligned ") for n in notices) == len(saved.files)  # not aligned again
+    splits = [name for name in saved.files if name != TRAIN_AMBIGUITY]
+    assert sum(n.startswith("aligned ") for n in notices) == len(splits)  # not aligned again
     (run / ALIGNED_POSES_FILE).unlink()
     with pytest.raises(TrainError, match="poses its start aligned"):
         train([tiny_dataset], run, longer, resume=True)
+
+
+def test_fine_tune_leaves_out_triplets_whose_motion_the_images_do_not_pin(
+    tiny_dataset: Path, init_run: Path, tmp_path: Path
+) -> None:
+    # The tiny session's 64 px frames on a 1-step init model: some triplets' motions are pinned
+    # down (a finite ambiguity), others not (the error is no minimum along some direction).
+    base = tiny_train_config(max_steps=2, pose_source="aligned", align_steps=100, keep_best="off")
+    notices: list[str] = []
+    some = train(
+        [tiny_dataset],
+        tmp_path / "some",
+        dataclasses.replace(base, align_max_ambiguity=1e9),
+        init=init_run,
+        notice=notices.append,
+    )
+    with np.load(tmp_path / "some" / ALIGNED_POSES_FILE) as saved:
+        ambiguity = saved[TRAIN_AMBIGUITY]
+    total = len(TripletDataset(tiny_dataset, "train"))
+    assert ambiguity.shape == (total, 2) and np.all(ambiguity > 0)
+    kept = int((ambiguity.max(axis=1) <= 1e9).sum())
+    assert 0 < kept < total
+    assert some.steps == 2
+    assert any(f"training on the {kept} of {total} triplets" in n for n in notices)
+    # None pinned down: no step is trained and model.pt holds the start weights.
+    notices.clear()
+    none = train(
+        [tiny_dataset],
+        tmp_path / "none",
+        dataclasses.replace(base, align_steps=5, align_max_ambiguity=1e-9),
+        init=init_run,
+        notice=notices.append,
+    )
+    assert none.steps == 0 and any("trains no step" in n for n in notices)
+    start = load_checkpoint(init_run)["model"]
+    after = load_checkpoint(tmp_path / "none" / "model.pt")["model"]
+    assert all(after[k].equal(v) for k, v in start.items())
+    for nonsense in (-0.1, math.inf, math.nan):
+        with pytest.raises(UsageError, match="align_max_ambiguity"):
+            tiny_train_config(pose_source="aligned", align_max_ambiguity=nonsense)
 
 
 def test_aligned_poses_need_a_model_to_align_on(tiny_dataset: Path, tmp_path: Path) -> None:
