@@ -152,10 +152,12 @@ class TrainConfig:
     """Probability that a sample's images get a photometric augmentation (colour jitter, blur,
     sensor noise, JPEG; `selftof.train.augment.photometric`), so a model trained on simulated
     images meets images unlike the simulator's; 0: off (the paper has none besides flips)."""
-    keep_best: Literal["auto", "on", "off"] = "auto"
+    keep_best: Literal["auto", "on", "off", "start_or_last"] = "auto"
     """Keep the weights best by the zone hold-out on the validation frames
     (`selftof.train.selection`): measured at the start and at every validation, and `model.pt`
-    is the best of them, which may be the starting weights; auto: on for a run started with
+    is the best of them, which may be the starting weights; `start_or_last`: the last weights,
+    unless the hold-out at the end is worse than at the start, then the starting ones (two
+    measurements compared, not the minimum of many noisy ones); auto: on for a run started with
     `--init` (a fine-tune), off otherwise. The last checkpoint stays the last weights (resume)."""
     reserve_holdout_zones: bool = False
     """Withhold from training the zones the zone hold-out hides (`selftof.evaluation.holdout`
@@ -205,8 +207,10 @@ class TrainConfig:
             )
         if not 0.0 <= self.hflip_p <= 1.0:
             raise UsageError(f"hflip_p must be in [0, 1], got {self.hflip_p}")
-        if self.keep_best not in ("auto", "on", "off"):
-            raise UsageError(f"keep_best must be auto, on or off, got {self.keep_best!r}")
+        if self.keep_best not in ("auto", "on", "off", "start_or_last"):
+            raise UsageError(
+                f"keep_best must be auto, on, off or start_or_last, got {self.keep_best!r}"
+            )
         if self.val_every_steps < 0:
             raise UsageError(f"val_every_steps must be >= 0, got {self.val_every_steps}")
         if not 0.0 <= self.photometric_aug <= 1.0:

@@ -11,7 +11,11 @@ Two signals on the validation frames, neither reading ground truth:
 
 `BestKeeper` measures them at the start of a run and at each validation, and keeps a copy of the
 weights that scored best on the zone hold-out, so a fine-tune (`selftof train --init ...`) ends
-with the best weights it passed through, which may be the ones it started from.
+with the best weights it passed through, which may be the ones it started from. With the rule
+`start_or_last` it compares only the two ends: the last weights, unless the hold-out at the end
+is worse than at the start, then the start's. The minimum of many noisy measurements is partly
+noise (on held-out rooms the best-of-every-validation kept earlier, worse weights than the last:
+docs/model-card.md, "Fine-tuning on a session with aligned poses").
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import torch
 from torch.utils.data import DataLoader
@@ -28,7 +32,18 @@ from selftof.evaluation.holdout import HoldoutConfig, HoldoutScore, hidden_zones
 from selftof.models.predict import metric_depth
 from selftof.train.system import SelfToFSystem
 
-__all__ = ["BestKeeper", "Prepare", "SignalPoint", "holdout_signal", "photometric_signal"]
+__all__ = [
+    "KEEP_RULES",
+    "BestKeeper",
+    "KeepRule",
+    "Prepare",
+    "SignalPoint",
+    "holdout_signal",
+    "photometric_signal",
+]
+
+KeepRule = Literal["best", "start_or_last"]
+KEEP_RULES: tuple[KeepRule, ...] = ("best", "start_or_last")
 
 Prepare = Callable[[dict[str, Any]], dict[str, Any]]
 """Moves a loader batch to the device and resizes it to the model input (the trainer's)."""
@@ -140,7 +155,10 @@ class BestKeeper:
 
     The photometric loss is measured on `batches` (the validation triplets); the hold-out on
     `holdout_batches` when given (with `by_frame`: the run's reserved zones, hidden by frame
-    row), else on `batches` too.
+    row), else on `batches` too. `rule`: `best`, the best of every measurement; `start_or_last`,
+    the latest measured weights unless their hold-out is worse than the start's, then the
+    start's (read `best_state` after the last measurement, with the system's weights still the
+    last measured).
     """
 
     def __init__(
@@ -153,7 +171,11 @@ class BestKeeper:
         keep: bool,
         holdout_batches: DataLoader[dict[str, Any]] | None = None,
         by_frame: bool = False,
+        rule: KeepRule = "best",
     ) -> None:
+        if rule not in KEEP_RULES:
+            raise ValueError(f"unknown keep rule {rule!r}; choose from {KEEP_RULES}")
+        self.rule = rule
         self.system = system
         self.batches = batches
         self.holdout_batches = holdout_batches if holdout_batches is not None else batches
@@ -165,6 +187,8 @@ class BestKeeper:
         self.points: list[SignalPoint] = []
         self.best: SignalPoint | None = None
         self._best_state: dict[str, torch.Tensor] | None = None
+        self._start: SignalPoint | None = None
+        """start_or_last: the first measurable point, whose weights `_best_state` holds."""
 
     def measure(self, step: int) -> SignalPoint:
         """Measure both signals now; keep the weights if they are the best so far."""
@@ -185,15 +209,25 @@ class BestKeeper:
             ),
         )
         self.points.append(point)
-        if self.keep and point.holdout_abs_rel is not None:
-            best = self.best.holdout_abs_rel if self.best is not None else None
-            if best is None or point.holdout_abs_rel < best:
-                self.best = point
+        if not self.keep or point.holdout_abs_rel is None:
+            return point
+        if self.rule == "start_or_last":
+            if self._start is None:
+                self._start = point
                 self._best_state = copy.deepcopy(self.system.state_dict())
+            start = self._start.holdout_abs_rel
+            self.best = point if start is None or point.holdout_abs_rel <= start else self._start
+            return point
+        best = self.best.holdout_abs_rel if self.best is not None else None
+        if best is None or point.holdout_abs_rel < best:
+            self.best = point
+            self._best_state = copy.deepcopy(self.system.state_dict())
         return point
 
     def best_state(self) -> dict[str, torch.Tensor] | None:
         """Return the kept weights (None when not keeping, or nothing was measurable)."""
+        if self.rule == "start_or_last" and self.best is not None and self.best is not self._start:
+            return self.system.state_dict()  # the last measured weights, as they are now
         return self._best_state
 
     def report(self) -> dict[str, Any] | None:
@@ -205,4 +239,5 @@ class BestKeeper:
             "best": self.best.to_dict() if self.best is not None else None,
             "last": self.points[-1].to_dict(),
             "kept": self.keep and self.best is not None,
+            "rule": self.rule,
         }

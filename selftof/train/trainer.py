@@ -393,7 +393,9 @@ class _Trainer:
         self.keeper: BestKeeper | None = None
         if self.val_loader is None or cfg.objective == "supervised_pose":
             return
-        keep = cfg.keep_best == "on" or (cfg.keep_best == "auto" and self.init is not None)
+        keep = cfg.keep_best in ("on", "start_or_last") or (
+            cfg.keep_best == "auto" and self.init is not None
+        )
         self.keeper = BestKeeper(
             self.system,
             self.val_loader,
@@ -403,6 +405,7 @@ class _Trainer:
             keep=keep,
             holdout_batches=self.holdout_loader,
             by_frame=cfg.reserve_holdout_zones,
+            rule="start_or_last" if cfg.keep_best == "start_or_last" else "best",
         )
         if not self.resume and (keep or self.init is not None):
             start = self.keeper.measure(self.run.step)

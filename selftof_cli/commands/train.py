@@ -328,7 +328,16 @@ def _echo_selection(selection: dict[str, Any]) -> None:
     click.echo(f"end (step {last['step']}): {_signal_text(last)}")
     if not selection["kept"] or best is None:
         return
-    click.echo(f"kept the best by the zone hold-out, step {best['step']}: {_signal_text(best)}")
+    if selection.get("rule") == "start_or_last":
+        if last["step"] == start["step"]:
+            why = "the starting weights (no step trained)"
+        elif best["step"] == start["step"]:
+            why = "the starting weights (the zone hold-out at the end is worse than at the start)"
+        else:
+            why = "the last weights (the zone hold-out at the end is not worse than at the start)"
+        click.echo(f"kept {why}, step {best['step']}: {_signal_text(best)}")
+    else:
+        click.echo(f"kept the best by the zone hold-out, step {best['step']}: {_signal_text(best)}")
     first, final = start.get("holdout_abs_rel"), last.get("holdout_abs_rel")
     if first is not None and final is not None and final > first:
         click.echo(
