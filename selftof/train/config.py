@@ -142,8 +142,8 @@ class TrainConfig:
     down, each with a `motion_ambiguity` at most this (0.3: known to about a third of the
     translation along the least certain direction; selftof.train.pose_alignment). A depth
     trained on a guessed motion learns the guess: texture-poor or dark sessions, and a robot
-    standing still, give such triplets. When no triplet passes the run trains no step and keeps
-    the start weights. 0: keep every triplet."""
+    standing still, give such triplets. When fewer than a batch pass, the run trains no step
+    and keeps the start weights. 0: keep every triplet."""
     samples: Literal["auto", "triplets", "frames"] = "auto"
     """What a training sample is: a triplet (what self-supervision needs), or one frame with
     ground truth (every such frame, not only triplet targets); auto: frames for the supervised
@@ -352,7 +352,7 @@ ALIGNED_POSE_FINETUNE: dict[str, str] = {
     "loss.auto_mask": "false",
     "loss.min_reprojection": "false",
     "drop_rate": "0.2",
-    "keep_best": "on",
+    "keep_best": "start_or_last",
     "reserve_holdout_zones": "true",
 }
 """The fine-tuning settings with poses aligned on the init model's depth (`pose_source=aligned`,

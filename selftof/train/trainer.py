@@ -295,8 +295,9 @@ class _Trainer:
         self, train_set: Dataset[dict[str, Any]], ambiguity: npt.NDArray[np.float64] | None
     ) -> tuple[Dataset[dict[str, Any]], bool]:
         """Return the training triplets whose aligned motions the images pin down
-        (`align_max_ambiguity`), repeated to fill a batch, and whether none is (then the run
-        trains no step). Every triplet with the gate off or a resumed run's poses without it."""
+        (`align_max_ambiguity`), and whether fewer than a batch are (then the run trains no
+        step: like a dataset of fewer, which training refuses, but the start weights are a
+        result). Every triplet with the gate off or a resumed run's poses without it."""
         bar = self.cfg.align_max_ambiguity
         total = len(train_set)  # type: ignore[arg-type]
         if bar == 0 or ambiguity is None or ambiguity.shape != (total, 2):
@@ -305,22 +306,22 @@ class _Trainer:
         if len(pinned) == total:
             self.notice(f"all {total} training triplets' motions are pinned down by their images")
             return train_set, False
-        if len(pinned) == 0:
+        if len(pinned) < self.cfg.batch_size:
             self.notice(
-                f"warning: none of the {total} training triplets has a camera motion its images "
-                f"pin down (motion ambiguity <= {bar:g}; median here "
-                f"{float(np.median(ambiguity.max(axis=1))):.2f}): texture-poor or dark frames, "
-                "or a camera standing still. A photometric fine-tune would learn guessed motion, "
-                "so this run trains no step and keeps the start weights "
-                "(--set align_max_ambiguity=0 trains on them anyway)"
+                f"warning: {len(pinned)} of the {total} training triplets have a camera motion "
+                f"their images pin down (motion ambiguity <= {bar:g}; median here "
+                f"{float(np.median(ambiguity.max(axis=1))):.2f}), fewer than one batch of "
+                f"{self.cfg.batch_size}: texture-poor or dark frames, or a camera standing still. "
+                "A photometric fine-tune would learn guessed motion or a few frames by heart, so "
+                "this run trains no step and keeps the start weights (ingest with a smaller "
+                "--stride for more triplets; --set align_max_ambiguity=0 trains on every one)"
             )
             return train_set, True
         self.notice(
             f"training on the {len(pinned)} of {total} triplets whose camera motion the images "
             f"pin down (motion ambiguity <= {bar:g}); {total - len(pinned)} left out"
         )
-        repeats = np.resize(pinned, max(len(pinned), self.cfg.batch_size))
-        return Subset(train_set, repeats.tolist()), False
+        return Subset(train_set, pinned.tolist()), False
 
     def _make_optimizer(self, state: dict[str, Any] | None) -> None:
         """Make the optimiser and gradient scaler; a resumed run restores them and the RNG."""

@@ -40,8 +40,10 @@ camera: motion capture, visual-inertial odometry, the simulator) instead of the 
 --set pose_source=aligned (with --init) warps with poses found before the run by aligning each
 triplet's frames on the init model's depth: no pose topic, no PoseNet (docs/training.md). A
 fine-tune from a model without a trained PoseNet (--init default) does this unless
-pose_source is set, withholds the zones the zone hold-out hides and keeps the weights best by it
-(reserve_holdout_zones=true keep_best=on); --set pose_source=posenet trains a fresh PoseNet.
+pose_source is set, trains only on the triplets whose motion the images pin down
+(align_max_ambiguity), withholds the zones the zone hold-out hides, and keeps the last weights
+unless that hold-out got worse (reserve_holdout_zones=true keep_best=start_or_last);
+--set pose_source=posenet trains a fresh PoseNet.
 
 Runs on a GPU when there is one (--device), on the CPU otherwise; under
 `torchrun --nproc_per_node N` the same command trains with DistributedDataParallel.
