@@ -359,13 +359,15 @@ ALIGNED_POSE_FINETUNE: dict[str, str] = {
 what `--init` from a model without a trained PoseNet gets): the DepthNet at the full rate, tied
 to the zones (1.0), the paper's photometric losses (smoothness 0.1, no auto-mask, no per-pixel
 minimum), zones dropped as the bundled model was trained (20 %); the zones the hold-out hides
-are withheld from training and the weights best by the hold-out over the whole session are
-kept. Measured on six simulated sessions (four held-out rooms, two domain-shifted), 300
-cpu-preset steps from the bundled model (benchmarks/finetune_study.py, docs/model-card.md
-"Fine-tuning on a session with aligned poses"): the paper's losses averaged -3.4 % (held-out
-rooms -12.4 %), the recorded-pose (Monodepth2-style) ones +1.3 %; with the paper's, keeping
-the best weights rather than the last averaged -3.4 % against -2.8 %. A clean room
-(`--scene simple`) still got 28 % worse, and the hold-out did not see it."""
+are withheld from training, and the last weights are kept unless the hold-out over the whole
+session got worse (`start_or_last`). With `align_max_ambiguity` (a TrainConfig default) only
+triplets whose motion the images pin down are trained on. Measured on six simulated sessions
+(four held-out rooms, two domain-shifted), 300 cpu-preset steps from the bundled model
+(benchmarks/finetune_study.py, docs/model-card.md "Fine-tuning on a session with aligned
+poses"): -8.2 % on average, three sessions left at the start weights by the motion gate. Before
+the gate, a clean room (`--scene simple`) got 28 % worse and the hold-out did not see it; the
+best of every validation (`keep_best=on`) kept earlier, worse weights than the last on three
+held-out rooms."""
 
 
 def finetune_settings(
