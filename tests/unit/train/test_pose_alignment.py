@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -23,9 +25,11 @@ from selftof.inference.evaluate import EvaluateConfig
 from selftof.inference.evaluate_run import run_evaluation
 from selftof.io.checkpoint import load_checkpoint
 from selftof.models.loading import init_pose_trained
+from selftof.train import trainer as trainer_module
 from selftof.train.config import finetune_settings
 from selftof.train.pose_alignment import (
     AlignedPoses,
+    AlignedTriplets,
     align_relative_poses,
     align_triplets,
     motion_ambiguity,
@@ -163,41 +167,70 @@ def test_aligned_fine_tune_saves_its_poses_and_resumes_with_them(
         train([tiny_dataset], run, longer, resume=True)
 
 
+def _scripted_ambiguity(
+    monkeypatch: pytest.MonkeyPatch, per_triplet: list[float]
+) -> Callable[..., AlignedTriplets]:
+    """Make the trainer's alignment quick (2 steps) and its training triplets' motion
+    ambiguities `per_triplet` (the validation split's stay as aligned)."""
+    real = trainer_module.align_triplets
+
+    def scripted(net: Any, triplets: Any, *args: Any, **kwargs: Any) -> AlignedTriplets:
+        kwargs["steps"] = 2
+        result = real(net, triplets, *args, **kwargs)
+        if len(result.ambiguity) != len(per_triplet):
+            return result
+        ambiguity = np.repeat(np.asarray(per_triplet, np.float64)[:, None], 2, axis=1)
+        return dataclasses.replace(result, ambiguity=ambiguity)
+
+    monkeypatch.setattr(trainer_module, "align_triplets", scripted)
+    return scripted
+
+
 def test_fine_tune_leaves_out_triplets_whose_motion_the_images_do_not_pin(
-    tiny_dataset: Path, init_run: Path, tmp_path: Path
+    tiny_dataset: Path, init_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    # The tiny session's 64 px frames on a 1-step init model: some triplets' motions are pinned
-    # down (a finite ambiguity), others not (the error is no minimum along some direction).
-    base = tiny_train_config(max_steps=2, pose_source="aligned", align_steps=100, keep_best="off")
+    total = len(TripletDataset(tiny_dataset, "train"))
+    per_triplet = [0.1 if i % 2 else math.inf for i in range(total)]
+    _scripted_ambiguity(monkeypatch, per_triplet)
+    base = tiny_train_config(max_steps=2, pose_source="aligned", keep_best="off")
     notices: list[str] = []
     some = train(
         [tiny_dataset],
         tmp_path / "some",
-        dataclasses.replace(base, align_max_ambiguity=1e9),
+        dataclasses.replace(base, align_max_ambiguity=0.3),
         init=init_run,
         notice=notices.append,
     )
-    with np.load(tmp_path / "some" / ALIGNED_POSES_FILE) as saved:
-        ambiguity = saved[TRAIN_AMBIGUITY]
-    total = len(TripletDataset(tiny_dataset, "train"))
-    assert ambiguity.shape == (total, 2) and np.all(ambiguity > 0)
-    kept = int((ambiguity.max(axis=1) <= 1e9).sum())
-    assert 0 < kept < total
+    kept = sum(a <= 0.3 for a in per_triplet)
     assert some.steps == 2
     assert any(f"training on the {kept} of {total} triplets" in n for n in notices)
-    # None pinned down: no step is trained and model.pt holds the start weights.
+    with np.load(tmp_path / "some" / ALIGNED_POSES_FILE) as saved:
+        assert np.array_equal(saved[TRAIN_AMBIGUITY][:, 0], per_triplet)  # kept for a resume
+    # Fewer pinned down than a batch (2 here): no step, and model.pt holds the start weights.
     notices.clear()
+    few = [0.1] + [math.inf] * (total - 1)
+    _scripted_ambiguity(monkeypatch, few)
     none = train(
         [tiny_dataset],
         tmp_path / "none",
-        dataclasses.replace(base, align_steps=5, align_max_ambiguity=1e-9),
+        dataclasses.replace(base, align_max_ambiguity=0.3),
         init=init_run,
         notice=notices.append,
     )
-    assert none.steps == 0 and any("trains no step" in n for n in notices)
+    assert none.steps == 0 and any("1 of the" in n and "trains no step" in n for n in notices)
     start = load_checkpoint(init_run)["model"]
     after = load_checkpoint(tmp_path / "none" / "model.pt")["model"]
     assert all(after[k].equal(v) for k, v in start.items())
+    # The gate off: every triplet trains.
+    notices.clear()
+    off = train(
+        [tiny_dataset],
+        tmp_path / "off",
+        dataclasses.replace(base, align_max_ambiguity=0.0),
+        init=init_run,
+        notice=notices.append,
+    )
+    assert off.steps == 2 and not any("pin" in n for n in notices)
     for nonsense in (-0.1, math.inf, math.nan):
         with pytest.raises(UsageError, match="align_max_ambiguity"):
             tiny_train_config(pose_source="aligned", align_max_ambiguity=nonsense)
