@@ -159,6 +159,12 @@ class TrainConfig:
     unless the hold-out at the end is worse than at the start, then the starting ones (two
     measurements compared, not the minimum of many noisy ones); auto: on for a run started with
     `--init` (a fine-tune), off otherwise. The last checkpoint stays the last weights (resume)."""
+    keep_photometric_gain: float = 0.01
+    """keep_best=start_or_last: the last weights also need the validation photometric loss to
+    have fallen by at least this share of its start (0.01: 1 %), so the images confirm what
+    the zone hold-out says; 0: the hold-out alone decides. Set from nine simulated sessions
+    (docs/model-card.md): those the fine-tune truly improved moved it by 2-11 %, a clean room
+    it made 12 % worse by 0.1 % while its hold-out improved by 16 %."""
     reserve_holdout_zones: bool = False
     """Withhold from training the zones the zone hold-out hides (`selftof.evaluation.holdout`
     with its defaults, a seeded quarter of each frame's valid zones, keyed by the frame's row):
@@ -210,6 +216,11 @@ class TrainConfig:
         if self.keep_best not in ("auto", "on", "off", "start_or_last"):
             raise UsageError(
                 f"keep_best must be auto, on, off or start_or_last, got {self.keep_best!r}"
+            )
+        if not 0.0 <= self.keep_photometric_gain < 1.0:
+            raise UsageError(
+                f"keep_photometric_gain must be a share in [0, 1) (0.01: 1 %), got "
+                f"{self.keep_photometric_gain}"
             )
         if self.val_every_steps < 0:
             raise UsageError(f"val_every_steps must be >= 0, got {self.val_every_steps}")

@@ -13,9 +13,14 @@ Two signals on the validation frames, neither reading ground truth:
 weights that scored best on the zone hold-out, so a fine-tune (`selftof train --init ...`) ends
 with the best weights it passed through, which may be the ones it started from. With the rule
 `start_or_last` it compares only the two ends: the last weights, unless the hold-out at the end
-is worse than at the start, then the start's. The minimum of many noisy measurements is partly
-noise (on held-out rooms the best-of-every-validation kept earlier, worse weights than the last:
-docs/model-card.md, "Fine-tuning on a session with aligned poses").
+is worse than at the start, or the validation photometric loss did not fall by at least
+`min_photometric_gain` (the images must confirm the change), then the start's. The minimum of
+many noisy measurements is partly noise (on held-out rooms the best-of-every-validation kept
+earlier, worse weights than the last: docs/model-card.md, "Fine-tuning on a session with
+aligned poses"). The zone hold-out alone is not enough: the fine-tune ties the depth to the
+zones, and on a clean room the hold-out improved while the true abs_rel got 12 % worse; there
+the validation photometric loss moved by 0.1 %, where the sessions that truly improved moved it
+by 2-11 % (same section).
 """
 
 from __future__ import annotations
@@ -156,9 +161,10 @@ class BestKeeper:
     The photometric loss is measured on `batches` (the validation triplets); the hold-out on
     `holdout_batches` when given (with `by_frame`: the run's reserved zones, hidden by frame
     row), else on `batches` too. `rule`: `best`, the best of every measurement; `start_or_last`,
-    the latest measured weights unless their hold-out is worse than the start's, then the
-    start's (read `best_state` after the last measurement, with the system's weights still the
-    last measured).
+    the latest measured weights unless their hold-out is worse than the start's or their
+    photometric loss is not at least `min_photometric_gain` (a share) below the start's, then
+    the start's (read `best_state` after the last measurement, with the system's weights still
+    the last measured). Without a photometric loss (not self-supervised) the hold-out decides.
     """
 
     def __init__(
@@ -172,10 +178,14 @@ class BestKeeper:
         holdout_batches: DataLoader[dict[str, Any]] | None = None,
         by_frame: bool = False,
         rule: KeepRule = "best",
+        min_photometric_gain: float = 0.0,
     ) -> None:
         if rule not in KEEP_RULES:
             raise ValueError(f"unknown keep rule {rule!r}; choose from {KEEP_RULES}")
+        if not 0.0 <= min_photometric_gain < 1.0:
+            raise ValueError(f"min_photometric_gain must be in [0, 1), got {min_photometric_gain}")
         self.rule = rule
+        self.min_photometric_gain = min_photometric_gain
         self.system = system
         self.batches = batches
         self.holdout_batches = holdout_batches if holdout_batches is not None else batches
@@ -215,14 +225,26 @@ class BestKeeper:
             if self._start is None:
                 self._start = point
                 self._best_state = copy.deepcopy(self.system.state_dict())
-            start = self._start.holdout_abs_rel
-            self.best = point if start is None or point.holdout_abs_rel <= start else self._start
+            self.best = point if self.confirms(point) else self._start
             return point
         best = self.best.holdout_abs_rel if self.best is not None else None
         if best is None or point.holdout_abs_rel < best:
             self.best = point
             self._best_state = copy.deepcopy(self.system.state_dict())
         return point
+
+    def confirms(self, point: SignalPoint) -> bool:
+        """start_or_last: whether `point` may replace the start: its hold-out is not worse and
+        its photometric loss fell by at least `min_photometric_gain` (the start itself: yes)."""
+        start = self._start
+        if start is None or point is start:
+            return True
+        holdouts = (start.holdout_abs_rel, point.holdout_abs_rel)
+        if holdouts[0] is not None and holdouts[1] is not None and holdouts[1] > holdouts[0]:
+            return False
+        if self.min_photometric_gain and start.photometric and point.photometric is not None:
+            return point.photometric <= start.photometric * (1.0 - self.min_photometric_gain)
+        return True
 
     def best_state(self) -> dict[str, torch.Tensor] | None:
         """Return the kept weights (None when not keeping, or nothing was measurable)."""
@@ -240,4 +262,5 @@ class BestKeeper:
             "last": self.points[-1].to_dict(),
             "kept": self.keep and self.best is not None,
             "rule": self.rule,
+            "min_photometric_gain": self.min_photometric_gain,
         }

@@ -407,6 +407,7 @@ class _Trainer:
             holdout_batches=self.holdout_loader,
             by_frame=cfg.reserve_holdout_zones,
             rule="start_or_last" if cfg.keep_best == "start_or_last" else "best",
+            min_photometric_gain=cfg.keep_photometric_gain,
         )
         if not self.resume and (keep or self.init is not None):
             start = self.keeper.measure(self.run.step)

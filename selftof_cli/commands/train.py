@@ -323,6 +323,40 @@ def _signal_text(point: dict[str, Any]) -> str:
     return ", ".join(parts) or "not measurable"
 
 
+def _photometric_fall(start: dict[str, Any], last: dict[str, Any]) -> float | None:
+    """The share by which the validation photometric loss fell from `start` to `last`."""
+    first, final = start.get("photometric"), last.get("photometric")
+    if first is None or final is None or not first:
+        return None
+    return float(1.0 - final / first)
+
+
+def _start_or_last_reason(selection: dict[str, Any]) -> str:
+    """Which end a start_or_last fine-tune kept, and why, as text."""
+    start, best, last = selection["start"], selection["best"], selection["last"]
+    if last["step"] == start["step"]:
+        return "the starting weights (no step trained)"
+    first, final = start.get("holdout_abs_rel"), last.get("holdout_abs_rel")
+    fall = _photometric_fall(start, last)
+    need = float(selection.get("min_photometric_gain") or 0.0)
+    photo = (
+        f"the validation photometric loss fell by {fall:.1%}"
+        if fall is not None and fall >= 0
+        else "the validation photometric loss did not fall"
+    )
+    if best["step"] == start["step"]:
+        if first is not None and final is not None and final > first:
+            return "the starting weights (the zone hold-out at the end is worse than at the start)"
+        return (
+            f"the starting weights ({photo}, less than the {need:.0%} that confirms a change: "
+            "the images do not show that the new depth is better)"
+        )
+    confirmed = f", and {photo}" if need and fall is not None else ""
+    return (
+        f"the last weights (the zone hold-out at the end is not worse than at the start{confirmed})"
+    )
+
+
 def _echo_selection(selection: dict[str, Any]) -> None:
     """Say what the ground-truth-free signals did over the run, and which weights model.pt has."""
     start, best, last = selection["start"], selection["best"], selection["last"]
@@ -331,13 +365,9 @@ def _echo_selection(selection: dict[str, Any]) -> None:
     if not selection["kept"] or best is None:
         return
     if selection.get("rule") == "start_or_last":
-        if last["step"] == start["step"]:
-            why = "the starting weights (no step trained)"
-        elif best["step"] == start["step"]:
-            why = "the starting weights (the zone hold-out at the end is worse than at the start)"
-        else:
-            why = "the last weights (the zone hold-out at the end is not worse than at the start)"
-        click.echo(f"kept {why}, step {best['step']}: {_signal_text(best)}")
+        click.echo(
+            f"kept {_start_or_last_reason(selection)}, step {best['step']}: {_signal_text(best)}"
+        )
     else:
         click.echo(f"kept the best by the zone hold-out, step {best['step']}: {_signal_text(best)}")
     first, final = start.get("holdout_abs_rel"), last.get("holdout_abs_rel")

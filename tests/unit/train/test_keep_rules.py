@@ -1,5 +1,6 @@
 """Which weights a fine-tune keeps: the best of every measurement, or the last unless the zone
-hold-out says it is worse than the start (`keep_best=start_or_last`)."""
+hold-out says it is worse than the start or the validation photometric loss does not confirm
+the change (`keep_best=start_or_last`)."""
 
 from __future__ import annotations
 
@@ -15,19 +16,34 @@ from selftof_cli.commands.train import _echo_selection
 
 
 def _scripted_keeper(
-    monkeypatch: pytest.MonkeyPatch, holdouts: list[float], rule: selection.KeepRule
+    monkeypatch: pytest.MonkeyPatch,
+    holdouts: list[float],
+    rule: selection.KeepRule,
+    photometrics: list[float | None] | None = None,
+    min_photometric_gain: float = 0.0,
 ) -> tuple[BestKeeper, list[torch.Tensor]]:
-    """A keeper whose hold-out reads `holdouts` in turn; the weights change between readings.
-    Returns it after all readings, and the module's weights at each reading."""
+    """A keeper whose hold-out reads `holdouts` in turn (and its photometric loss
+    `photometrics`, else 0.05 each time); the weights change between readings. Returns it after
+    all readings, and the module's weights at each reading."""
     values = iter(holdouts)
+    photos = iter(photometrics or [0.05] * len(holdouts))
 
     def holdout(*_: Any, **__: Any) -> dict[str, float]:
         return {"abs_rel": next(values), "mae_m": 0.1}
 
     monkeypatch.setattr(selection, "holdout_signal", holdout)
-    monkeypatch.setattr(selection, "photometric_signal", lambda *_, **__: 0.05)
+    monkeypatch.setattr(selection, "photometric_signal", lambda *_, **__: next(photos))
     net = nn.Linear(2, 1)
-    keeper = BestKeeper(net, [], lambda b: b, 0, None, keep=True, rule=rule)  # type: ignore[arg-type]
+    keeper = BestKeeper(
+        net,  # type: ignore[arg-type]
+        [],  # type: ignore[arg-type]
+        lambda b: b,
+        0,
+        None,
+        keep=True,
+        rule=rule,
+        min_photometric_gain=min_photometric_gain,
+    )
     seen = []
     for step in range(len(holdouts)):
         with torch.no_grad():
@@ -61,6 +77,75 @@ def test_start_or_last_compares_only_the_two_ends(
     report = keeper.report()
     assert report is not None and report["rule"] == "start_or_last"
     assert report["best"]["step"] == 10 * kept and report["kept"]
+
+
+@pytest.mark.parametrize(
+    ("holdouts", "photometrics", "kept"),
+    [
+        ([0.10, 0.08, 0.09], [0.050, 0.049, 0.0480], 2),  # hold-out better, photometric -4 %
+        ([0.10, 0.08, 0.09], [0.050, 0.049, 0.0490], 0),  # -2 %, under the bar (3 %): the start
+        ([0.10, 0.08, 0.09], [0.050, 0.040, 0.0499], 0),  # a better middle does not count
+        ([0.10, 0.08, 0.09], [0.050, 0.049, 0.0520], 0),  # the photometric rose: the start
+        ([0.10, 0.08, 0.12], [0.050, 0.049, 0.0400], 0),  # hold-out worse: the start all the same
+        ([0.10, 0.08, 0.09], [None, None, None], 2),  # no photometric (supervised): hold-out
+    ],
+)
+def test_start_or_last_needs_the_photometric_loss_to_confirm_the_change(
+    monkeypatch: pytest.MonkeyPatch,
+    holdouts: list[float],
+    photometrics: list[float | None],
+    kept: int,
+) -> None:
+    keeper, seen = _scripted_keeper(
+        monkeypatch, holdouts, "start_or_last", photometrics, min_photometric_gain=0.03
+    )
+    assert keeper.best is not None and keeper.best.step == 10 * kept
+    assert keeper.best_state()["weight"].equal(seen[kept])  # type: ignore[index]
+
+
+@pytest.mark.parametrize(("final", "kept"), [(0.0485, 2), (0.0490, 2), (0.04951, 0)])
+def test_the_photometric_bar_is_a_share_of_the_start(
+    monkeypatch: pytest.MonkeyPatch, final: float, kept: int
+) -> None:
+    keeper, seen = _scripted_keeper(
+        monkeypatch, [0.10, 0.08, 0.09], "start_or_last", [0.050, 0.049, final], 0.01
+    )
+    assert keeper.best is not None and keeper.best.step == 10 * kept
+    assert keeper.best_state()["weight"].equal(seen[kept])  # type: ignore[index]
+
+
+def test_a_photometric_bar_outside_zero_to_one_is_refused() -> None:
+    for bar in (-0.1, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="min_photometric_gain"):
+            BestKeeper(
+                nn.Linear(1, 1),  # type: ignore[arg-type]
+                [],  # type: ignore[arg-type]
+                lambda b: b,
+                0,
+                None,
+                keep=True,
+                rule="start_or_last",
+                min_photometric_gain=bar,
+            )
+
+
+def test_the_command_says_the_images_did_not_confirm_the_change(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    keeper, _ = _scripted_keeper(
+        monkeypatch, [0.10, 0.08, 0.09], "start_or_last", [0.050, 0.049, 0.04995], 0.01
+    )
+    _echo_selection(keeper.report())  # type: ignore[arg-type]
+    out = capsys.readouterr().out
+    assert "kept the starting weights (the validation photometric loss fell by 0.1%" in out
+    assert "less than the 1% that confirms a change" in out
+    keeper, _ = _scripted_keeper(
+        monkeypatch, [0.10, 0.08, 0.09], "start_or_last", [0.050, 0.049, 0.045], 0.01
+    )
+    _echo_selection(keeper.report())  # type: ignore[arg-type]
+    out = capsys.readouterr().out
+    assert "kept the last weights (the zone hold-out at the end is not worse" in out
+    assert "the validation photometric loss fell by 10.0%" in out
 
 
 def test_the_command_says_which_end_it_kept(
