@@ -371,14 +371,16 @@ what `--init` from a model without a trained PoseNet gets): the DepthNet at the 
 to the zones (1.0), the paper's photometric losses (smoothness 0.1, no auto-mask, no per-pixel
 minimum), zones dropped as the bundled model was trained (20 %); the zones the hold-out hides
 are withheld from training, and the last weights are kept unless the hold-out over the whole
-session got worse (`start_or_last`). With `align_max_ambiguity` (a TrainConfig default) only
+session got worse or the validation photometric loss fell by less than 1 % (`start_or_last`,
+`keep_photometric_gain`). With `align_max_ambiguity` (a TrainConfig default) only
 triplets whose motion the images pin down are trained on. Measured on six simulated sessions
 (four held-out rooms, two domain-shifted), 300 cpu-preset steps from the bundled model
 (benchmarks/finetune_study.py, docs/model-card.md "Fine-tuning on a session with aligned
 poses"): -8.2 % on average, three sessions left at the start weights by the motion gate. Before
 the gate, a clean room (`--scene simple`) got 28 % worse and the hold-out did not see it; the
 best of every validation (`keep_best=on`) kept earlier, worse weights than the last on three
-held-out rooms."""
+held-out rooms; on a validation clean room the hold-out improved while the depth got 12 %
+worse, and only the photometric loss (0.1 % lower) said the images did not confirm it."""
 
 
 def finetune_settings(

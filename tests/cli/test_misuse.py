@@ -253,6 +253,8 @@ CASES: list[tuple[str, int, str]] = [
     (f"train {{ds}} -o r {TRAIN} --device banana", 2, "unknown device 'banana'"),
     (f"train {{ds}} -o r {TRAIN} --workers -1", 2, "--workers"),
     (f"train {{ds}} -o r {TRAIN} --set num_workers=-1", 2, "num_workers must not be negative"),
+    (f"train {{ds}} -o r {TRAIN} --set keep_photometric_gain=1.5", 2, "keep_photometric_gain"),
+    (f"train {{ds}} -o r {TRAIN} --set keep_photometric_gain=nan", 2, "keep_photometric_gain"),
     (f"train {{ds}} -o r {TRAIN} --max-steps 0", 2, "--max-steps"),
     (f"train {{ds}} -o r {TRAIN} --size 64x", 2, "--size takes N or WxH"),
     (f"train {{ds}} -o r {TRAIN} --size 65", 2, "multiples of 32"),
