@@ -339,16 +339,18 @@ def _start_or_last_reason(selection: dict[str, Any]) -> str:
     first, final = start.get("holdout_abs_rel"), last.get("holdout_abs_rel")
     fall = _photometric_fall(start, last)
     need = float(selection.get("min_photometric_gain") or 0.0)
+    fell = fall is not None and fall >= 0
     photo = (
         f"the validation photometric loss fell by {fall:.1%}"
-        if fall is not None and fall >= 0
+        if fell
         else "the validation photometric loss did not fall"
     )
     if best["step"] == start["step"]:
         if first is not None and final is not None and final > first:
             return "the starting weights (the zone hold-out at the end is worse than at the start)"
+        short = f"less than the {need:.0%} that" if fell else f"where a fall of {need:.0%}"
         return (
-            f"the starting weights ({photo}, less than the {need:.0%} that confirms a change: "
+            f"the starting weights ({photo}, {short} confirms a change: "
             "the images do not show that the new depth is better)"
         )
     confirmed = f", and {photo}" if need and fall is not None else ""

@@ -140,6 +140,12 @@ def test_the_command_says_the_images_did_not_confirm_the_change(
     assert "kept the starting weights (the validation photometric loss fell by 0.1%" in out
     assert "less than the 1% that confirms a change" in out
     keeper, _ = _scripted_keeper(
+        monkeypatch, [0.10, 0.08, 0.09], "start_or_last", [0.050, 0.049, 0.0502], 0.01
+    )
+    _echo_selection(keeper.report())  # type: ignore[arg-type]
+    out = capsys.readouterr().out
+    assert "the validation photometric loss did not fall, where a fall of 1% confirms" in out
+    keeper, _ = _scripted_keeper(
         monkeypatch, [0.10, 0.08, 0.09], "start_or_last", [0.050, 0.049, 0.045], 0.01
     )
     _echo_selection(keeper.report())  # type: ignore[arg-type]
