@@ -6,7 +6,13 @@ Everything here is torch, batch-size agnostic and takes its device and dtype fro
 
 from selftof.geometry.camera import backproject, pixel_grid, project, scale_intrinsics
 from selftof.geometry.errors import ShapeError
-from selftof.geometry.pose import axis_angle_to_rotation, compose, invert_se3, se3_from_axis_angle
+from selftof.geometry.pose import (
+    axis_angle_to_rotation,
+    compose,
+    invert_se3,
+    rotation_to_axis_angle,
+    se3_from_axis_angle,
+)
 from selftof.geometry.scale import (
     ScaleResult,
     apply_scale,
@@ -61,6 +67,7 @@ __all__ = [
     "ms_scale",
     "pixel_grid",
     "project",
+    "rotation_to_axis_angle",
     "scale_intrinsics",
     "scaled_guided_radius",
     "se3_from_axis_angle",

@@ -10,7 +10,13 @@ import torch
 
 from selftof.geometry.errors import ShapeError
 
-__all__ = ["axis_angle_to_rotation", "compose", "invert_se3", "se3_from_axis_angle"]
+__all__ = [
+    "axis_angle_to_rotation",
+    "compose",
+    "invert_se3",
+    "rotation_to_axis_angle",
+    "se3_from_axis_angle",
+]
 
 SMALL_ANGLE_SQ = 1e-8
 """Squared rotation angle (rad^2) below which Rodrigues' coefficients use their Taylor series."""
@@ -39,6 +45,32 @@ def axis_angle_to_rotation(axis_angle: torch.Tensor) -> torch.Tensor:
     skew = skew.reshape(*axis_angle.shape[:-1], 3, 3)
     eye = torch.eye(3, dtype=axis_angle.dtype, device=axis_angle.device)
     return eye + a.unsqueeze(-1) * skew + b.unsqueeze(-1) * (skew @ skew)
+
+
+def rotation_to_axis_angle(rotation: torch.Tensor) -> torch.Tensor:
+    """Return the axis-angle vectors (..., 3) of rotation matrices (..., 3, 3): the inverse of
+    `axis_angle_to_rotation` for angles below pi (the axis of a half turn is not recovered).
+
+    With v = vee(R - R^T) / 2 = sin(t) * axis and cos(t) = (trace R - 1) / 2, t = atan2(|v|,
+    cos t) and w = v * t / sin t, whose ratio goes to 1 at the identity."""
+    if rotation.shape[-2:] != (3, 3):
+        raise ShapeError(f"a rotation must be (..., 3, 3), got {tuple(rotation.shape)}")
+    v = 0.5 * torch.stack(
+        [
+            rotation[..., 2, 1] - rotation[..., 1, 2],
+            rotation[..., 0, 2] - rotation[..., 2, 0],
+            rotation[..., 1, 0] - rotation[..., 0, 1],
+        ],
+        dim=-1,
+    )
+    sin = v.norm(dim=-1, keepdim=True)
+    cos = (0.5 * (rotation.diagonal(dim1=-2, dim2=-1).sum(dim=-1, keepdim=True) - 1.0)).clamp(
+        -1.0, 1.0
+    )
+    theta = torch.atan2(sin, cos)
+    small = sin * sin < SMALL_ANGLE_SQ
+    ratio = torch.where(small, 1.0 + theta * theta / 6.0, theta / torch.where(small, 1.0, sin))
+    return v * ratio
 
 
 def se3_from_axis_angle(axis_angle: torch.Tensor, translation: torch.Tensor) -> torch.Tensor:

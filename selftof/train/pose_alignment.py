@@ -6,7 +6,10 @@ metric depth comes from the `--init` model (MMS-scaled by the zones), and the 6 
 motion (axis-angle, translation in metres) minimise the masked mean photometric error the
 self-supervised loss uses (0.85 DSSIM + 0.15 L1) between the target and the source warped into
 it. They start at the identity and are refined coarse to fine over an image pyramid (1/4, 1/2,
-full size) with Adam. The poses then stay fixed while the DepthNet trains, as recorded poses do
+full size) with Adam; a pair that ends with an error over twice the median of its split's is
+aligned again from the best fitting motion the other pairs converged to (a robot's motion
+changes little between triplets, and a turn of a few degrees can leave the identity outside
+the basin of convergence). The poses then stay fixed while the DepthNet trains, as recorded poses do
 (`pose_source="dataset"`); the PoseNet is not trained.
 
 How well the images pin each motion down is measured too (`motion_ambiguity`): the curvature
@@ -38,7 +41,7 @@ from torch.utils.data import Dataset
 
 from selftof.geometry.camera import scale_intrinsics
 from selftof.geometry.errors import ShapeError
-from selftof.geometry.pose import invert_se3, se3_from_axis_angle
+from selftof.geometry.pose import invert_se3, rotation_to_axis_angle, se3_from_axis_angle
 from selftof.geometry.warp import inverse_warp
 from selftof.losses.photometric import photometric_error
 from selftof.models.depth_net import DepthNet
@@ -65,6 +68,18 @@ ALIGN_LR: tuple[float, ...] = (3e-3, 3e-3, 1e-3)
 """Adam's step per level, in radians and metres (the parameters' units)."""
 ALIGN_BATCH = 32
 """Triplets aligned at once (each contributes two pairs)."""
+RETRY_ERROR_RATIO = 2.0
+"""A pair whose aligned error is over this many times the median of its split's pairs, or whose
+motion the images do not pin down (`align_triplets`' `retry_ambiguity`), is aligned again,
+started at the motion of the other pairs that fits it best: a large motion (a turn of 3-5
+degrees, 10-17 cm) can leave the identity outside the basin of convergence, and a robot's
+motion changes little from one triplet to the next."""
+RETRY_AMBIGUITY = 0.3
+"""The motion ambiguity above which a pair is retried (the fine-tune's default bar,
+`TrainConfig.align_max_ambiguity`)."""
+RETRY_STARTS = 32
+"""At most this many of the other pairs (the lowest errors), each also reversed, are tried as
+starts for a retried pair."""
 AMBIGUITY_ERROR_RISE = 0.01
 """motion_ambiguity's yardstick: the motion that raises the photometric error by 1 %."""
 AMBIGUITY_ERROR_FLOOR = 0.005
@@ -118,10 +133,12 @@ def align_relative_poses(
     steps: int = ALIGN_STEPS,
     levels: Sequence[int] = ALIGN_LEVELS,
     lrs: Sequence[float] = ALIGN_LR,
+    init_src_T_tgt: torch.Tensor | None = None,
 ) -> PoseAlignment:
     """Return src_T_tgt of each pair (target, source) (B, 3, H, W) in [0, 1] by direct alignment
     on the target's metric z-depth `depth_m` (B, 1, H, W; 0: unknown, left out) with intrinsics
-    `K` (B, 3, 3) of both images. Pairs are independent (Adam is per parameter)."""
+    `K` (B, 3, 3) of both images, started at the identity or at `init_src_T_tgt` (B, 4, 4).
+    Pairs are independent (Adam is per parameter)."""
     if target.dim() != 4 or source.shape != target.shape:
         raise ShapeError(
             f"target and source must be the same (B, 3, H, W), got {tuple(target.shape)} and "
@@ -137,8 +154,17 @@ def align_relative_poses(
         raise ValueError("align_relative_poses needs one learning rate per level and steps >= 0")
     target, source = target.detach().float(), source.detach().float()
     depth_m, K = depth_m.detach().float(), K.detach().float()
-    axis_angle = torch.zeros(batch, 3, device=target.device, requires_grad=True)
-    translation = torch.zeros(batch, 3, device=target.device, requires_grad=True)
+    if init_src_T_tgt is None:
+        axis_angle = torch.zeros(batch, 3, device=target.device, requires_grad=True)
+        translation = torch.zeros(batch, 3, device=target.device, requires_grad=True)
+    else:
+        if init_src_T_tgt.shape != (batch, 4, 4):
+            raise ShapeError(
+                f"init_src_T_tgt must be ({batch}, 4, 4), got {tuple(init_src_T_tgt.shape)}"
+            )
+        init = init_src_T_tgt.detach().float().to(target.device)
+        axis_angle = rotation_to_axis_angle(init[:, :3, :3]).requires_grad_(True)
+        translation = init[:, :3, 3].clone().requires_grad_(True)
     with torch.enable_grad():
         for factor, lr in zip(levels, lrs, strict=True):
             tgt, src = _level(target, factor), _level(source, factor)
@@ -241,43 +267,139 @@ def align_triplets(
     batch_size: int = ALIGN_BATCH,
     steps: int = ALIGN_STEPS,
     progress: Callable[[int, int], None] | None = None,
+    retry_ambiguity: float = RETRY_AMBIGUITY,
 ) -> AlignedTriplets:
     """Align every triplet of `triplets` (items as `selftof.data.dataset.TripletDataset`'s): each
     source's src_T_tgt on the depth `depth_net` predicts for the target, returned as
     triplet-local poses (the target at the identity, each source at the inverse of its
-    src_T_tgt). `progress(done, total)` is called after each batch of triplets."""
+    src_T_tgt). `progress(done, total)` is called after each batch of triplets. Pairs that end
+    far worse than the others (`RETRY_ERROR_RATIO`) or with a motion ambiguity over
+    `retry_ambiguity` (inf: never) are aligned again from the other pairs' motions
+    (`_retry_far_pairs`); a retry is kept where its error is lower."""
+    was_training = depth_net.training
+    depth_net.eval()
+    try:
+        aligned = _align_from_identity(depth_net, triplets, device, batch_size, steps, progress)
+        _retry_far_pairs(depth_net, triplets, aligned, device, batch_size, steps, retry_ambiguity)
+    finally:
+        depth_net.train(was_training)
+    return aligned
+
+
+def _target_depth(
+    depth_net: DepthNet, items: list[dict[str, Any]], device: torch.device | str
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The triplets' images (B, 3, 3, H, W), intrinsics and their targets' metric depth."""
+    images = torch.stack([it["images"] for it in items]).to(device)
+    if images.shape[1] != 3:
+        raise ShapeError(f"aligning poses needs triplets, got {images.shape[1]} frames")
+    tof = torch.stack([it["tof_depth_m"][1] for it in items]).unsqueeze(1).to(device)
+    valid = torch.stack([it["tof_valid"][1] for it in items]).unsqueeze(1).to(device)
+    K = torch.stack([it["K"] for it in items]).to(device)
+    with torch.no_grad():
+        depth_m = metric_depth(depth_net, images[:, 1], tof, valid).depth_m.float()
+    return images, K, depth_m
+
+
+def _align_from_identity(
+    depth_net: DepthNet,
+    triplets: Dataset[dict[str, Any]],
+    device: torch.device | str,
+    batch_size: int,
+    steps: int,
+    progress: Callable[[int, int], None] | None,
+) -> AlignedTriplets:
     total = len(triplets)  # type: ignore[arg-type]
     out = np.zeros((total, 3, 4, 4), np.float64)
     error = np.zeros((total, 2), np.float64)
     identity_error = np.zeros((total, 2), np.float64)
     ambiguity = np.zeros((total, 2), np.float64)
-    was_training = depth_net.training
-    depth_net.eval()
-    try:
-        for start in range(0, total, batch_size):
-            items = [triplets[i] for i in range(start, min(start + batch_size, total))]
-            images = torch.stack([it["images"] for it in items]).to(device)
-            if images.shape[1] != 3:
-                raise ShapeError(f"aligning poses needs triplets, got {images.shape[1]} frames")
-            tof = torch.stack([it["tof_depth_m"][1] for it in items]).unsqueeze(1).to(device)
-            valid = torch.stack([it["tof_valid"][1] for it in items]).unsqueeze(1).to(device)
-            K = torch.stack([it["K"] for it in items]).to(device)
-            with torch.no_grad():
-                depth_m = metric_depth(depth_net, images[:, 1], tof, valid).depth_m.float()
-            rows = slice(start, start + len(items))
-            world_T_cam = torch.eye(4, dtype=torch.float64).repeat(len(items), 3, 1, 1)
-            for pair, slot in enumerate((0, 2)):
-                pairs = align_relative_poses(images[:, 1], images[:, slot], depth_m, K, steps=steps)
-                world_T_cam[:, slot] = invert_se3(pairs.src_T_tgt.double().cpu())
-                error[rows, pair] = pairs.error.double().cpu().numpy()
-                identity_error[rows, pair] = pairs.identity_error.double().cpu().numpy()
-                ambiguity[rows, pair] = pairs.ambiguity.double().cpu().numpy()
-            out[rows] = world_T_cam.numpy()
-            if progress is not None:
-                progress(start + len(items), total)
-    finally:
-        depth_net.train(was_training)
+    for start in range(0, total, batch_size):
+        items = [triplets[i] for i in range(start, min(start + batch_size, total))]
+        images, K, depth_m = _target_depth(depth_net, items, device)
+        rows = slice(start, start + len(items))
+        world_T_cam = torch.eye(4, dtype=torch.float64).repeat(len(items), 3, 1, 1)
+        for pair, slot in enumerate((0, 2)):
+            pairs = align_relative_poses(images[:, 1], images[:, slot], depth_m, K, steps=steps)
+            world_T_cam[:, slot] = invert_se3(pairs.src_T_tgt.double().cpu())
+            error[rows, pair] = pairs.error.double().cpu().numpy()
+            identity_error[rows, pair] = pairs.identity_error.double().cpu().numpy()
+            ambiguity[rows, pair] = pairs.ambiguity.double().cpu().numpy()
+        out[rows] = world_T_cam.numpy()
+        if progress is not None:
+            progress(start + len(items), total)
     return AlignedTriplets(out, error, identity_error, ambiguity)
+
+
+def _best_starts(
+    target: torch.Tensor,
+    source: torch.Tensor,
+    depth_m: torch.Tensor,
+    K: torch.Tensor,
+    starts: torch.Tensor,
+) -> torch.Tensor:
+    """For each pair (B), the motion of `starts` (S, 4, 4) with the lowest photometric error at
+    the pyramid's coarsest level, (B, 4, 4)."""
+    factor = ALIGN_LEVELS[0]
+    tgt, src, depth = _level(target, factor), _level(source, factor), _level(depth_m, factor)
+    K_level = scale_intrinsics(
+        K, tgt.shape[-1] / target.shape[-1], tgt.shape[-2] / target.shape[-2]
+    )
+    count = len(starts)
+    best = []
+    with torch.no_grad():
+        for b in range(len(target)):
+            errors = _masked_error(
+                src[b : b + 1].expand(count, -1, -1, -1),
+                tgt[b : b + 1].expand(count, -1, -1, -1),
+                depth[b : b + 1].expand(count, -1, -1, -1),
+                K_level[b : b + 1].expand(count, -1, -1),
+                starts,
+            )
+            best.append(starts[int(torch.argmin(errors))])
+    return torch.stack(best)
+
+
+def _retry_far_pairs(
+    depth_net: DepthNet,
+    triplets: Dataset[dict[str, Any]],
+    aligned: AlignedTriplets,
+    device: torch.device | str,
+    batch_size: int,
+    steps: int,
+    retry_ambiguity: float,
+) -> None:
+    """Align again, in place, the pairs whose error is over `RETRY_ERROR_RATIO` times the median
+    or whose ambiguity is over `retry_ambiguity`, started at the best fitting motion of the
+    other pairs (or its reverse); a retry is kept where it ends with a lower error."""
+    error = aligned.error
+    far = (error > RETRY_ERROR_RATIO * np.median(error)) | (aligned.ambiguity > retry_ambiguity)
+    if not far.any() or far.all():
+        return
+    src_T_tgt = np.linalg.inv(aligned.world_T_cam[:, [0, 2]])  # (N, 2, 4, 4)
+    converged = src_T_tgt[~far][np.argsort(error[~far])[:RETRY_STARTS]]
+    starts = torch.from_numpy(np.concatenate([converged, np.linalg.inv(converged)])).float()
+    starts = starts.to(device)
+    pairs = [(int(row), pair) for row, pair in zip(*np.nonzero(far), strict=True)]
+    for first in range(0, len(pairs), batch_size):
+        chunk = pairs[first : first + batch_size]
+        rows = sorted({row for row, _ in chunk})
+        images, K, depth_m = _target_depth(depth_net, [triplets[r] for r in rows], device)
+        at = [rows.index(row) for row, _ in chunk]
+        target = images[at, 1]
+        source = torch.stack([images[i, 2 * pair] for i, (_, pair) in zip(at, chunk, strict=True)])
+        depth, K_pairs = depth_m[at], K[at]
+        start = _best_starts(target, source, depth, K_pairs, starts)
+        again = align_relative_poses(
+            target, source, depth, K_pairs, steps=steps, init_src_T_tgt=start
+        )
+        for j, (row, pair) in enumerate(chunk):
+            if float(again.error[j]) < error[row, pair]:
+                aligned.world_T_cam[row, 2 * pair] = np.linalg.inv(
+                    again.src_T_tgt[j].double().cpu().numpy()
+                )
+                error[row, pair] = float(again.error[j])
+                aligned.ambiguity[row, pair] = float(again.ambiguity[j])
 
 
 class AlignedPoses(Dataset[dict[str, Any]]):

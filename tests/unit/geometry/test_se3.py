@@ -4,9 +4,17 @@ from __future__ import annotations
 
 import math
 
+import pytest
 import torch
 
-from selftof.geometry import axis_angle_to_rotation, compose, invert_se3, se3_from_axis_angle
+from selftof.geometry import (
+    ShapeError,
+    axis_angle_to_rotation,
+    compose,
+    invert_se3,
+    rotation_to_axis_angle,
+    se3_from_axis_angle,
+)
 
 
 def _skew(w: torch.Tensor) -> torch.Tensor:
@@ -52,3 +60,16 @@ def test_inverse_and_compose() -> None:
     # p' = R p + t: the origin goes to t.
     origin = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64)
     torch.testing.assert_close((a_T_b @ origin)[:, :3], t)
+
+
+def test_rotation_to_axis_angle_inverts_rodrigues() -> None:
+    gen = torch.Generator().manual_seed(0)
+    axis = torch.randn(200, 3, generator=gen, dtype=torch.float64)
+    angle = 3.0 * torch.rand(200, 1, generator=gen, dtype=torch.float64)  # below a half turn
+    axis_angle = axis / axis.norm(dim=-1, keepdim=True) * angle
+    axis_angle[:5] *= 1e-9  # next to the identity: the series branch
+    back = rotation_to_axis_angle(axis_angle_to_rotation(axis_angle))
+    assert torch.allclose(back, axis_angle, atol=1e-9)
+    assert torch.equal(rotation_to_axis_angle(torch.eye(3)), torch.zeros(3))
+    with pytest.raises(ShapeError, match="rotation"):
+        rotation_to_axis_angle(torch.eye(4))

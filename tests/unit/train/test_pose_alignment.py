@@ -25,6 +25,7 @@ from selftof.inference.evaluate import EvaluateConfig
 from selftof.inference.evaluate_run import run_evaluation
 from selftof.io.checkpoint import load_checkpoint
 from selftof.models.loading import init_pose_trained
+from selftof.train import pose_alignment
 from selftof.train import trainer as trainer_module
 from selftof.train.config import finetune_settings
 from selftof.train.pose_alignment import (
@@ -104,6 +105,73 @@ def test_motion_ambiguity_is_low_on_texture_and_infinite_without_it() -> None:
     faint_target = inverse_warp(faint, depth, K, se3_from_axis_angle(axis_angle, translation)).image
     weaker = motion_ambiguity(faint_target, faint, depth, K, axis_angle, translation)
     assert float(weaker[0]) > float(at_truth[0])
+
+
+def _fine_scene() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A texture of pixel-sized noise (a narrow basin of convergence), a slanted-plane depth and
+    intrinsics, 64x64."""
+    gen = torch.Generator().manual_seed(4)
+    image = torch.rand(1, 3, SIZE, SIZE, generator=gen)
+    u = torch.linspace(0.0, 1.0, SIZE).reshape(1, 1, 1, SIZE)
+    depth = (2.0 + 1.0 * u).expand(1, 1, SIZE, SIZE).contiguous()
+    K = torch.tensor([[[60.0, 0.0, 31.5], [0.0, 60.0, 31.5], [0.0, 0.0, 1.0]]])
+    return image, depth, K
+
+
+def _motion(size: float) -> torch.Tensor:
+    """A sideways move with a turn, `size` times 12 cm and 2.3 degrees."""
+    return se3_from_axis_angle(
+        torch.tensor([[0.0, 0.04 * size, 0.0]]), torch.tensor([[0.12 * size, 0.0, 0.03 * size]])
+    )
+
+
+def test_a_start_near_the_motion_finds_what_the_identity_misses() -> None:
+    source, depth, K = _fine_scene()
+    truth = _motion(2.0)
+    target = inverse_warp(source, depth, K, truth).image
+    from_identity = align_relative_poses(target, source, depth, K)
+    started = align_relative_poses(target, source, depth, K, init_src_T_tgt=_motion(1.4))
+    true = truth.double().numpy()[0]
+    assert rotation_error_deg(from_identity.src_T_tgt.double().numpy()[0], true)[0] > 1.0
+    assert rotation_error_deg(started.src_T_tgt.double().numpy()[0], true)[0] < 0.1
+    assert float(started.error[0]) < 0.1 * float(from_identity.error[0])
+    with pytest.raises(ShapeError, match="init_src_T_tgt"):
+        align_relative_poses(target, source, depth, K, init_src_T_tgt=torch.eye(4))
+
+
+def test_pairs_left_far_off_are_aligned_again_from_the_others_motions(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Triplets 0-3 move 12 cm (found from the identity), 4 and 5 move 24 cm (not): the second
+    pass starts those at the motion of the others that fits best and finds theirs."""
+    source, depth, K = _fine_scene()
+    sizes = [1.0, 1.0, 1.1, 0.9, 2.0, 2.0]
+    targets = [inverse_warp(source, depth, K, _motion(size)).image[0] for size in sizes]
+
+    def target_depth(
+        _net: Any, items: list[int], _device: Any
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        images = torch.stack([torch.stack([source[0], targets[i], source[0]]) for i in items])
+        count = len(items)
+        return images, K.expand(count, 3, 3), depth.expand(count, 1, SIZE, SIZE)
+
+    monkeypatch.setattr(pose_alignment, "_target_depth", target_depth)
+    calls = []
+    original = pose_alignment.align_relative_poses
+
+    def counted(*args: Any, **kwargs: Any) -> Any:
+        calls.append(kwargs.get("init_src_T_tgt") is not None)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(pose_alignment, "align_relative_poses", counted)
+    aligned = align_triplets(torch.nn.Identity(), list(range(len(sizes))), batch_size=4)  # type: ignore[arg-type]
+    assert calls == [False, False, False, False, True]  # 2 batches x 2 sources, then 1 retry batch
+    for row, size in enumerate(sizes):
+        for slot in (0, 2):
+            src_T_tgt = np.linalg.inv(aligned.world_T_cam[row, slot])
+            true = _motion(size).double().numpy()[0]
+            assert rotation_error_deg(src_T_tgt, true)[0] < 0.1, (row, slot)
+    assert aligned.error.max() < 0.01
 
 
 def test_alignment_checks_its_inputs() -> None:
