@@ -12,6 +12,11 @@ import pytest
 # machine (two-step trainings measured 31 s spinning, 11 s sleeping); sleep instead, as the CLI
 # does (selftof_cli.main, docs/enhance.md). Set before any test module loads torch.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# Under pytest-xdist (`-n auto`, pyproject.toml) each worker gets its share of the cores, so the
+# workers' torch threads do not outnumber them; a test that sets threads itself still does.
+if "PYTEST_XDIST_WORKER_COUNT" in os.environ and "OMP_NUM_THREADS" not in os.environ:
+    _workers = max(1, int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))
+    os.environ["OMP_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // _workers))
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
