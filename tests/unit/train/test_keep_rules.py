@@ -129,29 +129,39 @@ def test_a_photometric_bar_outside_zero_to_one_is_refused() -> None:
             )
 
 
-def test_the_command_says_the_images_did_not_confirm_the_change(
-    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+@pytest.mark.parametrize(
+    ("final", "said"),
+    [
+        (
+            0.04995,
+            [
+                "kept the starting weights (the validation photometric loss fell by 0.1%",
+                "less than the 1% that confirms a change",
+            ],
+        ),
+        (0.0502, ["the validation photometric loss did not fall, where a fall of 1% confirms"]),
+        (
+            0.045,
+            [
+                "kept the last weights (the zone hold-out at the end is not worse",
+                "the validation photometric loss fell by 10.0%",
+            ],
+        ),
+    ],
+)
+def test_the_command_says_whether_the_images_confirmed_the_change(
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    final: float,
+    said: list[str],
 ) -> None:
     keeper, _ = _scripted_keeper(
-        monkeypatch, [0.10, 0.08, 0.09], "start_or_last", [0.050, 0.049, 0.04995], 0.01
+        monkeypatch, [0.10, 0.08, 0.09], "start_or_last", [0.050, 0.049, final], 0.01
     )
     _echo_selection(keeper.report())  # type: ignore[arg-type]
     out = capsys.readouterr().out
-    assert "kept the starting weights (the validation photometric loss fell by 0.1%" in out
-    assert "less than the 1% that confirms a change" in out
-    keeper, _ = _scripted_keeper(
-        monkeypatch, [0.10, 0.08, 0.09], "start_or_last", [0.050, 0.049, 0.0502], 0.01
-    )
-    _echo_selection(keeper.report())  # type: ignore[arg-type]
-    out = capsys.readouterr().out
-    assert "the validation photometric loss did not fall, where a fall of 1% confirms" in out
-    keeper, _ = _scripted_keeper(
-        monkeypatch, [0.10, 0.08, 0.09], "start_or_last", [0.050, 0.049, 0.045], 0.01
-    )
-    _echo_selection(keeper.report())  # type: ignore[arg-type]
-    out = capsys.readouterr().out
-    assert "kept the last weights (the zone hold-out at the end is not worse" in out
-    assert "the validation photometric loss fell by 10.0%" in out
+    for text in said:
+        assert text in out
 
 
 def test_the_command_says_which_end_it_kept(
