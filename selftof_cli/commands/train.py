@@ -42,7 +42,9 @@ triplet's frames on the init model's depth: no pose topic, no PoseNet (docs/trai
 fine-tune from a model without a trained PoseNet (--init default) does this unless
 pose_source is set, trains only on the triplets whose motion the images pin down
 (align_max_ambiguity), withholds the zones the zone hold-out hides, and keeps the last weights
-unless that hold-out got worse (reserve_holdout_zones=true keep_best=start_or_last);
+only if that hold-out is no worse and the validation photometric loss fell by 1 % or more
+(reserve_holdout_zones=true keep_best=start_or_last keep_photometric_gain=0.01): otherwise
+model.pt is the starting weights, and the command says why;
 --set pose_source=posenet trains a fresh PoseNet.
 
 Runs on a GPU when there is one (--device), on the CPU otherwise; under
