@@ -6,11 +6,11 @@ metric depth comes from the `--init` model (MMS-scaled by the zones), and the 6 
 motion (axis-angle, translation in metres) minimise the masked mean photometric error the
 self-supervised loss uses (0.85 DSSIM + 0.15 L1) between the target and the source warped into
 it. They start at the identity and are refined coarse to fine over an image pyramid (1/4, 1/2,
-full size) with Adam; a pair that ends with an error over twice the median of its split's is
-aligned again from the best fitting motion the other pairs converged to (a robot's motion
-changes little between triplets, and a turn of a few degrees can leave the identity outside
-the basin of convergence). The poses then stay fixed while the DepthNet trains, as recorded poses do
-(`pose_source="dataset"`); the PoseNet is not trained.
+full size) with Adam; a pair that ends with an error over twice the median of its split's, or
+with a motion the images do not pin down, is aligned again from the best fitting motion of the
+other pairs (a robot's motion changes little between triplets, and a turn of a few degrees can
+leave the identity outside the basin of convergence). The poses then stay fixed while the
+DepthNet trains, as recorded poses do (`pose_source="dataset"`); the PoseNet is not trained.
 
 How well the images pin each motion down is measured too (`motion_ambiguity`): the curvature
 of the photometric error around the aligned pose, along its flattest direction, as a length

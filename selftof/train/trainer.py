@@ -279,7 +279,11 @@ class _Trainer:
             )
             began = time.monotonic()
             result = align_triplets(
-                self.system.depth_net, split, self.device, steps=self.cfg.align_steps
+                self.system.depth_net,
+                split,
+                self.device,
+                steps=self.cfg.align_steps,
+                retry_ambiguity=self.cfg.align_max_ambiguity or math.inf,
             )
             tables[name] = result.world_T_cam
             if name == "train":
