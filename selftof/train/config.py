@@ -156,8 +156,9 @@ class TrainConfig:
     """Keep the weights best by the zone hold-out on the validation frames
     (`selftof.train.selection`): measured at the start and at every validation, and `model.pt`
     is the best of them, which may be the starting weights; `start_or_last`: the last weights,
-    unless the hold-out at the end is worse than at the start, then the starting ones (two
-    measurements compared, not the minimum of many noisy ones); auto: on for a run started with
+    unless the hold-out at the end is worse than at the start or the photometric loss does not
+    confirm them (`keep_photometric_gain`), then the starting ones (two measurements compared,
+    not the minimum of many noisy ones); auto: on for a run started with
     `--init` (a fine-tune), off otherwise. The last checkpoint stays the last weights (resume)."""
     keep_photometric_gain: float = 0.01
     """keep_best=start_or_last: the last weights also need the validation photometric loss to
