@@ -268,6 +268,7 @@ def align_triplets(
     steps: int = ALIGN_STEPS,
     progress: Callable[[int, int], None] | None = None,
     retry_ambiguity: float = RETRY_AMBIGUITY,
+    retry: bool = True,
 ) -> AlignedTriplets:
     """Align every triplet of `triplets` (items as `selftof.data.dataset.TripletDataset`'s): each
     source's src_T_tgt on the depth `depth_net` predicts for the target, returned as
@@ -275,12 +276,16 @@ def align_triplets(
     src_T_tgt). `progress(done, total)` is called after each batch of triplets. Pairs that end
     far worse than the others (`RETRY_ERROR_RATIO`) or with a motion ambiguity over
     `retry_ambiguity` (inf: never) are aligned again from the other pairs' motions
-    (`_retry_far_pairs`); a retry is kept where its error is lower."""
+    (`_retry_far_pairs`); a retry is kept where its error is lower. `retry=False`: the first
+    pass alone (benchmarks/alignment.py compares the two)."""
     was_training = depth_net.training
     depth_net.eval()
     try:
         aligned = _align_from_identity(depth_net, triplets, device, batch_size, steps, progress)
-        _retry_far_pairs(depth_net, triplets, aligned, device, batch_size, steps, retry_ambiguity)
+        if retry:
+            _retry_far_pairs(
+                depth_net, triplets, aligned, device, batch_size, steps, retry_ambiguity
+            )
     finally:
         depth_net.train(was_training)
     return aligned
