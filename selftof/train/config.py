@@ -166,6 +166,12 @@ class TrainConfig:
     the zone hold-out says; 0: the hold-out alone decides. Set from nine simulated sessions
     (docs/model-card.md): those the fine-tune truly improved moved it by 2-11 %, a clean room
     it made 12 % worse by 0.1 % while its hold-out improved by 16 %."""
+    keep_photometric: Literal["masked", "loss"] = "masked"
+    """Which validation photometric loss `keep_photometric_gain` reads: `masked`, the per-pixel
+    minimum over the two sources with the pixels that no motion explains as well left out
+    (Monodepth2's minimum reprojection and auto-mask, whatever losses the run trains with), so
+    occluded, out-of-view and static pixels, which no depth can explain better, do not dilute
+    the change; `loss`, the training loss's photometric term."""
     reserve_holdout_zones: bool = False
     """Withhold from training the zones the zone hold-out hides (`selftof.evaluation.holdout`
     with its defaults, a seeded quarter of each frame's valid zones, keyed by the frame's row):
@@ -222,6 +228,10 @@ class TrainConfig:
             raise UsageError(
                 f"keep_photometric_gain must be a share in [0, 1) (0.01: 1 %), got "
                 f"{self.keep_photometric_gain}"
+            )
+        if self.keep_photometric not in ("masked", "loss"):
+            raise UsageError(
+                f"keep_photometric must be masked or loss, got {self.keep_photometric!r}"
             )
         if self.val_every_steps < 0:
             raise UsageError(f"val_every_steps must be >= 0, got {self.val_every_steps}")

@@ -6,8 +6,10 @@ Two signals on the validation frames, neither reading ground truth:
   zones hidden from the DepthNet, its MMS-scaled depth over them against the sensor's readings
   (abs_rel and metres). With `TrainConfig.reserve_holdout_zones` training never uses those
   zones, and it is measured on frames spread over the whole dataset instead;
-- the validation photometric loss (self-supervised runs): the training objective's
-  reprojection term on the validation triplets.
+- the validation photometric loss (self-supervised runs): the reprojection error on the
+  validation triplets, either the training objective's term or (`masked`) Monodepth2's
+  per-pixel minimum over the sources with the pixels no motion explains as well left out, so
+  occluded, out-of-view and static pixels do not dilute what a better depth changes.
 
 `BestKeeper` measures them at the start of a run and at each validation, and keeps a copy of the
 weights that scored best on the zone hold-out, so a fine-tune (`selftof train --init ...`) ends
@@ -26,6 +28,7 @@ by 2-11 % (same section).
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -34,6 +37,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from selftof.evaluation.holdout import HoldoutConfig, HoldoutScore, hidden_zones
+from selftof.losses.config import LossConfig
 from selftof.models.predict import metric_depth
 from selftof.train.system import SelfToFSystem
 
@@ -44,6 +48,7 @@ __all__ = [
     "Prepare",
     "SignalPoint",
     "holdout_signal",
+    "masked_photometric",
     "photometric_signal",
 ]
 
@@ -128,11 +133,14 @@ def photometric_signal(
     prepare: Prepare,
     max_frames: int,
     autocast: torch.dtype | None,
+    masked: bool = False,
 ) -> float | None:
     """Return the mean photometric loss term on the validation triplets (self-supervised runs;
-    None for other objectives or without triplets)."""
+    None for other objectives or without triplets): the system's own, or with `masked` the
+    per-pixel minimum over the sources, auto-masked (`masked_photometric`)."""
     if system.objective != "self_supervised":
         return None
+    loss_cfg = masked_photometric(system.loss_cfg) if masked else None
     total, count = 0.0, 0
     was_training = system.training
     system.eval()
@@ -145,7 +153,7 @@ def photometric_signal(
             with torch.autocast(
                 device.type, dtype=autocast or torch.float32, enabled=bool(autocast)
             ):
-                terms = system(batch)
+                terms = system(batch, loss_cfg)
             n = batch["images"].shape[0]
             total += float(terms["photometric"]) * n
             count += n
@@ -153,6 +161,14 @@ def photometric_signal(
                 break
     system.train(was_training)
     return total / count if count else None
+
+
+def masked_photometric(loss_cfg: LossConfig) -> LossConfig:
+    """Return `loss_cfg` with the per-pixel minimum over the sources and the auto-mask: the
+    photometric error a depth change can move (Monodepth2's reasons for both: a pixel occluded
+    or out of view in one source is scored by the other; one that no motion explains as well,
+    a static camera, something moving with it, a textureless wall, is left out)."""
+    return dataclasses.replace(loss_cfg, min_reprojection=True, auto_mask=True)
 
 
 class BestKeeper:
@@ -165,6 +181,7 @@ class BestKeeper:
     photometric loss is not at least `min_photometric_gain` (a share) below the start's, then
     the start's (read `best_state` after the last measurement, with the system's weights still
     the last measured). Without a photometric loss (not self-supervised) the hold-out decides.
+    With `masked_photometric` the photometric loss is measured masked (`masked_photometric`).
     """
 
     def __init__(
@@ -179,6 +196,7 @@ class BestKeeper:
         by_frame: bool = False,
         rule: KeepRule = "best",
         min_photometric_gain: float = 0.0,
+        masked_photometric: bool = False,
     ) -> None:
         if rule not in KEEP_RULES:
             raise ValueError(f"unknown keep rule {rule!r}; choose from {KEEP_RULES}")
@@ -186,6 +204,7 @@ class BestKeeper:
             raise ValueError(f"min_photometric_gain must be in [0, 1), got {min_photometric_gain}")
         self.rule = rule
         self.min_photometric_gain = min_photometric_gain
+        self.masked_photometric = masked_photometric
         self.system = system
         self.batches = batches
         self.holdout_batches = holdout_batches if holdout_batches is not None else batches
@@ -215,7 +234,12 @@ class BestKeeper:
             holdout["abs_rel"] if holdout else None,
             holdout["mae_m"] if holdout else None,
             photometric_signal(
-                self.system, self.batches, self.prepare, self.max_frames, self.autocast
+                self.system,
+                self.batches,
+                self.prepare,
+                self.max_frames,
+                self.autocast,
+                masked=self.masked_photometric,
             ),
         )
         self.points.append(point)
@@ -263,4 +287,5 @@ class BestKeeper:
             "kept": self.keep and self.best is not None,
             "rule": self.rule,
             "min_photometric_gain": self.min_photometric_gain,
+            "photometric": "masked" if self.masked_photometric else "loss",
         }

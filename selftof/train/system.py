@@ -82,7 +82,9 @@ class SelfToFSystem(nn.Module):
             self.depth_net.eval()
         return self
 
-    def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+    def forward(
+        self, batch: dict[str, Any], loss_cfg: LossConfig | None = None
+    ) -> dict[str, torch.Tensor]:
         """Return the loss terms: {"total", "photometric", "smoothness", "depth_consistency",
         "no_scale"} self-supervised, {"total", "l1", "no_scale"} supervised, {"total",
         "rotation_rad", "translation_m"} supervised_pose.
@@ -92,7 +94,8 @@ class SelfToFSystem(nn.Module):
         `tof_depth_m`, `tof_sigma_m` (B, 3, R, C), `tof_valid` (B, 3, R, C), `K` (B, 3, 3) and,
         for the supervised objective, `gt_depth_m` (B, 1, H, W) of the target, 0 where invalid;
         for supervised_pose and pose_source="dataset", `world_T_cam` (B, 3, 4, 4) of the three
-        frames (NaN: no pose).
+        frames (NaN: no pose). `loss_cfg` replaces the system's loss settings for this call
+        (a validation signal measured with other losses than the run trains with).
         """
         images = batch["images"]
         tof = batch["tof_depth_m"].unsqueeze(2)  # (B, 3, 1, R, C)
@@ -135,7 +138,7 @@ class SelfToFSystem(nn.Module):
             batch["tof_depth_m"][:, 1] if uses_tof else None,
             batch["tof_sigma_m"][:, 1] if uses_tof else None,
             batch["tof_valid"][:, 1] if uses_tof else None,
-            self.loss_cfg,
+            self.loss_cfg if loss_cfg is None else loss_cfg,
         )
         return {
             "total": terms.total,

@@ -412,6 +412,7 @@ class _Trainer:
             by_frame=cfg.reserve_holdout_zones,
             rule="start_or_last" if cfg.keep_best == "start_or_last" else "best",
             min_photometric_gain=cfg.keep_photometric_gain,
+            masked_photometric=cfg.keep_photometric == "masked",
         )
         if not self.resume and (keep or self.init is not None):
             start = self.keeper.measure(self.run.step)

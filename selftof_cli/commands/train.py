@@ -315,14 +315,20 @@ def command(
     )
 
 
-def _signal_text(point: dict[str, Any]) -> str:
+def _signal_text(point: dict[str, Any], masked: bool = False) -> str:
     """One point of the ground-truth-free signals, as text."""
     parts = []
     if point.get("holdout_abs_rel") is not None:
         parts.append(f"zone hold-out abs_rel {point['holdout_abs_rel']:.4f}")
     if point.get("photometric") is not None:
-        parts.append(f"val photometric {point['photometric']:.4f}")
+        parts.append(f"val photometric{' (masked)' if masked else ''} {point['photometric']:.4f}")
     return ", ".join(parts) or "not measurable"
+
+
+def _photometric_name(selection: dict[str, Any]) -> str:
+    """What the selection's photometric signal is called in a sentence."""
+    masked = selection.get("photometric") == "masked"
+    return f"the{' masked' if masked else ''} validation photometric loss"
 
 
 def _photometric_fall(start: dict[str, Any], last: dict[str, Any]) -> float | None:
@@ -342,11 +348,8 @@ def _start_or_last_reason(selection: dict[str, Any]) -> str:
     fall = _photometric_fall(start, last)
     need = float(selection.get("min_photometric_gain") or 0.0)
     fell = fall is not None and fall >= 0
-    photo = (
-        f"the validation photometric loss fell by {fall:.1%}"
-        if fell
-        else "the validation photometric loss did not fall"
-    )
+    name = _photometric_name(selection)
+    photo = f"{name} fell by {fall:.1%}" if fell else f"{name} did not fall"
     if best["step"] == start["step"]:
         if first is not None and final is not None and final > first:
             return "the starting weights (the zone hold-out at the end is worse than at the start)"
@@ -364,16 +367,16 @@ def _start_or_last_reason(selection: dict[str, Any]) -> str:
 def _echo_selection(selection: dict[str, Any]) -> None:
     """Say what the ground-truth-free signals did over the run, and which weights model.pt has."""
     start, best, last = selection["start"], selection["best"], selection["last"]
-    click.echo(f"start (step {start['step']}): {_signal_text(start)}")
-    click.echo(f"end (step {last['step']}): {_signal_text(last)}")
+    masked = selection.get("photometric") == "masked"
+    click.echo(f"start (step {start['step']}): {_signal_text(start, masked)}")
+    click.echo(f"end (step {last['step']}): {_signal_text(last, masked)}")
     if not selection["kept"] or best is None:
         return
+    kept = _signal_text(best, masked)
     if selection.get("rule") == "start_or_last":
-        click.echo(
-            f"kept {_start_or_last_reason(selection)}, step {best['step']}: {_signal_text(best)}"
-        )
+        click.echo(f"kept {_start_or_last_reason(selection)}, step {best['step']}: {kept}")
     else:
-        click.echo(f"kept the best by the zone hold-out, step {best['step']}: {_signal_text(best)}")
+        click.echo(f"kept the best by the zone hold-out, step {best['step']}: {kept}")
     first, final = start.get("holdout_abs_rel"), last.get("holdout_abs_rel")
     if first is not None and final is not None and final > first:
         click.echo(
@@ -384,7 +387,6 @@ def _echo_selection(selection: dict[str, Any]) -> None:
     photo_first, photo_last = start.get("photometric"), last.get("photometric")
     if photo_first is not None and photo_last is not None and photo_last > photo_first:
         click.echo(
-            f"warning: the validation photometric loss rose ({photo_first:.4f} -> "
-            f"{photo_last:.4f})",
+            f"warning: {_photometric_name(selection)} rose ({photo_first:.4f} -> {photo_last:.4f})",
             err=True,
         )

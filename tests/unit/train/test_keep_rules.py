@@ -21,6 +21,7 @@ def _scripted_keeper(
     rule: selection.KeepRule,
     photometrics: list[float | None] | None = None,
     min_photometric_gain: float = 0.0,
+    masked_photometric: bool = False,
 ) -> tuple[BestKeeper, list[torch.Tensor]]:
     """A keeper whose hold-out reads `holdouts` in turn (and its photometric loss
     `photometrics`, else 0.05 each time); the weights change between readings. Returns it after
@@ -43,6 +44,7 @@ def _scripted_keeper(
         keep=True,
         rule=rule,
         min_photometric_gain=min_photometric_gain,
+        masked_photometric=masked_photometric,
     )
     seen = []
     for step in range(len(holdouts)):
@@ -162,6 +164,20 @@ def test_the_command_says_whether_the_images_confirmed_the_change(
     out = capsys.readouterr().out
     for text in said:
         assert text in out
+
+
+def test_the_command_names_the_masked_photometric_loss(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    keeper, _ = _scripted_keeper(
+        monkeypatch, [0.10, 0.09], "start_or_last", [0.050, 0.0499], 0.01, masked_photometric=True
+    )
+    report = keeper.report()
+    assert report is not None and report["photometric"] == "masked"
+    _echo_selection(report)
+    out = capsys.readouterr().out
+    assert "the masked validation photometric loss fell by 0.2%, less than the 1%" in out
+    assert "val photometric (masked) 0.0500" in out
 
 
 def test_the_command_says_which_end_it_kept(
