@@ -414,6 +414,16 @@ class _Trainer:
             min_photometric_gain=cfg.keep_photometric_gain,
             masked_photometric=cfg.keep_photometric == "masked",
         )
+        confirms = keep and cfg.keep_best == "start_or_last" and cfg.keep_photometric_gain > 0
+        val_triplets = len(self.val_loader.dataset)  # type: ignore[arg-type]
+        if confirms and val_triplets < cfg.batch_size:
+            self.notice(
+                f"warning: the photometric loss that confirms this fine-tune is measured on "
+                f"only {val_triplets} validation triplet{'s' if val_triplets != 1 else ''}, "
+                f"fewer than one batch of {cfg.batch_size}: a noisy check that may keep the "
+                "starting weights after a real gain (ingest with a smaller --stride, or a "
+                "longer log, for more)"
+            )
         if not self.resume and (keep or self.init is not None):
             start = self.keeper.measure(self.run.step)
             if self.metrics is not None:

@@ -212,6 +212,9 @@ def test_aligned_fine_tune_saves_its_poses_and_resumes_with_them(
     summary = train([tiny_dataset], run, cfg, init=init_run, notice=notices.append)
     assert summary.steps == 1
     assert any(n.startswith("aligned ") and "photometric error" in n for n in notices)
+    val_triplets = len(TripletDataset(tiny_dataset, "val"))
+    few_val = [n for n in notices if "confirms this fine-tune is measured on only" in n]
+    assert bool(few_val) == (val_triplets < cfg.batch_size)
     with np.load(run / ALIGNED_POSES_FILE) as saved:
         poses = saved["train"]
     assert poses.shape == (len(TripletDataset(tiny_dataset, "train")), 3, 4, 4)
@@ -233,6 +236,30 @@ def test_aligned_fine_tune_saves_its_poses_and_resumes_with_them(
     (run / ALIGNED_POSES_FILE).unlink()
     with pytest.raises(TrainError, match="poses its start aligned"):
         train([tiny_dataset], run, longer, resume=True)
+
+
+def test_a_fine_tune_says_when_few_validation_triplets_confirm_it(
+    tiny_dataset: Path, init_run: Path, tmp_path: Path
+) -> None:
+    val_triplets = len(TripletDataset(tiny_dataset, "val"))
+    cfg = tiny_train_config(
+        max_steps=1, pose_source="aligned", align_steps=2, align_max_ambiguity=0.0
+    )
+    cfg, _ = finetune_settings(cfg, set(), pose_trained=False)
+    for batch, said in [(val_triplets + 1, True), (val_triplets, False)]:
+        notices: list[str] = []
+        train(
+            [tiny_dataset],
+            tmp_path / f"b{batch}",
+            dataclasses.replace(cfg, batch_size=batch),
+            init=init_run,
+            notice=notices.append,
+        )
+        warned = [n for n in notices if "confirms this fine-tune is measured on only" in n]
+        assert bool(warned) == said
+        if said:
+            assert f"only {val_triplets} validation triplet" in warned[0]
+            assert "smaller --stride" in warned[0]
 
 
 def _scripted_ambiguity(
