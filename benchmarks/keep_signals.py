@@ -1,0 +1,154 @@
+"""The photometric signals a fine-tune's keep rule can confirm a change by, on finished studies.
+
+For each session that `benchmarks/finetune_study.py` fine-tuned (its `--work` folder, with
+`--also-last`), measure on the session's validation triplets, with the poses the run aligned,
+the two validation photometric losses of the starting weights (the `--init` model) and of the
+last weights (`checkpoints/last.pt`): the training loss's photometric term (`keep_photometric=
+loss`) and the masked one (`keep_photometric=masked`: per-pixel minimum over the sources,
+auto-masked; `selftof.train.selection.masked_photometric`). Training does not depend on the keep
+rule, so this says what either rule keeps from the same run. Prints a Markdown table: per
+session the validation triplets, the fall of each signal (mean, and the standard error over
+triplets), the zone hold-out at both ends (the run's own measurements), the true abs_rel change
+of the last weights, and which end each rule keeps with the 1 % bar.
+
+    .venv/bin/python benchmarks/keep_signals.py --work /tmp/ft --model default \\
+        --session /tmp/eval/held-91 --session /tmp/eval/simple-1
+
+Sessions that trained no step are listed without signals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+BAR = 0.01
+"""The keep rule's `keep_photometric_gain` default."""
+
+
+def triplet_signals(session: Path, run: Path, model: str) -> dict[str, list[float]]:
+    """Per validation triplet: the loss and masked photometric of the start and last weights."""
+    import numpy as np
+    import torch
+    from torch.utils.data import DataLoader
+
+    from selftof.config import from_dict
+    from selftof.io.checkpoint import load_checkpoint
+    from selftof.models.loading import LAST_CHECKPOINT, load_init_weights
+    from selftof.train.batches import open_training_data, to_device
+    from selftof.train.config import TrainConfig
+    from selftof.train.pose_alignment import AlignedPoses
+    from selftof.train.selection import masked_photometric
+    from selftof.train.system import SelfToFSystem
+    from selftof.train.trainer import ALIGNED_POSES_FILE
+
+    cfg = from_dict(TrainConfig, json.loads((run / "config.json").read_text()))
+    _, val = open_training_data([session], cfg)
+    if val is None:
+        raise SystemExit(f"{session} has no validation triplets")
+    with np.load(run / ALIGNED_POSES_FILE, allow_pickle=False) as data:
+        val = AlignedPoses(val, np.asarray(data["val"], np.float64))
+    system = SelfToFSystem(cfg.model, cfg.loss, cfg.objective, cfg.pose_source)
+    losses = {"loss": cfg.loss, "masked": masked_photometric(cfg.loss)}
+    out: dict[str, list[float]] = {}
+    for end in ("start", "last"):
+        if end == "start":
+            load_init_weights(system, model)
+        else:
+            system.load_state_dict(load_checkpoint(run / LAST_CHECKPOINT)["model"])
+        system.eval()
+        for name, loss_cfg in losses.items():
+            values = []
+            with torch.no_grad():
+                for batch in DataLoader(val, batch_size=1):
+                    batch = to_device(batch, torch.device("cpu"), (cfg.height, cfg.width), False)
+                    values.append(float(system(batch, loss_cfg)["photometric"]))
+            out[f"{end}_{name}"] = values
+    return out
+
+
+def fall(signals: dict[str, list[float]], name: str) -> tuple[float, float]:
+    """The mean fall of a signal as a share of its start, and its standard error over triplets."""
+    import numpy as np
+
+    start, last = np.asarray(signals[f"start_{name}"]), np.asarray(signals[f"last_{name}"])
+    per_triplet = (start - last) / start.mean()
+    se = per_triplet.std(ddof=1) / np.sqrt(len(per_triplet)) if len(per_triplet) > 1 else 0.0
+    return float(per_triplet.mean()), float(se)
+
+
+def session_row(session: Path, work: Path, model: str) -> dict[str, Any]:
+    """The figures of one studied session (`signals` None when it trained no step)."""
+    folder = work / session.name
+    result = json.loads((folder / "result.json").read_text())
+    selection = result.get("selection") or {}
+    start, last = selection.get("start") or {}, selection.get("last") or {}
+    before = result["before"]["abs_rel"]
+    last_scores = result.get("last") or result["after"]
+    row: dict[str, Any] = {
+        "session": session.name,
+        "holdout": (start.get("holdout_abs_rel"), last.get("holdout_abs_rel")),
+        "truth": last_scores["abs_rel"] / before - 1,
+        "signals": None,
+    }
+    if last.get("step") == start.get("step"):
+        return row
+    signals = triplet_signals(session, folder / "run", model)
+    row["signals"] = signals
+    row["triplets"] = len(signals["start_loss"])
+    row["falls"] = {name: fall(signals, name) for name in ("loss", "masked")}
+    return row
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    """The table the module docstring describes."""
+    lines = [
+        "| session | val triplets | loss photometric fall | masked fall | hold-out start → end "
+        "| true abs_rel of the last weights | kept (loss) | kept (masked) |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |",
+    ]
+    for r in rows:
+        if r["signals"] is None:
+            lines.append(f"| {r['session']} | | | | | | start (no step) | start (no step) |")
+            continue
+        h0, h1 = r["holdout"]
+        holdout_ok = h0 is None or h1 is None or h1 <= h0
+        cells = []
+        kept = []
+        for name in ("loss", "masked"):
+            mean, se = r["falls"][name]
+            cells.append(f"{mean:+.2%} ± {se:.2%}")
+            kept.append("last" if holdout_ok and mean >= BAR else "start")
+        lines.append(
+            f"| {r['session']} | {r['triplets']} | {cells[0]} | {cells[1]} | {h0:.4f} → {h1:.4f} "
+            f"| {r['truth']:+.1%} | {kept[0]} | {kept[1]} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--work", type=Path, required=True, help="a finetune_study --work folder")
+    parser.add_argument("--model", default="default", help="the --init model the study used")
+    parser.add_argument("--session", type=Path, action="append", required=True)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    args = parser.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(args.threads)
+    rows = []
+    for session in args.session:
+        if not (args.work / session.name / "result.json").is_file():
+            print(f"{session.name}: not studied in {args.work} (run finetune_study.py first)")
+            return 1
+        rows.append(session_row(session, args.work, args.model))
+        print(f"measured {session.name}", file=sys.stderr)
+    print(markdown(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
