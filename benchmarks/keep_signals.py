@@ -9,7 +9,9 @@ auto-masked; `selftof.train.selection.masked_photometric`). Training does not de
 rule, so this says what either rule keeps from the same run. Prints a Markdown table: per
 session the validation triplets, the fall of each signal (mean, and the standard error over
 triplets), the zone hold-out at both ends (the run's own measurements), the true abs_rel change
-of the last weights, and which end each rule keeps with the 1 % bar.
+of the last weights, and which end each rule keeps with the 1 % bar: the loss's photometric with
+the hold-out no worse (the rule until 2026-12-24), the masked one with the hold-out, and the
+masked one alone (`keep_requires_holdout=false`, the default since).
 
     .venv/bin/python benchmarks/keep_signals.py --work /tmp/ft --model default \\
         --session /tmp/eval/held-91 --session /tmp/eval/simple-1
@@ -27,6 +29,8 @@ from typing import Any
 
 BAR = 0.01
 """The keep rule's `keep_photometric_gain` default."""
+RULE_SIGNALS = ("loss", "masked")
+"""`keep_photometric` settings, in the table's order."""
 
 
 def triplet_signals(session: Path, run: Path, model: str) -> dict[str, list[float]]:
@@ -107,24 +111,23 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     """The table the module docstring describes."""
     lines = [
         "| session | val triplets | loss photometric fall | masked fall | hold-out start → end "
-        "| true abs_rel of the last weights | kept (loss) | kept (masked) |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |",
+        "| true abs_rel of the last weights | kept: loss + hold-out | masked + hold-out "
+        "| masked alone |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- | --- |",
     ]
     for r in rows:
         if r["signals"] is None:
-            lines.append(f"| {r['session']} | | | | | | start (no step) | start (no step) |")
+            lines.append(f"| {r['session']} | | | | | | start (no step) | start | start |")
             continue
         h0, h1 = r["holdout"]
         holdout_ok = h0 is None or h1 is None or h1 <= h0
-        cells = []
-        kept = []
-        for name in ("loss", "masked"):
-            mean, se = r["falls"][name]
-            cells.append(f"{mean:+.2%} ± {se:.2%}")
-            kept.append("last" if holdout_ok and mean >= BAR else "start")
+        cells = [f"{mean:+.2%} ± {se:.2%}" for mean, se in (r["falls"][n] for n in RULE_SIGNALS)]
+        loss, masked = (r["falls"][name][0] >= BAR for name in RULE_SIGNALS)
+        kept = [holdout_ok and loss, holdout_ok and masked, masked]
+        ends = " | ".join("last" if k else "start" for k in kept)
         lines.append(
             f"| {r['session']} | {r['triplets']} | {cells[0]} | {cells[1]} | {h0:.4f} → {h1:.4f} "
-            f"| {r['truth']:+.1%} | {kept[0]} | {kept[1]} |"
+            f"| {r['truth']:+.1%} | {ends} |"
         )
     return "\n".join(lines)
 

@@ -166,6 +166,12 @@ class TrainConfig:
     the zone hold-out says; 0: the hold-out alone decides. Set from nine simulated sessions
     (docs/model-card.md): those the fine-tune truly improved moved it by 2-11 %, a clean room
     it made 12 % worse by 0.1 % while its hold-out improved by 16 %."""
+    keep_requires_holdout: bool = False
+    """keep_best=start_or_last: also require the zone hold-out at the end to be no worse than at
+    the start (the rule before 2026-12-24). Off: the hold-out is measured, reported and warned
+    about, and the photometric confirmation alone decides, because on sessions with enough
+    validation triplets the hold-out got worse on fine-tunes that made the true depth 5-18 %
+    better and never caught one the images confirmed (docs/model-card.md)."""
     keep_photometric: Literal["masked", "loss"] = "masked"
     """Which validation photometric loss `keep_photometric_gain` reads: `masked`, the per-pixel
     minimum over the two sources with the pixels that no motion explains as well left out

@@ -181,7 +181,8 @@ class BestKeeper:
     photometric loss is not at least `min_photometric_gain` (a share) below the start's, then
     the start's (read `best_state` after the last measurement, with the system's weights still
     the last measured). Without a photometric loss (not self-supervised) the hold-out decides.
-    With `masked_photometric` the photometric loss is measured masked (`masked_photometric`).
+    With `masked_photometric` the photometric loss is measured masked (`masked_photometric`);
+    without `require_holdout`, start_or_last lets the photometric loss decide alone.
     """
 
     def __init__(
@@ -197,6 +198,7 @@ class BestKeeper:
         rule: KeepRule = "best",
         min_photometric_gain: float = 0.0,
         masked_photometric: bool = False,
+        require_holdout: bool = True,
     ) -> None:
         if rule not in KEEP_RULES:
             raise ValueError(f"unknown keep rule {rule!r}; choose from {KEEP_RULES}")
@@ -205,6 +207,7 @@ class BestKeeper:
         self.rule = rule
         self.min_photometric_gain = min_photometric_gain
         self.masked_photometric = masked_photometric
+        self.require_holdout = require_holdout
         self.system = system
         self.batches = batches
         self.holdout_batches = holdout_batches if holdout_batches is not None else batches
@@ -258,13 +261,19 @@ class BestKeeper:
         return point
 
     def confirms(self, point: SignalPoint) -> bool:
-        """start_or_last: whether `point` may replace the start: its hold-out is not worse and
-        its photometric loss fell by at least `min_photometric_gain` (the start itself: yes)."""
+        """start_or_last: whether `point` may replace the start: its hold-out is not worse
+        (with `require_holdout`) and its photometric loss fell by at least
+        `min_photometric_gain` (the start itself: yes)."""
         start = self._start
         if start is None or point is start:
             return True
         holdouts = (start.holdout_abs_rel, point.holdout_abs_rel)
-        if holdouts[0] is not None and holdouts[1] is not None and holdouts[1] > holdouts[0]:
+        if (
+            self.require_holdout
+            and holdouts[0] is not None
+            and holdouts[1] is not None
+            and holdouts[1] > holdouts[0]
+        ):
             return False
         if self.min_photometric_gain and start.photometric and point.photometric is not None:
             return point.photometric <= start.photometric * (1.0 - self.min_photometric_gain)
@@ -288,4 +297,5 @@ class BestKeeper:
             "rule": self.rule,
             "min_photometric_gain": self.min_photometric_gain,
             "photometric": "masked" if self.masked_photometric else "loss",
+            "require_holdout": self.require_holdout,
         }

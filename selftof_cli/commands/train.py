@@ -345,19 +345,24 @@ def _start_or_last_reason(selection: dict[str, Any]) -> str:
     if last["step"] == start["step"]:
         return "the starting weights (no step trained)"
     first, final = start.get("holdout_abs_rel"), last.get("holdout_abs_rel")
+    holdout_counts = bool(selection.get("require_holdout", True))
+    worse = first is not None and final is not None and final > first
     fall = _photometric_fall(start, last)
     need = float(selection.get("min_photometric_gain") or 0.0)
     fell = fall is not None and fall >= 0
     name = _photometric_name(selection)
     photo = f"{name} fell by {fall:.1%}" if fell else f"{name} did not fall"
     if best["step"] == start["step"]:
-        if first is not None and final is not None and final > first:
+        if holdout_counts and worse:
             return "the starting weights (the zone hold-out at the end is worse than at the start)"
         short = f"less than the {need:.0%} that" if fell else f"where a fall of {need:.0%}"
         return (
             f"the starting weights ({photo}, {short} confirms a change: "
             "the images do not show that the new depth is better)"
         )
+    if not holdout_counts:
+        bar = f", at least the {need:.0%} that confirms a change" if need else ""
+        return f"the last weights ({photo}{bar})"
     confirmed = f", and {photo}" if need and fall is not None else ""
     return (
         f"the last weights (the zone hold-out at the end is not worse than at the start{confirmed})"
@@ -381,7 +386,13 @@ def _echo_selection(selection: dict[str, Any]) -> None:
     if first is not None and final is not None and final > first:
         click.echo(
             f"warning: the fine-tune made the zone hold-out worse ({first:.4f} -> {final:.4f})"
-            + ("; model.pt holds the starting weights" if best["step"] == start["step"] else ""),
+            + (
+                "; model.pt holds the starting weights"
+                if best["step"] == start["step"]
+                else "; model.pt holds the last weights, which the images confirm"
+                if selection.get("rule") == "start_or_last"
+                else ""
+            ),
             err=True,
         )
     photo_first, photo_last = start.get("photometric"), last.get("photometric")

@@ -1,5 +1,5 @@
 """benchmarks/keep_signals.py: the falls are shares of the start, and each rule's choice needs
-both the hold-out not worse and a fall of at least the bar."""
+a fall of at least the bar, and the hold-out not worse where the rule reads it."""
 
 from __future__ import annotations
 
@@ -40,7 +40,7 @@ def test_each_rule_keeps_the_last_only_with_the_hold_out_and_the_bar() -> None:
         ]
     )
     rows = {line.split(" | ")[0].strip("| "): line for line in table.splitlines()[2:]}
-    assert rows["a"].endswith("| start | last |")
+    assert rows["a"].endswith("| start | last | last |")
     assert "+0.80% ± 0.10%" in rows["a"] and "+2.60% ± 0.20%" in rows["a"]
-    assert rows["b"].endswith("| start | start |")
+    assert rows["b"].endswith("| start | start | last |")  # the masked one alone: last
     assert "start (no step)" in rows["c"]

@@ -22,6 +22,7 @@ def _scripted_keeper(
     photometrics: list[float | None] | None = None,
     min_photometric_gain: float = 0.0,
     masked_photometric: bool = False,
+    require_holdout: bool = True,
 ) -> tuple[BestKeeper, list[torch.Tensor]]:
     """A keeper whose hold-out reads `holdouts` in turn (and its photometric loss
     `photometrics`, else 0.05 each time); the weights change between readings. Returns it after
@@ -45,6 +46,7 @@ def _scripted_keeper(
         rule=rule,
         min_photometric_gain=min_photometric_gain,
         masked_photometric=masked_photometric,
+        require_holdout=require_holdout,
     )
     seen = []
     for step in range(len(holdouts)):
@@ -178,6 +180,41 @@ def test_the_command_names_the_masked_photometric_loss(
     out = capsys.readouterr().out
     assert "the masked validation photometric loss fell by 0.2%, less than the 1%" in out
     assert "val photometric (masked) 0.0500" in out
+
+
+@pytest.mark.parametrize(("final", "kept"), [(0.0490, 1), (0.0498, 0)])
+def test_without_the_hold_out_the_photometric_loss_decides_alone(
+    monkeypatch: pytest.MonkeyPatch, final: float, kept: int
+) -> None:
+    # The hold-out got worse (0.10 -> 0.12) either way.
+    keeper, seen = _scripted_keeper(
+        monkeypatch, [0.10, 0.12], "start_or_last", [0.050, final], 0.01, require_holdout=False
+    )
+    assert keeper.best is not None and keeper.best.step == 10 * kept
+    assert keeper.best_state()["weight"].equal(seen[kept])  # type: ignore[index]
+    report = keeper.report()
+    assert report is not None and report["require_holdout"] is False
+
+
+def test_the_command_says_the_images_alone_confirmed_the_last_weights(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    keeper, _ = _scripted_keeper(
+        monkeypatch,
+        [0.10, 0.12],
+        "start_or_last",
+        [0.050, 0.045],
+        0.01,
+        masked_photometric=True,
+        require_holdout=False,
+    )
+    _echo_selection(keeper.report())  # type: ignore[arg-type]
+    captured = capsys.readouterr()
+    assert (
+        "kept the last weights (the masked validation photometric loss fell by 10.0%, at least "
+        "the 1% that confirms a change)" in captured.out
+    )
+    assert "hold-out worse (0.1000 -> 0.1200); model.pt holds the last weights" in captured.err
 
 
 def test_the_command_says_which_end_it_kept(

@@ -223,6 +223,8 @@ def test_aligned_fine_tune_saves_its_poses_and_resumes_with_them(
     after = saved_model["model"]
     assert all(after[k].equal(v) for k, v in before.items() if k.startswith("pose_net."))
     assert saved_model["pose_trained"] is False and not init_pose_trained(run / "model.pt")
+    selected = saved_model["selection"]
+    assert selected["photometric"] == "masked" and selected["require_holdout"] is False
     # ... so an evaluation gives no pose errors for it, and says why.
     eval_cfg = EvaluateConfig(methods=("selftof",), max_frames=2, figure_frames=0)
     evaluated = run_evaluation(tiny_dataset, eval_cfg, out_dir=tmp_path / "eval", model=run)
