@@ -10,8 +10,9 @@ rule, so this says what either rule keeps from the same run. Prints a Markdown t
 session the validation triplets, the fall of each signal (mean, and the standard error over
 triplets), the zone hold-out at both ends (the run's own measurements), the true abs_rel change
 of the last weights, and which end each rule keeps with the 1 % bar: the loss's photometric with
-the hold-out no worse (the rule until 2026-12-24), the masked one with the hold-out, and the
-masked one alone (`keep_requires_holdout=false`, the default since).
+the hold-out no worse (the rule until 2026-12-23), the masked one alone, and the masked one
+alone with a fall of at least two standard errors too (`keep_photometric_sigmas=2`, the
+default since 2026-12-24).
 
     .venv/bin/python benchmarks/keep_signals.py --work /tmp/ft --model default \\
         --session /tmp/eval/held-91 --session /tmp/eval/simple-1
@@ -29,6 +30,8 @@ from typing import Any
 
 BAR = 0.01
 """The keep rule's `keep_photometric_gain` default."""
+SIGMAS = 2.0
+"""The keep rule's `keep_photometric_sigmas` default."""
 RULE_SIGNALS = ("loss", "masked")
 """`keep_photometric` settings, in the table's order."""
 
@@ -80,7 +83,8 @@ def fall(signals: dict[str, list[float]], name: str) -> tuple[float, float]:
 
     start, last = np.asarray(signals[f"start_{name}"]), np.asarray(signals[f"last_{name}"])
     per_triplet = (start - last) / start.mean()
-    se = per_triplet.std(ddof=1) / np.sqrt(len(per_triplet)) if len(per_triplet) > 1 else 0.0
+    n = len(per_triplet)
+    se = per_triplet.std(ddof=1) / np.sqrt(n) if n > 1 else float("inf")
     return float(per_triplet.mean()), float(se)
 
 
@@ -111,8 +115,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     """The table the module docstring describes."""
     lines = [
         "| session | val triplets | loss photometric fall | masked fall | hold-out start → end "
-        "| true abs_rel of the last weights | kept: loss + hold-out | masked + hold-out "
-        "| masked alone |",
+        "| true abs_rel of the last weights | kept: loss + hold-out | masked | masked, 2 SE |",
         "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- | --- |",
     ]
     for r in rows:
@@ -123,7 +126,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         holdout_ok = h0 is None or h1 is None or h1 <= h0
         cells = [f"{mean:+.2%} ± {se:.2%}" for mean, se in (r["falls"][n] for n in RULE_SIGNALS)]
         loss, masked = (r["falls"][name][0] >= BAR for name in RULE_SIGNALS)
-        kept = [holdout_ok and loss, holdout_ok and masked, masked]
+        masked_mean, masked_se = r["falls"]["masked"]
+        kept = [holdout_ok and loss, masked, masked and masked_mean >= SIGMAS * masked_se]
         ends = " | ".join("last" if k else "start" for k in kept)
         lines.append(
             f"| {r['session']} | {r['triplets']} | {cells[0]} | {cells[1]} | {h0:.4f} → {h1:.4f} "

@@ -166,6 +166,11 @@ class TrainConfig:
     the zone hold-out says; 0: the hold-out alone decides. Set from nine simulated sessions
     (docs/model-card.md): those the fine-tune truly improved moved it by 2-11 %, a clean room
     it made 12 % worse by 0.1 % while its hold-out improved by 16 %."""
+    keep_photometric_sigmas: float = 2.0
+    """keep_best=start_or_last: the photometric fall must also be at least this many standard
+    errors (each validation triplet's fall, start against end): a fall the triplets do not
+    agree on is noise, not a confirmation, and with fewer than two validation triplets nothing
+    is confirmed. 0: the share alone (`keep_photometric_gain`)."""
     keep_requires_holdout: bool = False
     """keep_best=start_or_last: also require the zone hold-out at the end to be no worse than at
     the start (the rule before 2026-12-24). Off: the hold-out is measured, reported and warned
@@ -234,6 +239,11 @@ class TrainConfig:
             raise UsageError(
                 f"keep_photometric_gain must be a share in [0, 1) (0.01: 1 %), got "
                 f"{self.keep_photometric_gain}"
+            )
+        if not 0.0 <= self.keep_photometric_sigmas < math.inf:
+            raise UsageError(
+                "keep_photometric_sigmas must be a finite number of standard errors >= 0 (2: "
+                f"two), got {self.keep_photometric_sigmas}"
             )
         if self.keep_photometric not in ("masked", "loss"):
             raise UsageError(

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -49,7 +50,9 @@ __all__ = [
     "SignalPoint",
     "holdout_signal",
     "masked_photometric",
+    "photometric_fall",
     "photometric_signal",
+    "photometric_triplets",
 ]
 
 KeepRule = Literal["best", "start_or_last"]
@@ -67,6 +70,8 @@ class SignalPoint:
     holdout_abs_rel: float | None
     holdout_mae_m: float | None
     photometric: float | None
+    photometric_triplets: tuple[float, ...] = ()
+    """Each validation triplet's photometric loss (its mean is `photometric`)."""
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-ready dict."""
@@ -75,6 +80,7 @@ class SignalPoint:
             "holdout_abs_rel": self.holdout_abs_rel,
             "holdout_mae_m": self.holdout_mae_m,
             "photometric": self.photometric,
+            "photometric_triplets": len(self.photometric_triplets),
         }
 
 
@@ -127,21 +133,21 @@ def holdout_signal(
     return score.summary()
 
 
-def photometric_signal(
+def photometric_triplets(
     system: SelfToFSystem,
     batches: DataLoader[dict[str, Any]],
     prepare: Prepare,
     max_frames: int,
     autocast: torch.dtype | None,
     masked: bool = False,
-) -> float | None:
-    """Return the mean photometric loss term on the validation triplets (self-supervised runs;
-    None for other objectives or without triplets): the system's own, or with `masked` the
-    per-pixel minimum over the sources, auto-masked (`masked_photometric`)."""
+) -> list[float] | None:
+    """Return the photometric loss term of each validation triplet, in the loader's order
+    (self-supervised runs; None for other objectives or without triplets): the system's own, or
+    with `masked` the per-pixel minimum over the sources, auto-masked (`masked_photometric`)."""
     if system.objective != "self_supervised":
         return None
     loss_cfg = masked_photometric(system.loss_cfg) if masked else None
-    total, count = 0.0, 0
+    values: list[float] = []
     was_training = system.training
     system.eval()
     with torch.no_grad():
@@ -150,17 +156,48 @@ def photometric_signal(
             if batch["images"].shape[1] != 3:
                 return None
             device = batch["images"].device
-            with torch.autocast(
-                device.type, dtype=autocast or torch.float32, enabled=bool(autocast)
-            ):
-                terms = system(batch, loss_cfg)
-            n = batch["images"].shape[0]
-            total += float(terms["photometric"]) * n
-            count += n
-            if _frames_done(count, max_frames):
+            for i in range(batch["images"].shape[0]):
+                one = {k: v[i : i + 1] if torch.is_tensor(v) else v for k, v in batch.items()}
+                with torch.autocast(
+                    device.type, dtype=autocast or torch.float32, enabled=bool(autocast)
+                ):
+                    values.append(float(system(one, loss_cfg)["photometric"]))
+            if _frames_done(len(values), max_frames):
                 break
     system.train(was_training)
-    return total / count if count else None
+    return values or None
+
+
+def photometric_signal(
+    system: SelfToFSystem,
+    batches: DataLoader[dict[str, Any]],
+    prepare: Prepare,
+    max_frames: int,
+    autocast: torch.dtype | None,
+    masked: bool = False,
+) -> float | None:
+    """Return the mean of `photometric_triplets` (None where it is None)."""
+    values = photometric_triplets(system, batches, prepare, max_frames, autocast, masked)
+    return None if values is None else sum(values) / len(values)
+
+
+def photometric_fall(start: SignalPoint, point: SignalPoint) -> tuple[float, float]:
+    """Return the share by which the photometric loss fell from `start` to `point`, and its
+    standard error over the validation triplets (each triplet's fall, as a share of the start's
+    mean; inf with fewer than two triplets measured at both). Needs both photometric losses."""
+    if start.photometric is None or point.photometric is None or not start.photometric:
+        raise ValueError("photometric_fall needs the photometric loss at both points")
+    fall = 1.0 - point.photometric / start.photometric
+    pairs = len(start.photometric_triplets)
+    if pairs < 2 or len(point.photometric_triplets) != pairs:
+        return fall, math.inf
+    per_triplet = [
+        (a - b) / start.photometric
+        for a, b in zip(start.photometric_triplets, point.photometric_triplets, strict=True)
+    ]
+    mean = sum(per_triplet) / pairs
+    variance = sum((x - mean) ** 2 for x in per_triplet) / (pairs - 1)
+    return fall, math.sqrt(variance / pairs)
 
 
 def masked_photometric(loss_cfg: LossConfig) -> LossConfig:
@@ -199,6 +236,7 @@ class BestKeeper:
         min_photometric_gain: float = 0.0,
         masked_photometric: bool = False,
         require_holdout: bool = True,
+        photometric_sigmas: float = 0.0,
     ) -> None:
         if rule not in KEEP_RULES:
             raise ValueError(f"unknown keep rule {rule!r}; choose from {KEEP_RULES}")
@@ -208,6 +246,11 @@ class BestKeeper:
         self.min_photometric_gain = min_photometric_gain
         self.masked_photometric = masked_photometric
         self.require_holdout = require_holdout
+        if not photometric_sigmas >= 0.0 or math.isinf(photometric_sigmas):
+            raise ValueError(
+                f"photometric_sigmas must be >= 0 and finite, got {photometric_sigmas}"
+            )
+        self.photometric_sigmas = photometric_sigmas
         self.system = system
         self.batches = batches
         self.holdout_batches = holdout_batches if holdout_batches is not None else batches
@@ -232,18 +275,20 @@ class BestKeeper:
             self.autocast,
             by_frame=self.by_frame,
         )
+        photometric = photometric_triplets(
+            self.system,
+            self.batches,
+            self.prepare,
+            self.max_frames,
+            self.autocast,
+            masked=self.masked_photometric,
+        )
         point = SignalPoint(
             step,
             holdout["abs_rel"] if holdout else None,
             holdout["mae_m"] if holdout else None,
-            photometric_signal(
-                self.system,
-                self.batches,
-                self.prepare,
-                self.max_frames,
-                self.autocast,
-                masked=self.masked_photometric,
-            ),
+            None if photometric is None else sum(photometric) / len(photometric),
+            tuple(photometric or ()),
         )
         self.points.append(point)
         if not self.keep or point.holdout_abs_rel is None:
@@ -276,8 +321,23 @@ class BestKeeper:
         ):
             return False
         if self.min_photometric_gain and start.photometric and point.photometric is not None:
-            return point.photometric <= start.photometric * (1.0 - self.min_photometric_gain)
+            fall, se = photometric_fall(start, point)
+            if fall < self.min_photometric_gain:
+                return False
+            return not self.photometric_sigmas or fall >= self.photometric_sigmas * se
         return True
+
+    def _fall_report(self) -> dict[str, float]:
+        """The photometric fall from the first to the last point and its standard error (none
+        when either is unmeasured; a standard error of inf is left out: not JSON)."""
+        first, last = self.points[0], self.points[-1]
+        if first.photometric is None or last.photometric is None or not first.photometric:
+            return {}
+        fall, se = photometric_fall(first, last)
+        out = {"photometric_fall": fall}
+        if math.isfinite(se):
+            out["photometric_fall_se"] = se
+        return out
 
     def best_state(self) -> dict[str, torch.Tensor] | None:
         """Return the kept weights (None when not keeping, or nothing was measurable)."""
@@ -298,4 +358,6 @@ class BestKeeper:
             "min_photometric_gain": self.min_photometric_gain,
             "photometric": "masked" if self.masked_photometric else "loss",
             "require_holdout": self.require_holdout,
+            "photometric_sigmas": self.photometric_sigmas,
+            **self._fall_report(),
         }

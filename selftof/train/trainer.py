@@ -414,6 +414,7 @@ class _Trainer:
             min_photometric_gain=cfg.keep_photometric_gain,
             masked_photometric=cfg.keep_photometric == "masked",
             require_holdout=cfg.keep_requires_holdout,
+            photometric_sigmas=cfg.keep_photometric_sigmas,
         )
         confirms = keep and cfg.keep_best == "start_or_last" and cfg.keep_photometric_gain > 0
         val_triplets = len(self.val_loader.dataset)  # type: ignore[arg-type]

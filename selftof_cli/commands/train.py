@@ -349,20 +349,39 @@ def _start_or_last_reason(selection: dict[str, Any]) -> str:
     worse = first is not None and final is not None and final > first
     fall = _photometric_fall(start, last)
     need = float(selection.get("min_photometric_gain") or 0.0)
+    sigmas = float(selection.get("photometric_sigmas") or 0.0)
+    se = selection.get("photometric_fall_se")
+    triplets = int(last.get("photometric_triplets") or 0)
     fell = fall is not None and fall >= 0
     name = _photometric_name(selection)
     photo = f"{name} fell by {fall:.1%}" if fell else f"{name} did not fall"
+    spread = (
+        f" ± {se:.1%} (one standard error over {triplets} validation triplets)"
+        if fell and se is not None
+        else ""
+    )
     if best["step"] == start["step"]:
         if holdout_counts and worse:
             return "the starting weights (the zone hold-out at the end is worse than at the start)"
+        if fell and fall is not None and fall >= need and sigmas:
+            noise = (
+                f"{photo}{spread}, less than the {sigmas:g} standard errors that confirm a change"
+                if se is not None
+                else f"{photo}, but over {triplets} validation triplet"
+                f"{'s' if triplets != 1 else ''} its standard error is unknown"
+            )
+            return f"the starting weights ({noise}: the triplets do not agree on it)"
         short = f"less than the {need:.0%} that" if fell else f"where a fall of {need:.0%}"
         return (
             f"the starting weights ({photo}, {short} confirms a change: "
             "the images do not show that the new depth is better)"
         )
     if not holdout_counts:
-        bar = f", at least the {need:.0%} that confirms a change" if need else ""
-        return f"the last weights ({photo}{bar})"
+        bars = [f"the {need:.0%}"] if need else []
+        bars += [f"{sigmas:g} standard errors"] if sigmas else []
+        verb = "confirm" if len(bars) > 1 else "confirms"
+        bar = f", at least {' and '.join(bars)} that {verb} a change" if bars else ""
+        return f"the last weights ({photo}{spread}{bar})"
     confirmed = f", and {photo}" if need and fall is not None else ""
     return (
         f"the last weights (the zone hold-out at the end is not worse than at the start{confirmed})"

@@ -19,10 +19,11 @@ def _scripted_keeper(
     monkeypatch: pytest.MonkeyPatch,
     holdouts: list[float],
     rule: selection.KeepRule,
-    photometrics: list[float | None] | None = None,
+    photometrics: list[float | list[float] | None] | None = None,
     min_photometric_gain: float = 0.0,
     masked_photometric: bool = False,
     require_holdout: bool = True,
+    photometric_sigmas: float = 0.0,
 ) -> tuple[BestKeeper, list[torch.Tensor]]:
     """A keeper whose hold-out reads `holdouts` in turn (and its photometric loss
     `photometrics`, else 0.05 each time); the weights change between readings. Returns it after
@@ -34,7 +35,12 @@ def _scripted_keeper(
         return {"abs_rel": next(values), "mae_m": 0.1}
 
     monkeypatch.setattr(selection, "holdout_signal", holdout)
-    monkeypatch.setattr(selection, "photometric_signal", lambda *_, **__: next(photos))
+
+    def triplets(*_: Any, **__: Any) -> list[float] | None:
+        value = next(photos)
+        return value if value is None or isinstance(value, list) else [value] * 4
+
+    monkeypatch.setattr(selection, "photometric_triplets", triplets)
     net = nn.Linear(2, 1)
     keeper = BestKeeper(
         net,  # type: ignore[arg-type]
@@ -47,6 +53,7 @@ def _scripted_keeper(
         min_photometric_gain=min_photometric_gain,
         masked_photometric=masked_photometric,
         require_holdout=require_holdout,
+        photometric_sigmas=photometric_sigmas,
     )
     seen = []
     for step in range(len(holdouts)):
@@ -211,10 +218,75 @@ def test_the_command_says_the_images_alone_confirmed_the_last_weights(
     _echo_selection(keeper.report())  # type: ignore[arg-type]
     captured = capsys.readouterr()
     assert (
-        "kept the last weights (the masked validation photometric loss fell by 10.0%, at least "
-        "the 1% that confirms a change)" in captured.out
+        "kept the last weights (the masked validation photometric loss fell by 10.0% ± 0.0% (one "
+        "standard error over 4 validation triplets), at least the 1% that confirms a change)"
+        in captured.out
     )
     assert "hold-out worse (0.1000 -> 0.1200); model.pt holds the last weights" in captured.err
+
+
+AGREED = [0.050, 0.040, 0.060, 0.050]
+"""Per validation triplet at the start (mean 0.05)."""
+
+
+@pytest.mark.parametrize(
+    ("final", "kept"),
+    [
+        ([0.049, 0.039, 0.059, 0.049], 1),  # every triplet 2 % lower: the fall is sure
+        ([0.030, 0.060, 0.040, 0.066], 0),  # 2 % lower on the mean, the triplets disagree
+        ([0.049], 0),  # other triplets: no standard error, nothing confirmed
+    ],
+)
+def test_the_photometric_fall_must_stand_out_of_its_standard_error(
+    monkeypatch: pytest.MonkeyPatch, final: list[float], kept: int
+) -> None:
+    keeper, seen = _scripted_keeper(
+        monkeypatch,
+        [0.10, 0.12],
+        "start_or_last",
+        [AGREED, final],
+        0.01,
+        require_holdout=False,
+        photometric_sigmas=2.0,
+    )
+    assert keeper.best is not None and keeper.best.step == 10 * kept
+    assert keeper.best_state()["weight"].equal(seen[kept])  # type: ignore[index]
+
+
+def test_the_photometric_fall_and_its_standard_error() -> None:
+    start = selection.SignalPoint(0, None, None, 0.05, tuple(AGREED))
+    end = selection.SignalPoint(10, None, None, 0.049, (0.049, 0.039, 0.059, 0.049))
+    fall, se = selection.photometric_fall(start, end)
+    assert fall == pytest.approx(0.02) and se == pytest.approx(0.0, abs=1e-12)
+    noisy = selection.SignalPoint(10, None, None, 0.049, (0.030, 0.060, 0.040, 0.066))
+    fall, se = selection.photometric_fall(start, noisy)
+    per_triplet = torch.tensor([0.020, -0.020, 0.020, -0.016]) / 0.05
+    assert fall == pytest.approx(0.02)
+    assert se == pytest.approx(float(per_triplet.std() / 2), rel=1e-6)
+    _, unknown = selection.photometric_fall(start, selection.SignalPoint(10, None, None, 0.049))
+    assert unknown == float("inf")
+
+
+def test_the_command_says_when_the_triplets_do_not_agree_on_the_fall(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    keeper, _ = _scripted_keeper(
+        monkeypatch,
+        [0.10, 0.09],
+        "start_or_last",
+        [AGREED, [0.030, 0.060, 0.040, 0.066]],
+        0.01,
+        masked_photometric=True,
+        require_holdout=False,
+        photometric_sigmas=2.0,
+    )
+    _echo_selection(keeper.report())  # type: ignore[arg-type]
+    out = capsys.readouterr().out
+    assert (
+        "kept the starting weights (the masked validation photometric loss fell by 2.0% ± " in out
+    )
+    assert "(one standard error over 4 validation triplets), less than the 2 standard errors" in out
+    assert "the triplets do not agree on it" in out
 
 
 def test_the_command_says_which_end_it_kept(
