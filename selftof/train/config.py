@@ -161,11 +161,12 @@ class TrainConfig:
     not the minimum of many noisy ones); auto: on for a run started with
     `--init` (a fine-tune), off otherwise. The last checkpoint stays the last weights (resume)."""
     keep_photometric_gain: float = 0.01
-    """keep_best=start_or_last: the last weights also need the validation photometric loss to
-    have fallen by at least this share of its start (0.01: 1 %), so the images confirm what
-    the zone hold-out says; 0: the hold-out alone decides. Set from nine simulated sessions
-    (docs/model-card.md): those the fine-tune truly improved moved it by 2-11 %, a clean room
-    it made 12 % worse by 0.1 % while its hold-out improved by 16 %."""
+    """keep_best=start_or_last: the last weights need the validation photometric loss
+    (`keep_photometric`) to have fallen by at least this share of its start (0.01: 1 %), so the
+    images confirm the change; 0: no confirmation (the last weights, or with
+    `keep_requires_holdout` the zone hold-out alone decides). The share was read off nine
+    simulated sessions (docs/model-card.md): those the fine-tune truly improved moved the
+    training loss's term by 2-11 %, a clean room it made 12 % worse by 0.1 %."""
     keep_photometric_sigmas: float = 2.0
     """keep_best=start_or_last: the photometric fall must also be at least this many standard
     errors (each validation triplet's fall, start against end): a fall the triplets do not
@@ -397,13 +398,13 @@ ALIGNED_POSE_FINETUNE: dict[str, str] = {
 what `--init` from a model without a trained PoseNet gets): the DepthNet at the full rate, tied
 to the zones (1.0), the paper's photometric losses (smoothness 0.1, no auto-mask, no per-pixel
 minimum), zones dropped as the bundled model was trained (20 %); the zones the hold-out hides
-are withheld from training, and the last weights are kept unless the hold-out over the whole
-session got worse or the validation photometric loss fell by less than 1 % (`start_or_last`,
-`keep_photometric_gain`). With `align_max_ambiguity` (a TrainConfig default) only
-triplets whose motion the images pin down are trained on. Measured on six simulated sessions
-(four held-out rooms, two domain-shifted), 300 cpu-preset steps from the bundled model
-(benchmarks/finetune_study.py, docs/model-card.md "Fine-tuning on a session with aligned
-poses"): -8.2 % on average, three sessions left at the start weights by the motion gate. Before
+are withheld from training, and the last weights are kept only when the images confirm them
+(`start_or_last`: the masked validation photometric loss 1 % and two standard errors lower,
+`keep_photometric_gain`, `keep_photometric_sigmas`; the zone hold-out reported, not
+deciding). With `align_max_ambiguity` (a TrainConfig default) only triplets whose motion the
+images pin down are trained on. Measured (benchmarks/finetune_study.py, docs/model-card.md
+"Fine-tuning on a session with aligned poses"; 300 cpu-preset steps from the bundled model):
+figures there, per session and rule. Before
 the gate, a clean room (`--scene simple`) got 28 % worse and the hold-out did not see it; the
 best of every validation (`keep_best=on`) kept earlier, worse weights than the last on three
 held-out rooms; on a validation clean room the hold-out improved while the depth got 12 %

@@ -14,15 +14,16 @@ Two signals on the validation frames, neither reading ground truth:
 `BestKeeper` measures them at the start of a run and at each validation, and keeps a copy of the
 weights that scored best on the zone hold-out, so a fine-tune (`selftof train --init ...`) ends
 with the best weights it passed through, which may be the ones it started from. With the rule
-`start_or_last` it compares only the two ends: the last weights, unless the hold-out at the end
-is worse than at the start, or the validation photometric loss did not fall by at least
-`min_photometric_gain` (the images must confirm the change), then the start's. The minimum of
-many noisy measurements is partly noise (on held-out rooms the best-of-every-validation kept
-earlier, worse weights than the last: docs/model-card.md, "Fine-tuning on a session with
-aligned poses"). The zone hold-out alone is not enough: the fine-tune ties the depth to the
-zones, and on a clean room the hold-out improved while the true abs_rel got 12 % worse; there
-the validation photometric loss moved by 0.1 %, where the sessions that truly improved moved it
-by 2-11 % (same section).
+`start_or_last` it compares only the two ends: the last weights when the validation photometric
+loss fell by at least `min_photometric_gain` and by `photometric_sigmas` standard errors over
+the validation triplets (the images confirm the change), and, with `require_holdout`, the
+hold-out at the end is no worse; else the start's. The minimum of many noisy measurements is
+partly noise (on held-out rooms the best-of-every-validation kept earlier, worse weights than
+the last: docs/model-card.md, "Fine-tuning on a session with aligned poses"). The zone hold-out
+does not tell on its own: the fine-tune ties the depth to the zones, and on a clean room the
+hold-out improved while the true abs_rel got 12 % worse, and on held-out rooms it got worse
+while the true abs_rel improved by 5-18 % (same file, "With the masked photometric
+confirmation").
 """
 
 from __future__ import annotations
