@@ -52,7 +52,6 @@ __all__ = [
     "holdout_signal",
     "masked_photometric",
     "photometric_fall",
-    "photometric_signal",
     "photometric_triplets",
 ]
 
@@ -155,7 +154,8 @@ def photometric_triplets(
         for raw in batches:
             batch = prepare(raw)
             if batch["images"].shape[1] != 3:
-                return None
+                values = []
+                break
             device = batch["images"].device
             for i in range(batch["images"].shape[0]):
                 one = {k: v[i : i + 1] if torch.is_tensor(v) else v for k, v in batch.items()}
@@ -167,19 +167,6 @@ def photometric_triplets(
                 break
     system.train(was_training)
     return values or None
-
-
-def photometric_signal(
-    system: SelfToFSystem,
-    batches: DataLoader[dict[str, Any]],
-    prepare: Prepare,
-    max_frames: int,
-    autocast: torch.dtype | None,
-    masked: bool = False,
-) -> float | None:
-    """Return the mean of `photometric_triplets` (None where it is None)."""
-    values = photometric_triplets(system, batches, prepare, max_frames, autocast, masked)
-    return None if values is None else sum(values) / len(values)
 
 
 def photometric_fall(start: SignalPoint, point: SignalPoint) -> tuple[float, float]:

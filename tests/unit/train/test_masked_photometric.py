@@ -14,7 +14,7 @@ from trainkit import tiny_train_config
 from selftof.data.dataset import TripletDataset
 from selftof.errors import UsageError
 from selftof.train.config import TrainConfig
-from selftof.train.selection import masked_photometric, photometric_signal
+from selftof.train.selection import masked_photometric, photometric_triplets
 from selftof.train.system import SelfToFSystem
 
 
@@ -29,12 +29,12 @@ def _still_batch(dataset: Path) -> dict[str, torch.Tensor]:
 
 
 def _signals(system: SelfToFSystem, batch: dict[str, torch.Tensor]) -> tuple[float, float]:
-    values = [
-        photometric_signal(system, [batch], lambda b: b, 0, None, masked=masked)  # type: ignore[arg-type]
-        for masked in (False, True)
-    ]
-    assert values[0] is not None and values[1] is not None
-    return values[0], values[1]
+    means = []
+    for masked in (False, True):
+        values = photometric_triplets(system, [batch], lambda b: b, 0, None, masked=masked)  # type: ignore[arg-type]
+        assert values is not None and len(values) == 2  # one per triplet
+        means.append(sum(values) / len(values))
+    return means[0], means[1]
 
 
 def test_a_region_one_source_cannot_explain_moves_the_loss_but_not_the_masked_signal(
