@@ -177,7 +177,7 @@ class TrainConfig:
     the start (the rule before 2026-12-24). Off: the hold-out is measured, reported and warned
     about, and the photometric confirmation alone decides, because on sessions with enough
     validation triplets the hold-out got worse on fine-tunes that made the true depth 5-18 %
-    better and never caught one the images confirmed (docs/model-card.md)."""
+    better and never caught one the photometric rule confirmed (docs/model-card.md)."""
     keep_photometric: Literal["masked", "loss"] = "masked"
     """Which validation photometric loss `keep_photometric_gain` reads: `masked`, the per-pixel
     minimum over the two sources with the pixels that no motion explains as well left out
