@@ -78,14 +78,15 @@ def triplet_signals(session: Path, run: Path, model: str) -> dict[str, list[floa
 
 
 def fall(signals: dict[str, list[float]], name: str) -> tuple[float, float]:
-    """The mean fall of a signal as a share of its start, and its standard error over triplets."""
-    import numpy as np
+    """The mean fall of a signal as a share of its start, and its standard error over triplets
+    (the keep rule's own `selftof.train.selection.photometric_fall`)."""
+    from selftof.train.selection import SignalPoint, photometric_fall
 
-    start, last = np.asarray(signals[f"start_{name}"]), np.asarray(signals[f"last_{name}"])
-    per_triplet = (start - last) / start.mean()
-    n = len(per_triplet)
-    se = per_triplet.std(ddof=1) / np.sqrt(n) if n > 1 else float("inf")
-    return float(per_triplet.mean()), float(se)
+    def point(end: str) -> SignalPoint:
+        values = signals[f"{end}_{name}"]
+        return SignalPoint(0, None, None, sum(values) / len(values), tuple(values))
+
+    return photometric_fall(point("start"), point("last"))
 
 
 def session_row(session: Path, work: Path, model: str) -> dict[str, Any]:
