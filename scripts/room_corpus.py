@@ -93,7 +93,7 @@ def _ingest_shards(args: argparse.Namespace, jobs: list[RoomJob]) -> list[Path]:
     from selftof.data.config import IngestConfig, LayoutConfig
     from selftof.data.ingest import ingest_logs
 
-    cfg = IngestConfig(layout=LayoutConfig(width=args.size, height=args.size))
+    cfg = IngestConfig(layout=LayoutConfig(width=args.size, height=args.size), stride=args.stride)
     (args.work / "ds").mkdir(parents=True, exist_ok=True)
     shards = []
     for k in range(0, len(jobs), args.shard_rooms):
@@ -125,11 +125,14 @@ def main(argv: list[str] | None = None) -> int:
         "--hires-every", type=int, default=8, help="Every n-th room at 640x480 (0: none)."
     )
     parser.add_argument("--size", type=int, default=128, help="Model input size of the shards.")
+    parser.add_argument(
+        "--stride", type=int, default=5, help="Ingest: a triplet target every N frames."
+    )
     parser.add_argument("--shard-rooms", type=int, default=24)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args(argv)
-    if args.rooms < 1 or args.frames < 3 or args.workers < 1 or args.shard_rooms < 1:
-        parser.error("--rooms, --workers, --shard-rooms >= 1 and --frames >= 3")
+    if min(args.rooms, args.workers, args.shard_rooms, args.stride) < 1 or args.frames < 3:
+        parser.error("--rooms, --workers, --shard-rooms, --stride >= 1 and --frames >= 3")
     (args.work / "logs").mkdir(parents=True, exist_ok=True)
     jobs = _room_jobs(args)
     todo = [j for j in jobs if not j.log.exists()]

@@ -125,7 +125,12 @@ class TrainConfig:
     `loss.pose_translation_weight` x translation error; every dataset needs poses, e.g. a
     simulated session) with the DepthNet frozen: a pretraining of the PoseNet for fine-tunes
     (`--init`). A PoseNet without trained weights in the init checkpoint starts from the
-    DepthNet's encoders (`selftof.models.loading.init_pose_from_depth`)."""
+    DepthNet's encoders (`selftof.models.loading.init_pose_from_depth`) unless `pose_init`
+    says fresh."""
+    pose_init: Literal["depth", "fresh"] = "depth"
+    """objective=supervised_pose from an `--init` file without a trained PoseNet: start the
+    PoseNet's encoders and fusion from the DepthNet's (`depth`), or from random weights
+    (`fresh`: its first convolution then sees the two frames apart from the first step)."""
     pose_source: PoseSource = "posenet"
     """Where the self-supervised warp takes the camera motion from: the PoseNet's prediction (the
     paper); the camera poses the datasets recorded (`dataset`: `world_T_cam`, a PoseStamped of the
@@ -261,6 +266,8 @@ class TrainConfig:
                 f"align_max_ambiguity must be a number >= 0 (0: keep every triplet), got "
                 f"{self.align_max_ambiguity}"
             )
+        if self.pose_init not in ("depth", "fresh"):
+            raise UsageError(f"pose_init must be depth or fresh, got {self.pose_init!r}")
         if self.pose_source not in POSE_SOURCES:
             raise UsageError(
                 f"pose_source must be one of {', '.join(POSE_SOURCES)}, got {self.pose_source!r}"

@@ -191,7 +191,8 @@ def start_weights(
     its last checkpoint whole. A fine-tune takes `init` (a training checkpoint, or a
     DepthNet-only export such as the bundled `default`, whose PoseNet then starts fresh), its
     residual head kept at its base (`match_init_head`); a supervised_pose run on an untrained
-    PoseNet starts it from the DepthNet's encoders (`init_pose_from_depth`).
+    PoseNet starts it from the DepthNet's encoders (`init_pose_from_depth`) unless
+    `cfg.pose_init` is fresh.
     """
     if cfg.pretrained and not resume and init is None:
         load_pretrained(system.depth_net, cfg.pretrained)
@@ -203,7 +204,11 @@ def start_weights(
     if init is not None:
         log.info("%s", load_init_weights(system, init).describe())
         match_init_head(system, init_model_config(init).head, cfg.model.head)
-        if cfg.objective == "supervised_pose" and not init_pose_trained(init):
+        if (
+            cfg.objective == "supervised_pose"
+            and cfg.pose_init == "depth"
+            and not init_pose_trained(init)
+        ):
             # An untrained PoseNet learns its poses faster from the trained DepthNet's features.
             init_pose_from_depth(system.pose_net, system.depth_net)
             log.info("PoseNet encoders and fusion from the DepthNet's, pose decoder fresh")

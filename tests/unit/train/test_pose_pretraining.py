@@ -47,6 +47,29 @@ def test_supervised_pose_trains_the_pose_net_and_holds_the_depth_net(
     assert init_pose_trained(summary.model_file)
 
 
+@pytest.mark.parametrize("pose_init", ["depth", "fresh"])
+def test_pose_init_says_where_an_untrained_pose_net_starts(
+    tiny_dataset: Path, init_run: Path, tmp_path: Path, pose_init: str
+) -> None:
+    from selftof.models.loading import init_pose_from_depth
+    from selftof.train.start import start_weights
+    from selftof.train.system import SelfToFSystem
+
+    cfg = tiny_train_config(objective="supervised_pose", pose_init=pose_init)
+    system = SelfToFSystem(cfg.model, cfg.loss, objective="supervised_pose")
+    start_weights(system, cfg, tmp_path / "last.pt", False, init_run)
+    spread = SelfToFSystem(cfg.model, cfg.loss, objective="supervised_pose")
+    spread.load_state_dict(system.state_dict())
+    init_pose_from_depth(spread.pose_net, spread.depth_net)
+    after = system.pose_net.state_dict()
+    first_conv = "encoder.conv1.weight"
+    untrained = load_checkpoint(init_run)["model"][f"pose_net.{first_conv}"]
+    spread_conv = spread.pose_net.state_dict()[first_conv]
+    assert not untrained.equal(spread_conv)
+    # fresh: the init file's untrained (random) PoseNet; depth: the DepthNet's conv, spread
+    assert after[first_conv].equal(untrained if pose_init == "fresh" else spread_conv)
+
+
 @pytest.mark.parametrize(
     "setting", [{"objective": "supervised_pose"}, {"pose_source": "dataset"}], ids=str
 )
