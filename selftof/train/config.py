@@ -142,6 +142,10 @@ class TrainConfig:
     align_steps: int = 100
     """pose_source=aligned: Adam steps per pyramid level of each pair's alignment (3 levels).
     Fewer align faster and less exactly (selftof.train.pose_alignment)."""
+    align_from_posenet: bool = True
+    """pose_source=aligned from an init file with a trained PoseNet (the bundled default): each
+    pair's alignment starts at the PoseNet's motion where that explains the images better than
+    no motion, else at the identity (false: always the identity)."""
     align_max_ambiguity: float = 0.3
     """pose_source=aligned: train only on the triplets whose two aligned motions the images pin
     down, each with a `motion_ambiguity` at most this (0.3: known to about a third of the
@@ -424,16 +428,17 @@ def finetune_settings(
     """Return `cfg` with the fine-tuning settings of an `--init` run, except the keys in `keep`
     (set by the user), and the `key=value` texts applied: FINETUNE, and for the self-supervised
     objective RECORDED_POSE_FINETUNE with `pose_source=dataset`, ALIGNED_POSE_FINETUNE with
-    `pose_source=aligned` (which an init checkpoint without a trained PoseNet gets unless the
-    user sets pose_source), else TRAINED_POSE_FINETUNE."""
+    `pose_source=aligned` (which every init gets unless the user sets pose_source: with a
+    trained PoseNet in the init, the alignment starts from its motions, `align_from_posenet`),
+    and with `pose_source=posenet` set by the user FRESH_POSE_FINETUNE for an untrained PoseNet,
+    else TRAINED_POSE_FINETUNE."""
     settings = dict(FINETUNE)
     self_supervised = cfg.objective == "self_supervised"
-    if self_supervised and cfg.pose_source == "posenet" and not pose_trained:
-        if "pose_source" in keep:
-            settings.update(FRESH_POSE_FINETUNE)
-        else:
-            settings["pose_source"] = "aligned"
-            settings.update(ALIGNED_POSE_FINETUNE)
+    if self_supervised and cfg.pose_source == "posenet" and "pose_source" not in keep:
+        settings["pose_source"] = "aligned"
+        settings.update(ALIGNED_POSE_FINETUNE)
+    elif self_supervised and cfg.pose_source == "posenet" and not pose_trained:
+        settings.update(FRESH_POSE_FINETUNE)
     elif self_supervised and cfg.pose_source == "aligned":
         settings.update(ALIGNED_POSE_FINETUNE)
     elif self_supervised and cfg.pose_source == "dataset":

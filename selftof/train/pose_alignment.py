@@ -45,6 +45,7 @@ from selftof.geometry.pose import invert_se3, rotation_to_axis_angle, se3_from_a
 from selftof.geometry.warp import inverse_warp
 from selftof.losses.photometric import photometric_error
 from selftof.models.depth_net import DepthNet
+from selftof.models.pose_net import PoseNet
 from selftof.models.predict import metric_depth
 
 __all__ = [
@@ -269,6 +270,7 @@ def align_triplets(
     progress: Callable[[int, int], None] | None = None,
     retry_ambiguity: float = RETRY_AMBIGUITY,
     retry: bool = True,
+    pose_net: PoseNet | None = None,
 ) -> AlignedTriplets:
     """Align every triplet of `triplets` (items as `selftof.data.dataset.TripletDataset`'s): each
     source's src_T_tgt on the depth `depth_net` predicts for the target, returned as
@@ -277,17 +279,24 @@ def align_triplets(
     far worse than the others (`RETRY_ERROR_RATIO`) or with a motion ambiguity over
     `retry_ambiguity` (inf: never) are aligned again from the other pairs' motions
     (`_retry_far_pairs`); a retry is kept where its error is lower. `retry=False`: the first
-    pass alone (benchmarks/alignment.py compares the two)."""
-    was_training = depth_net.training
-    depth_net.eval()
+    pass alone (benchmarks/alignment.py compares the two). With a trained `pose_net`, each
+    pair's first alignment starts at the PoseNet's motion where that explains the images better
+    than no motion (`_posenet_starts`), else at the identity."""
+    nets = [depth_net] if pose_net is None else [depth_net, pose_net]
+    modes = [net.training for net in nets]
+    for net in nets:
+        net.eval()
     try:
-        aligned = _align_from_identity(depth_net, triplets, device, batch_size, steps, progress)
+        aligned = _align_first_pass(
+            depth_net, triplets, device, batch_size, steps, progress, pose_net
+        )
         if retry:
             _retry_far_pairs(
                 depth_net, triplets, aligned, device, batch_size, steps, retry_ambiguity
             )
     finally:
-        depth_net.train(was_training)
+        for net, mode in zip(nets, modes, strict=True):
+            net.train(mode)
     return aligned
 
 
@@ -306,13 +315,66 @@ def _target_depth(
     return images, K, depth_m
 
 
-def _align_from_identity(
+def _posenet_starts(
+    pose_net: PoseNet,
+    items: list[dict[str, Any]],
+    images: torch.Tensor,
+    depth_m: torch.Tensor,
+    K: torch.Tensor,
+    device: torch.device | str,
+) -> list[torch.Tensor]:
+    """Each source's start (B, 4, 4), in slot order (t-k, t+k): the PoseNet's src_T_tgt where
+    its photometric error at the pyramid's coarsest level is below the identity's, else the
+    identity (a PoseNet off on an unfamiliar session then costs nothing)."""
+    zones = torch.stack([it["tof_depth_m"] for it in items]).unsqueeze(2).to(device)
+    valid = torch.stack([it["tof_valid"] for it in items]).unsqueeze(2).to(device)
+    eye = torch.eye(4, device=images.device).expand(len(items), 4, 4)
+    starts = []
+    with torch.no_grad():
+        for slot in (0, 2):
+            offset = slot - 1
+            predicted = pose_net.src_T_tgt(
+                images[:, 1],
+                images[:, slot],
+                offset,
+                zones[:, 1],
+                zones[:, slot],
+                valid[:, 1],
+                valid[:, slot],
+            ).float()
+            errors = [
+                _coarse_error(images[:, 1], images[:, slot], depth_m, K, T)
+                for T in (eye, predicted)
+            ]
+            better = (errors[1] < errors[0])[:, None, None]
+            starts.append(torch.where(better, predicted, eye))
+    return starts
+
+
+def _coarse_error(
+    target: torch.Tensor,
+    source: torch.Tensor,
+    depth_m: torch.Tensor,
+    K: torch.Tensor,
+    src_T_tgt: torch.Tensor,
+) -> torch.Tensor:
+    """(B,) the masked photometric error of the motions at the pyramid's coarsest level."""
+    factor = ALIGN_LEVELS[0]
+    tgt, src, depth = _level(target, factor), _level(source, factor), _level(depth_m, factor)
+    K_level = scale_intrinsics(
+        K, tgt.shape[-1] / target.shape[-1], tgt.shape[-2] / target.shape[-2]
+    )
+    return _masked_error(src, tgt, depth, K_level, src_T_tgt)
+
+
+def _align_first_pass(
     depth_net: DepthNet,
     triplets: Dataset[dict[str, Any]],
     device: torch.device | str,
     batch_size: int,
     steps: int,
     progress: Callable[[int, int], None] | None,
+    pose_net: PoseNet | None,
 ) -> AlignedTriplets:
     total = len(triplets)  # type: ignore[arg-type]
     out = np.zeros((total, 3, 4, 4), np.float64)
@@ -324,8 +386,13 @@ def _align_from_identity(
         images, K, depth_m = _target_depth(depth_net, items, device)
         rows = slice(start, start + len(items))
         world_T_cam = torch.eye(4, dtype=torch.float64).repeat(len(items), 3, 1, 1)
+        starts: list[torch.Tensor | None] = [None, None]
+        if pose_net is not None:
+            starts = list(_posenet_starts(pose_net, items, images, depth_m, K, device))
         for pair, slot in enumerate((0, 2)):
-            pairs = align_relative_poses(images[:, 1], images[:, slot], depth_m, K, steps=steps)
+            pairs = align_relative_poses(
+                images[:, 1], images[:, slot], depth_m, K, steps=steps, init_src_T_tgt=starts[pair]
+            )
             world_T_cam[:, slot] = invert_se3(pairs.src_T_tgt.double().cpu())
             error[rows, pair] = pairs.error.double().cpu().numpy()
             identity_error[rows, pair] = pairs.identity_error.double().cpu().numpy()
@@ -345,20 +412,15 @@ def _best_starts(
 ) -> torch.Tensor:
     """For each pair (B), the motion of `starts` (S, 4, 4) with the lowest photometric error at
     the pyramid's coarsest level, (B, 4, 4)."""
-    factor = ALIGN_LEVELS[0]
-    tgt, src, depth = _level(target, factor), _level(source, factor), _level(depth_m, factor)
-    K_level = scale_intrinsics(
-        K, tgt.shape[-1] / target.shape[-1], tgt.shape[-2] / target.shape[-2]
-    )
     count = len(starts)
     best = []
     with torch.no_grad():
         for b in range(len(target)):
-            errors = _masked_error(
-                src[b : b + 1].expand(count, -1, -1, -1),
-                tgt[b : b + 1].expand(count, -1, -1, -1),
-                depth[b : b + 1].expand(count, -1, -1, -1),
-                K_level[b : b + 1].expand(count, -1, -1),
+            errors = _coarse_error(
+                target[b : b + 1].expand(count, -1, -1, -1),
+                source[b : b + 1].expand(count, -1, -1, -1),
+                depth_m[b : b + 1].expand(count, -1, -1, -1),
+                K[b : b + 1].expand(count, -1, -1),
                 starts,
             )
             best.append(starts[int(torch.argmin(errors))])

@@ -272,10 +272,13 @@ class _Trainer:
                     )
             return tables
         tables = {}
+        from_posenet = self.cfg.align_from_posenet and self.pose_trained
         for name, split in present.items():
             total = len(split)  # type: ignore[arg-type]
+            start = ", each from the init PoseNet's motion where it fits" if from_posenet else ""
             self.notice(
-                f"aligning the camera poses of {total} {name} triplets on the init model's depth"
+                f"aligning the camera poses of {total} {name} triplets on the init model's "
+                f"depth{start}"
             )
             began = time.monotonic()
             result = align_triplets(
@@ -284,6 +287,7 @@ class _Trainer:
                 self.device,
                 steps=self.cfg.align_steps,
                 retry_ambiguity=self.cfg.align_max_ambiguity or math.inf,
+                pose_net=self.system.pose_net if from_posenet else None,
             )
             tables[name] = result.world_T_cam
             if name == "train":

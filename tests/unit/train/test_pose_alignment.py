@@ -174,6 +174,54 @@ def test_pairs_left_far_off_are_aligned_again_from_the_others_motions(
     assert aligned.error.max() < 0.01
 
 
+class _FixedPoseNet(torch.nn.Module):
+    """A stand-in PoseNet that predicts one motion for every pair."""
+
+    def __init__(self, motion: torch.Tensor) -> None:
+        super().__init__()
+        self.motion = motion
+
+    def src_T_tgt(self, target: torch.Tensor, *_: Any) -> torch.Tensor:
+        return self.motion.expand(len(target), 4, 4)
+
+
+@pytest.mark.parametrize("near", [True, False], ids=["near", "far-off"])
+def test_a_pose_net_starts_the_alignment_where_it_fits_better_than_no_motion(
+    monkeypatch: pytest.MonkeyPatch, near: bool
+) -> None:
+    """A 24 cm move the identity misses: a PoseNet near it starts each pair there and the first
+    pass finds it; one far off (half a metre back) fits worse than no motion and leaves the
+    identity start."""
+    source, depth, K = _fine_scene()
+    target = inverse_warp(source, depth, K, _motion(2.0)).image[0]
+
+    def target_depth(
+        _net: Any, items: list[dict[str, Any]], _device: Any
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        count = len(items)
+        images = torch.stack([source[0], target, source[0]]).expand(count, -1, -1, -1, -1)
+        return images, K.expand(count, 3, 3), depth.expand(count, 1, SIZE, SIZE)
+
+    monkeypatch.setattr(pose_alignment, "_target_depth", target_depth)
+    zones = {"tof_depth_m": torch.ones(3, 8, 8), "tof_valid": torch.ones(3, 8, 8, dtype=torch.bool)}
+    triplets = [zones, zones]
+    back = se3_from_axis_angle(torch.zeros(1, 3), torch.tensor([[0.0, 0.0, -0.5]]))
+    net = _FixedPoseNet(_motion(1.4) if near else back).train()
+    started = align_triplets(torch.nn.Identity(), triplets, retry=False, pose_net=net)  # type: ignore[arg-type]
+    assert net.training  # its mode is given back
+    plain = align_triplets(torch.nn.Identity(), triplets, retry=False)  # type: ignore[arg-type]
+    true = _motion(2.0).double().numpy()[0]
+    errors = [
+        rotation_error_deg(np.linalg.inv(aligned.world_T_cam[0, 2]), true)[0]
+        for aligned in (plain, started)
+    ]
+    assert errors[0] > 1.0  # from the identity: missed
+    if near:
+        assert errors[1] < 0.1 and started.error.max() < 0.1 * plain.error.min()
+    else:
+        np.testing.assert_array_equal(started.world_T_cam, plain.world_T_cam)
+
+
 def test_alignment_checks_its_inputs() -> None:
     source, depth, K = _scene(2)
     with pytest.raises(ShapeError, match="same"):

@@ -142,3 +142,25 @@ def test_an_export_carries_a_trained_pose_net_and_says_so(
     with pytest.raises(CheckpointError, match="no trained PoseNet"):
         export_depth_model(init_run, tmp_path / "bad.pt", pose_source=init_run)
     assert not (tmp_path / "bad.pt").exists()
+
+
+@pytest.mark.parametrize("from_posenet", [True, False])
+def test_an_aligned_fine_tune_starts_from_the_init_pose_nets_motions(
+    tiny_dataset: Path, init_run: Path, tmp_path: Path, from_posenet: bool
+) -> None:
+    from selftof.train.config import finetune_settings
+
+    pose_cfg = tiny_train_config(max_steps=1, objective="supervised_pose")
+    pose_run = train([tiny_dataset], tmp_path / "pose", pose_cfg, init=init_run).model_file
+    assert pose_run is not None and init_pose_trained(pose_run)
+    cfg = tiny_train_config(
+        max_steps=1, align_steps=2, align_max_ambiguity=0.0, align_from_posenet=from_posenet
+    )
+    cfg, applied = finetune_settings(cfg, {"align_from_posenet"}, pose_trained=True)
+    assert cfg.pose_source == "aligned" and "pose_source=aligned" in applied
+    notices: list[str] = []
+    train([tiny_dataset], tmp_path / "ft", cfg, init=pose_run, notice=notices.append)
+    aligning = [n for n in notices if n.startswith("aligning the camera poses")]
+    assert aligning and all(
+        ("from the init PoseNet's motion" in n) == from_posenet for n in aligning
+    )

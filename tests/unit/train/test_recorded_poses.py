@@ -113,7 +113,11 @@ def test_a_fine_tune_with_recorded_poses_gets_its_own_settings() -> None:
     assert aligned.pose_source == "aligned" and "pose_source=aligned" in applied
     assert aligned.optim.freeze_depth_steps == 0 and aligned.optim.depth_lr_scale == 1.0
     assert aligned.keep_best == "start_or_last" and aligned.reserve_holdout_zones
-    trained, _ = finetune_settings(tiny_train_config(), set(), pose_trained=True)
+    # A trained PoseNet in the init: still aligned unasked (its motions start the alignment);
+    # asked for, it trains with no hold.
+    unasked, _ = finetune_settings(tiny_train_config(), set(), pose_trained=True)
+    assert unasked.pose_source == "aligned" and unasked.align_from_posenet
+    trained, _ = finetune_settings(tiny_train_config(), {"pose_source"}, pose_trained=True)
     assert trained.pose_source == "posenet" and trained.optim.freeze_depth_steps == 0
 
 
