@@ -50,14 +50,15 @@ def triplet_signals(session: Path, run: Path, model: str) -> dict[str, list[floa
     from selftof.train.pose_alignment import AlignedPoses
     from selftof.train.selection import masked_photometric
     from selftof.train.system import SelfToFSystem
-    from selftof.train.trainer import ALIGNED_POSES_FILE
+    from selftof.train.trainer import ALIGNED_POSES_FILE, measured_val_triplets
 
     cfg = from_dict(TrainConfig, json.loads((run / "config.json").read_text()))
     _, val = open_training_data([session], cfg)
     if val is None:
         raise SystemExit(f"{session} has no validation triplets")
+    val = measured_val_triplets(val, cfg, cfg.batch_size)  # those the run aligned and read
     with np.load(run / ALIGNED_POSES_FILE, allow_pickle=False) as data:
-        val = AlignedPoses(val, np.asarray(data["val"], np.float64))
+        val = AlignedPoses(val, np.asarray(data["val"], np.float64)[: len(val)])  # type: ignore[arg-type]
     system = SelfToFSystem(cfg.model, cfg.loss, cfg.objective, cfg.pose_source)
     losses = {"loss": cfg.loss, "masked": masked_photometric(cfg.loss)}
     out: dict[str, list[float]] = {}

@@ -157,6 +157,19 @@ class _Run:
     """This epoch's summed losses."""
 
 
+def measured_val_triplets(
+    val_set: Dataset[dict[str, Any]], cfg: TrainConfig, batch_size: int
+) -> Dataset[dict[str, Any]]:
+    """The validation triplets a run ever reads: validation and the keep rule's signals stop
+    after the batch that reaches `val_max_frames` (the loader is in order), so an aligned
+    fine-tune aligns only these; all of them with `val_max_frames=0`."""
+    total = len(val_set)  # type: ignore[arg-type]
+    if not cfg.val_max_frames:
+        return val_set
+    read = -(-cfg.val_max_frames // batch_size) * batch_size
+    return val_set if read >= total else Subset(val_set, list(range(read)))
+
+
 def _pose_trained(cfg: TrainConfig, state: dict[str, Any] | None, init: Path | None) -> bool:
     """Whether the run's PoseNet is (or will be) trained, as its checkpoints record it: it learns
     in a supervised_pose run and a self-supervised one on its own poses; otherwise (supervised,
@@ -209,6 +222,8 @@ class _Trainer:
         aligned: dict[str, npt.NDArray[np.float64]] = {}
         trains_nothing = False
         if cfg.pose_source == "aligned":
+            if val_set is not None:
+                val_set = measured_val_triplets(val_set, cfg, self.per_rank_batch)
             aligned = self._aligned_poses({"train": train_set, "val": val_set})
             train_set = AlignedPoses(train_set, aligned["train"])
             if val_set is not None:
@@ -264,6 +279,9 @@ class _Trainer:
                     f"start aligned, {path.name} ({err}); start a new run with --init"
                 ) from err
             for name, split in present.items():
+                # Runs before measured_val_triplets aligned every validation triplet: the
+                # first ones are those it keeps.
+                tables[name] = tables[name][: len(split)]  # type: ignore[arg-type]
                 if tables[name].shape != (len(split), 3, 4, 4):  # type: ignore[arg-type]
                     raise TrainError(
                         f"cannot resume {self.run_dir}: {path.name} holds poses for "

@@ -36,7 +36,13 @@ from selftof.train.pose_alignment import (
     motion_ambiguity,
 )
 from selftof.train.system import SelfToFSystem
-from selftof.train.trainer import ALIGNED_POSES_FILE, TRAIN_AMBIGUITY, TrainError, train
+from selftof.train.trainer import (
+    ALIGNED_POSES_FILE,
+    TRAIN_AMBIGUITY,
+    TrainError,
+    measured_val_triplets,
+    train,
+)
 
 SIZE = 64
 
@@ -286,6 +292,29 @@ def test_aligned_fine_tune_saves_its_poses_and_resumes_with_them(
     (run / ALIGNED_POSES_FILE).unlink()
     with pytest.raises(TrainError, match="poses its start aligned"):
         train([tiny_dataset], run, longer, resume=True)
+
+
+def test_only_the_validation_triplets_a_run_reads_are_aligned(
+    tiny_dataset: Path, init_run: Path, tmp_path: Path
+) -> None:
+    items = list(range(100))
+    read = [
+        len(measured_val_triplets(items, tiny_train_config(val_max_frames=m), b))  # type: ignore[arg-type]
+        for m, b in [(64, 8), (64, 6), (0, 8), (200, 8)]
+    ]
+    assert read == [64, 66, 100, 100]
+    val_triplets = len(TripletDataset(tiny_dataset, "val"))
+    assert val_triplets > 1  # so a cap of one batch of one leaves some out
+    cfg = tiny_train_config(
+        max_steps=1, pose_source="aligned", align_steps=2, align_max_ambiguity=0.0
+    )
+    cfg, _ = finetune_settings(cfg, {"val_max_frames"}, pose_trained=False)
+    run = tmp_path / "run"
+    train(
+        [tiny_dataset], run, dataclasses.replace(cfg, val_max_frames=1, batch_size=1), init=init_run
+    )
+    with np.load(run / ALIGNED_POSES_FILE) as saved:
+        assert saved["val"].shape == (1, 3, 4, 4)
 
 
 def test_a_fine_tune_says_when_few_validation_triplets_confirm_it(
