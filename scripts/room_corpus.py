@@ -90,10 +90,13 @@ def _render(job: RoomJob) -> dict[str, Any]:
 
 
 def _ingest_shards(args: argparse.Namespace, jobs: list[RoomJob]) -> list[Path]:
-    from selftof.data.config import IngestConfig, LayoutConfig
+    from selftof.data.config import IngestConfig, LayoutConfig, TripletConfig
     from selftof.data.ingest import ingest_logs
 
-    cfg = IngestConfig(layout=LayoutConfig(width=args.size, height=args.size), stride=args.stride)
+    cfg = IngestConfig(
+        layout=LayoutConfig(width=args.size, height=args.size),
+        triplets=TripletConfig(stride=args.stride),
+    )
     (args.work / "ds").mkdir(parents=True, exist_ok=True)
     shards = []
     for k in range(0, len(jobs), args.shard_rooms):
