@@ -20,6 +20,8 @@ retry's cost.
 
     .venv/bin/python benchmarks/alignment.py --model default --session held-91 --session simple-1
     .venv/bin/python benchmarks/alignment.py --model default --session held-83 --compare-retry
+    .venv/bin/python benchmarks/alignment.py --model default --session held-91 --steps 30 \
+        --pose-from default --no-true-depth      # started at the bundled PoseNet's motions
 """
 
 from __future__ import annotations
@@ -35,14 +37,23 @@ import torch
 
 from selftof.data.dataset import TripletDataset
 from selftof.evaluation.pose import pose_errors, source_relative_poses
-from selftof.models.loading import load_depth_model
+from selftof.models.loading import load_depth_model, load_pose_net
 from selftof.train.config import TrainConfig
 from selftof.train.pose_alignment import ALIGN_STEPS, align_relative_poses, align_triplets
 
 
-def session_errors(session: Path, model: str, steps: int, bar: float) -> dict[str, Any]:
-    """Return the pose errors of the alignment on the model's depth and on the true depth, and
-    the motion ambiguities on the model's depth with the errors of the triplets under `bar`."""
+def session_errors(
+    session: Path,
+    model: str,
+    steps: int,
+    bar: float,
+    pose_from: str | None = None,
+    true_depth: bool = True,
+) -> dict[str, Any]:
+    """Return the pose errors of the alignment on the model's depth and (`true_depth`) on the
+    true depth, and the motion ambiguities on the model's depth with the errors of the triplets
+    under `bar`; `pose_from`: a checkpoint whose PoseNet starts each pair on the model's depth,
+    as a fine-tune from an init with a trained PoseNet does (`align_from_posenet`)."""
     dataset = TripletDataset(session, "train", poses=True)
     if not dataset.has_gt:
         raise SystemExit(f"{session} has no ground-truth depth to align on")
@@ -51,9 +62,29 @@ def session_errors(session: Path, model: str, steps: int, bar: float) -> dict[st
     )
     start = time.monotonic()
     net = load_depth_model(model).net.float()
-    aligned = align_triplets(net, dataset, steps=steps)
+    pose = load_pose_net(pose_from) if pose_from is not None else None
+    if pose_from is not None and pose is None:
+        raise SystemExit(f"{pose_from} holds no PoseNet")
+    aligned = align_triplets(net, dataset, steps=steps, pose_net=pose.net if pose else None)
     model_s = time.monotonic() - start
     on_model = source_relative_poses(aligned.world_T_cam)
+    model_errors = pose_errors(on_model, truth).summary() or {}
+    per_triplet = aligned.ambiguity.max(axis=1)
+    pinned = np.tile(per_triplet <= bar, 2)  # source_relative_poses: every t-k pair, then t+k
+    pinned_errors = pose_errors(on_model[pinned], truth[pinned]).summary() if pinned.any() else None
+    row = {
+        "session": session.name,
+        "pairs": len(truth),
+        "true_translation_mm": float(np.linalg.norm(truth[:, :3, 3], axis=1).mean() * 1000),
+        "model": model_errors,
+        "ambiguity": float(np.median(per_triplet)),
+        "pinned": int(pinned.sum() // 2),
+        "triplets": len(per_triplet),
+        "pinned_errors": pinned_errors,
+        "model_s": model_s,
+    }
+    if not true_depth:
+        return row
     items = [dataset[i] for i in range(len(dataset))]
     images = torch.stack([it["images"] for it in items])
     K = torch.stack([it["K"] for it in items])
@@ -74,22 +105,9 @@ def session_errors(session: Path, model: str, steps: int, bar: float) -> dict[st
         ).error
         for i, s in enumerate((0, 2))
     ]
-    model_errors = pose_errors(on_model, truth).summary() or {}
-    truth_errors = pose_errors(on_truth, truth).summary() or {}
-    per_triplet = aligned.ambiguity.max(axis=1)
-    pinned = np.tile(per_triplet <= bar, 2)  # source_relative_poses: every t-k pair, then t+k
-    pinned_errors = pose_errors(on_model[pinned], truth[pinned]).summary() if pinned.any() else None
     return {
-        "session": session.name,
-        "pairs": len(truth),
-        "true_translation_mm": float(np.linalg.norm(truth[:, :3, 3], axis=1).mean() * 1000),
-        "model": model_errors,
-        "true_depth": truth_errors,
-        "ambiguity": float(np.median(per_triplet)),
-        "pinned": int(pinned.sum() // 2),
-        "triplets": len(per_triplet),
-        "pinned_errors": pinned_errors,
-        "model_s": model_s,
+        **row,
+        "true_depth": pose_errors(on_truth, truth).summary() or {},
         "error_aligned_true_depth": float(torch.cat([a.error for a in on_true_depth]).median()),
         "error_true_pose": float(torch.cat(at_true_pose).median()),
     }
@@ -143,6 +161,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--compare-retry", action="store_true", help="also align without the retry and compare"
     )
+    parser.add_argument(
+        "--pose-from", help="a checkpoint whose PoseNet starts each alignment (align_from_posenet)"
+    )
+    parser.add_argument(
+        "--no-true-depth", action="store_true", help="skip the alignment on the true depth"
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     print(
@@ -152,15 +176,27 @@ def main(argv: list[str] | None = None) -> int:
     )
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for session in args.session:
-        r = session_errors(session, args.model, args.steps, args.max_ambiguity)
-        m, t, p = r["model"], r["true_depth"], r["pinned_errors"]
+        r = session_errors(
+            session,
+            args.model,
+            args.steps,
+            args.max_ambiguity,
+            args.pose_from,
+            not args.no_true_depth,
+        )
+        m, p = r["model"], r["pinned_errors"]
+        t = r.get("true_depth", {"rot_deg": float("nan"), "tr_deg": float("nan")})
         kept = f"{p['rot_deg']:.2f} / {p['tr_deg']:.1f}" if p else "none"
+        photometric = (
+            f"{r['error_aligned_true_depth']:.4f} / {r['error_true_pose']:.4f}"
+            if "error_true_pose" in r
+            else "not run"
+        )
         print(
             f"| {r['session']} | {r['pairs']} | {r['true_translation_mm']:.0f} | "
             f"{m['rot_deg']:.2f} | {m['tr_deg']:.1f} | {t['rot_deg']:.2f} | {t['tr_deg']:.1f} | "
             f"{r['ambiguity']:.2f} | {r['pinned']}/{r['triplets']} | {kept} | "
-            f"{r['model_s']:.0f} | {r['error_aligned_true_depth']:.4f} / "
-            f"{r['error_true_pose']:.4f} |",
+            f"{r['model_s']:.0f} | {photometric} |",
             flush=True,
         )
     if not args.compare_retry:
