@@ -237,7 +237,11 @@ def command(
         if cfg.pose_source == "dataset":
             pose = "the datasets' recorded camera poses (pose_source=dataset)"
         elif cfg.pose_source == "aligned":
-            pose = "camera poses aligned on the init model's depth (pose_source=aligned)"
+            seeded = cfg.align_from_posenet and start.pose_trained
+            pose = "camera poses aligned on the init model's depth" + (
+                ", started at its PoseNet's motions" if seeded else ""
+            )
+            pose += " (pose_source=aligned)"
         else:
             pose = ("a trained" if start.pose_trained else "an untrained") + " PoseNet"
         click.echo(
