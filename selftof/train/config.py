@@ -142,6 +142,11 @@ class TrainConfig:
     align_steps: int = 100
     """pose_source=aligned: Adam steps per pyramid level of each pair's alignment (3 levels).
     Fewer align faster and less exactly (selftof.train.pose_alignment)."""
+    align_max_triplets: int = 0
+    """pose_source=aligned: align and train on at most this many training triplets, evenly
+    spaced over the datasets (0: all). Alignment takes a few seconds a triplet on one CPU
+    thread, so a long log's thousands take hours; a 300-step fine-tune of batch 8 sees 2,400
+    samples. Not measured for accuracy (the sessions measured have under 110 triplets)."""
     align_from_posenet: bool = True
     """pose_source=aligned from an init file with a trained PoseNet (the bundled default): each
     pair's alignment starts at the PoseNet's motion where that explains the images better than
@@ -263,6 +268,10 @@ class TrainConfig:
             raise UsageError(f"val_every_steps must be >= 0, got {self.val_every_steps}")
         if not 0.0 <= self.photometric_aug <= 1.0:
             raise UsageError(f"photometric_aug must be in [0, 1], got {self.photometric_aug}")
+        if self.align_max_triplets < 0:
+            raise UsageError(
+                f"align_max_triplets must be >= 0 (0: all), got {self.align_max_triplets}"
+            )
         if self.align_steps < 1:
             raise UsageError(f"align_steps must be >= 1, got {self.align_steps}")
         if not 0.0 <= self.align_max_ambiguity < math.inf:

@@ -157,6 +157,12 @@ class _Run:
     """This epoch's summed losses."""
 
 
+ALIGN_NEWS_S = 30.0
+"""Seconds between the alignment's progress notices."""
+ALIGN_LONG_MIN = 10.0
+"""An alignment with more minutes left than this says how to align fewer triplets."""
+
+
 def measured_val_triplets(
     val_set: Dataset[dict[str, Any]], cfg: TrainConfig, batch_size: int
 ) -> Dataset[dict[str, Any]]:
@@ -222,6 +228,7 @@ class _Trainer:
         aligned: dict[str, npt.NDArray[np.float64]] = {}
         trains_nothing = False
         if cfg.pose_source == "aligned":
+            train_set = self._spaced_train_triplets(train_set)
             if val_set is not None:
                 val_set = measured_val_triplets(val_set, cfg, self.per_rank_batch)
             aligned = self._aligned_poses({"train": train_set, "val": val_set})
@@ -304,6 +311,7 @@ class _Trainer:
                 split,
                 self.device,
                 steps=self.cfg.align_steps,
+                progress=self._alignment_news(name, began),
                 retry_ambiguity=self.cfg.align_max_ambiguity or math.inf,
                 pose_net=self.system.pose_net if from_posenet else None,
             )
@@ -316,6 +324,40 @@ class _Trainer:
                 f"{float(result.error.mean()):.4f} aligned"
             )
         return tables
+
+    def _spaced_train_triplets(self, train_set: Dataset[dict[str, Any]]) -> Dataset[dict[str, Any]]:
+        """At most `align_max_triplets` training triplets, evenly spaced over the datasets (the
+        same ones on a resume), so a long log aligns in bounded time; all with 0."""
+        cap, total = self.cfg.align_max_triplets, len(train_set)  # type: ignore[arg-type]
+        if not cap or total <= cap:
+            return train_set
+        picks = np.unique(np.round(np.linspace(0, total - 1, cap)).astype(np.int64))
+        self.notice(
+            f"aligning and training on {len(picks)} of the {total} training triplets, evenly "
+            f"spaced (align_max_triplets={cap})"
+        )
+        return Subset(train_set, picks.tolist())
+
+    def _alignment_news(self, name: str, began: float) -> Callable[[int, int], None]:
+        """A progress callback of the alignment's first pass: a notice every ALIGN_NEWS_S with
+        the time left, and how to align fewer when that is long."""
+        last = [began]
+
+        def news(done: int, total: int) -> None:
+            now = time.monotonic()
+            if done >= total or now - last[0] < ALIGN_NEWS_S:
+                return
+            last[0] = now
+            left_min = (now - began) / done * (total - done) / 60.0
+            hint = ""
+            if name == "train" and left_min > ALIGN_LONG_MIN and not self.cfg.align_max_triplets:
+                hint = "; --set align_max_triplets=N aligns and trains on an evenly spaced N"
+            self.notice(
+                f"aligned {done}/{total} {name} triplets in {now - began:.0f} s, about "
+                f"{left_min:.0f} min left before the retries{hint}"
+            )
+
+        return news
 
     def _pinned_triplets(
         self, train_set: Dataset[dict[str, Any]], ambiguity: npt.NDArray[np.float64] | None

@@ -317,6 +317,41 @@ def test_only_the_validation_triplets_a_run_reads_are_aligned(
         assert saved["val"].shape == (1, 3, 4, 4)
 
 
+def test_a_long_alignment_says_how_far_it_is_and_a_cap_spaces_the_triplets(
+    tiny_dataset: Path, init_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    train_triplets = len(TripletDataset(tiny_dataset, "train"))
+    assert train_triplets > 2
+    original = trainer_module.align_triplets
+
+    def slow(*args: Any, progress: Callable[[int, int], None], **kwargs: Any) -> Any:
+        progress(1, 40)  # as if 1 of 40 were done after a long while
+        return original(*args, progress=progress, **kwargs)
+
+    monkeypatch.setattr(trainer_module, "align_triplets", slow)
+    monkeypatch.setattr(trainer_module, "ALIGN_NEWS_S", 0.0)
+    monkeypatch.setattr(trainer_module, "ALIGN_LONG_MIN", -1.0)
+    cfg = tiny_train_config(
+        max_steps=1, pose_source="aligned", align_steps=2, align_max_ambiguity=0.0
+    )
+    cfg, _ = finetune_settings(cfg, set(), pose_trained=False)
+    notices: list[str] = []
+    run = tmp_path / "run"
+    train([tiny_dataset], run, cfg, init=init_run, notice=notices.append)
+    news = [n for n in notices if n.startswith("aligned 1/40 train triplets in ")]
+    assert news and "min left" in news[0] and "align_max_triplets=N" in news[0]
+    capped = dataclasses.replace(cfg, align_max_triplets=2)
+    notices.clear()
+    train([tiny_dataset], tmp_path / "capped", capped, init=init_run, notice=notices.append)
+    said = f"aligning and training on 2 of the {train_triplets} training triplets, evenly spaced"
+    assert any(n.startswith(said) for n in notices)
+    assert not any("align_max_triplets=N" in n for n in notices)  # a cap is set: no hint
+    with np.load(tmp_path / "capped" / ALIGNED_POSES_FILE) as saved:
+        assert saved["train"].shape == (2, 3, 4, 4)
+    with pytest.raises(UsageError, match="align_max_triplets"):
+        dataclasses.replace(cfg, align_max_triplets=-1)
+
+
 def test_a_fine_tune_says_when_few_validation_triplets_confirm_it(
     tiny_dataset: Path, init_run: Path, tmp_path: Path
 ) -> None:
