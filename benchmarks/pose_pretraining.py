@@ -5,7 +5,7 @@ bundled default) and every session dataset with ground-truth poses, the PoseNet 
 source pairs of each triplet (`selftof.inference.evaluate_pose`, as `selftof evaluate` scores
 them) and the rotation and translation direction errors are averaged over the pairs. Beside
 them: the true motion's mean rotation (what predicting no rotation scores) and, with
-`--aligned WORK`, the errors of the poses a `benchmarks/finetune_study.py` run aligned on the
+`--aligned WORK` (repeatable), the errors of the poses a `benchmarks/finetune_study.py` run aligned on the
 same session (its result.json `aligned_pose`; the study's fine-tune of SESSION is in
 WORK/SESSION). The paper's NYU figures are 1.5 deg and 30 deg.
 
@@ -44,15 +44,15 @@ def true_rotation_deg(session: Path) -> float:
     return float(np.mean(rotation_error_deg(identity, truths)))
 
 
-def aligned_errors(work: Path | None, session: Path) -> dict[str, float] | None:
-    """The aligned poses' errors a finetune_study run recorded for the session, if any."""
-    if work is None:
-        return None
-    result = work / session.name / "result.json"
-    if not result.is_file():
-        return None
-    aligned = json.loads(result.read_text()).get("aligned_pose")
-    return dict(aligned) if aligned else None
+def aligned_errors(works: list[Path], session: Path) -> dict[str, float] | None:
+    """The aligned poses' errors a finetune_study run recorded for the session, if any (the
+    first of the work folders that has the session)."""
+    for work in works:
+        result = work / session.name / "result.json"
+        if result.is_file():
+            aligned = json.loads(result.read_text()).get("aligned_pose")
+            return dict(aligned) if aligned else None
+    return None
 
 
 def score(model: str, session: Path) -> dict[str, Any]:
@@ -97,7 +97,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--model", action="append", required=True, help="a checkpoint or run")
     parser.add_argument("--session", type=Path, action="append", required=True)
-    parser.add_argument("--aligned", type=Path, help="a finetune_study.py work folder")
+    parser.add_argument(
+        "--aligned", type=Path, action="append", default=[], help="finetune_study.py work folders"
+    )
     parser.add_argument("--json", type=Path, help="write the rows here too")
     args = parser.parse_args(argv)
     rows = []
