@@ -5,8 +5,8 @@ bundled default) and every session dataset with ground-truth poses, the PoseNet 
 source pairs of each triplet (`selftof.inference.evaluate_pose`, as `selftof evaluate` scores
 them) and the rotation and translation direction errors are averaged over the pairs. Beside
 them: the true motion's mean rotation (what predicting no rotation scores) and, with
-`--aligned WORK` (repeatable), the errors of the poses a `benchmarks/finetune_study.py` run aligned on the
-same session (its result.json `aligned_pose`; the study's fine-tune of SESSION is in
+`--aligned WORK` (repeatable), the errors of the poses a `benchmarks/finetune_study.py` run
+aligned on the same session (its result.json `aligned_pose`; the study's fine-tune of SESSION is in
 WORK/SESSION). The paper's NYU figures are 1.5 deg and 30 deg.
 
     .venv/bin/python benchmarks/pose_pretraining.py --model /tmp/pose-fresh/model.pt \\
