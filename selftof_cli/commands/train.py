@@ -39,15 +39,15 @@ sessions have them), so that the fine-tune starts with poses that are already go
 camera: motion capture, visual-inertial odometry, the simulator) instead of the PoseNet's.
 --set pose_source=aligned (with --init) warps with poses found before the run by aligning each
 triplet's frames on the init model's depth: no pose topic, no PoseNet (docs/training.md). A
-fine-tune from a model without a trained PoseNet (--init default) does this unless
-pose_source is set, trains only on the triplets whose motion the images pin down
-(align_max_ambiguity), withholds the zones the zone hold-out hides, and keeps the last weights
-only if the images confirm them: the masked validation photometric loss fell by 1 % or more
-and by two standard errors over the validation triplets (reserve_holdout_zones=true
-keep_best=start_or_last keep_photometric_gain=0.01 keep_photometric_sigmas=2): otherwise
-model.pt is the starting weights, and the command says why (a short session: ingest it with
---stride 1 for enough validation triplets);
---set pose_source=posenet trains a fresh PoseNet.
+fine-tune (--init, e.g. --init default) does this unless pose_source is set (an init with a
+trained PoseNet starts each pair's alignment at its motion where that fits), trains only on the
+triplets whose motion the images pin down (align_max_ambiguity), withholds the zones the zone
+hold-out hides, and keeps the last weights only if the images confirm them: the masked
+validation photometric loss fell by 1 % or more and by two standard errors over the validation
+triplets (reserve_holdout_zones=true keep_best=start_or_last keep_photometric_gain=0.01
+keep_photometric_sigmas=2): otherwise model.pt is the starting weights, and the command says why
+(a short session: ingest it with --stride 1 for enough validation triplets);
+--set pose_source=posenet trains the PoseNet along (the init's, or a fresh one).
 
 Runs on a GPU when there is one (--device), on the CPU otherwise; under
 `torchrun --nproc_per_node N` the same command trains with DistributedDataParallel.
