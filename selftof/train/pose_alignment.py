@@ -5,7 +5,8 @@ frame of each triplet is found by direct image alignment, as visual odometry doe
 metric depth comes from the `--init` model (MMS-scaled by the zones), and the 6 parameters of the
 motion (axis-angle, translation in metres) minimise the masked mean photometric error the
 self-supervised loss uses (0.85 DSSIM + 0.15 L1) between the target and the source warped into
-it. They start at the identity and are refined coarse to fine over an image pyramid (1/4, 1/2,
+it. They start at the identity (or, given a trained PoseNet, at its motion where that fits
+better) and are refined coarse to fine over an image pyramid (1/4, 1/2,
 full size) with Adam; a pair that ends with an error over twice the median of its split's, or
 with a motion the images do not pin down, is aligned again from the best fitting motion of the
 other pairs (a robot's motion changes little between triplets, and a turn of a few degrees can
