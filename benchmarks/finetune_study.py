@@ -4,7 +4,9 @@ For every session dataset (simulated, so ground truth exists, but training never
 the starting model with `selftof evaluate` (abs_rel against ground truth at SR 0, the zone
 hold-out, and the PoseNet's pose errors when the model has one), fine-tune it exactly as a user
 would (`selftof train DS -o RUN --init MODEL --preset cpu --max-steps N`, self-supervised, with
-the fine-tuning defaults it applies and says), and score the fine-tuned model the same way. Runs
+the fine-tuning defaults it applies and says), and score the fine-tuned model the same way
+(`--also-last`: the candidates it did not keep too, its last weights and the blend of its start
+and last that `keep_blend` measures). Runs
 `--jobs` sessions at once, each with `--threads` torch threads. Prints a Markdown table; results
 and every run are kept in `--work` (a finished session is not run again).
 
@@ -153,26 +155,57 @@ def study_session(
     if aligned is not None:
         result["aligned_pose"] = aligned
     best = (selection or {}).get("best") or {}
-    if also_last and selection and selection.get("kept") and best.get("step") != steps:
-        last = folder / "eval-last"
-        checkpoint = run / LAST_CHECKPOINT
-        _selftof(
-            [
-                "evaluate",
-                str(session),
-                "--model",
-                str(checkpoint),
-                "-o",
-                str(last),
-                "--force",
-                *common,
-            ],
-            threads,
-            log,
-        )
-        result["last"] = _scores(last)
+    kept_weights = (selection or {}).get("kept_weights")
+    trained = bool(selection) and (selection.get("last") or {}).get("step") != (
+        selection.get("start") or {}
+    ).get("step")
+    if also_last and selection and selection.get("kept") and trained:
+        if best.get("step") != steps or kept_weights == "blend":
+            result["last"] = _score_checkpoint(
+                session, run / LAST_CHECKPOINT, folder, "last", threads, log
+            )
+        share = selection.get("blend_share")
+        if share and kept_weights != "blend":
+            blend_file = folder / "blend.pt"
+            write_blend(run, model, float(share), blend_file)
+            result["blend"] = _score_checkpoint(session, blend_file, folder, "blend", threads, log)
+            blend_file.unlink()
     done.write_text(json.dumps(result, indent=2))
     return result
+
+
+def _score_checkpoint(
+    session: Path, checkpoint: Path, folder: Path, name: str, threads: int, log: Path
+) -> dict[str, Any]:
+    """`selftof evaluate` a checkpoint on the session (into folder/eval-NAME); its scores."""
+    out = folder / f"eval-{name}"
+    common = ["--methods", "selftof", "--figure-frames", "0"]
+    _selftof(
+        ["evaluate", str(session), "--model", str(checkpoint), "-o", str(out), "--force", *common],
+        threads,
+        log,
+    )
+    return _scores(out)
+
+
+def write_blend(run: Path, model: str, share: float, out: Path) -> None:
+    """Write the blend of the --init model's weights and the run's last weights (`share` of
+    the last; selftof.train.selection.blend_states) as a checkpoint `selftof evaluate` reads:
+    the candidate a start_or_last fine-tune measures besides its two ends."""
+    from selftof.config import from_dict
+    from selftof.io.checkpoint import load_checkpoint, save_checkpoint
+    from selftof.models.loading import LAST_CHECKPOINT, load_init_weights
+    from selftof.train.config import TrainConfig
+    from selftof.train.selection import blend_states
+    from selftof.train.system import SelfToFSystem
+
+    cfg = from_dict(TrainConfig, json.loads((run / "config.json").read_text()))
+    system = SelfToFSystem(cfg.model, cfg.loss, cfg.objective, cfg.pose_source)
+    load_init_weights(system, model)
+    last = load_checkpoint(run / LAST_CHECKPOINT)
+    record = {k: v for k, v in last.items() if k not in ("optimizer", "scaler", "rng")}
+    record["model"] = blend_states(system.state_dict(), last["model"], share)
+    save_checkpoint(out, record)
 
 
 def markdown(results: list[dict[str, Any]], steps: int) -> str:
@@ -194,15 +227,20 @@ def markdown(results: list[dict[str, Any]], steps: int) -> str:
         change = a["abs_rel"] / b["abs_rel"] - 1
         changes.append(change)
         selection = r.get("selection") or {}
-        kept = (selection.get("best") or {}).get("step") if selection.get("kept") else None
+        kept: Any = (selection.get("best") or {}).get("step") if selection.get("kept") else None
+        if selection.get("kept_weights") == "blend":
+            kept = f"blend of 0 and {kept}"
         last = (r.get("last") or {}).get("abs_rel")
         last_text = "-" if last is None else f"{last:.4f} ({last / b['abs_rel'] - 1:+.1%})"
+        blend = (r.get("blend") or {}).get("abs_rel")
+        if blend is not None:
+            last_text += f"; blend {blend:.4f} ({blend / b['abs_rel'] - 1:+.1%})"
         pose = a if a.get("rot_deg") is not None else r.get("aligned_pose") or {}
         lines.append(
             f"| {r['session']} | {b['abs_rel']:.4f} | {a['abs_rel']:.4f} | {change:+.1%} | "
             f"{fmt(b.get('holdout_abs_rel'), '.4f')} | {fmt(a.get('holdout_abs_rel'), '.4f')} | "
             f"{fmt(pose.get('rot_deg'), '.2f')} | {fmt(pose.get('tr_deg'), '.1f')} | "
-            f"{fmt(kept, 'd')} | {last_text} |"
+            f"{fmt(kept, '')} | {last_text} |"
         )
     if changes:
         mean = sum(changes) / len(changes)
@@ -222,7 +260,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--also-last",
         action="store_true",
-        help="also score the last weights of a fine-tune that kept earlier ones",
+        help="also score the candidates a fine-tune did not keep: its last weights, and the "
+        "blend of its start and last (keep_blend)",
     )
     args = parser.parse_args(argv)
     args.work.mkdir(parents=True, exist_ok=True)

@@ -12,7 +12,10 @@ triplets), the zone hold-out at both ends (the run's own measurements), the true
 of the last weights, and which end each rule keeps with the 1 % bar: the loss's photometric with
 the hold-out no worse (the rule until 2026-12-23), the masked one alone, and the masked one
 alone with a fall of at least two standard errors too (`keep_photometric_sigmas=2`, the
-default since 2026-12-24).
+default since 2026-12-24), and that rule with the blend of the start and last weights as a
+third candidate (`--blend`, `keep_blend`: of the confirmed candidates the one with the larger
+fall), with the blend's signals and true abs_rel (scored with `selftof evaluate` into the
+session's `eval-blend` unless the study scored it) and the true change of what it keeps.
 
     .venv/bin/python benchmarks/keep_signals.py --work /tmp/ft --model default \\
         --session /tmp/eval/held-91 --session /tmp/eval/simple-1
@@ -36,8 +39,11 @@ RULE_SIGNALS = ("loss", "masked")
 """`keep_photometric` settings, in the table's order."""
 
 
-def triplet_signals(session: Path, run: Path, model: str) -> dict[str, list[float]]:
-    """Per validation triplet: the loss and masked photometric of the start and last weights."""
+def triplet_signals(
+    session: Path, run: Path, model: str, blend: float = 0.0
+) -> dict[str, list[float]]:
+    """Per validation triplet: the loss and masked photometric of the start and last weights,
+    and with `blend` (the last's share) of their blend."""
     import numpy as np
     import torch
     from torch.utils.data import DataLoader
@@ -48,7 +54,7 @@ def triplet_signals(session: Path, run: Path, model: str) -> dict[str, list[floa
     from selftof.train.batches import open_training_data, to_device
     from selftof.train.config import TrainConfig
     from selftof.train.pose_alignment import AlignedPoses
-    from selftof.train.selection import masked_photometric
+    from selftof.train.selection import blend_states, masked_photometric
     from selftof.train.system import SelfToFSystem
     from selftof.train.trainer import ALIGNED_POSES_FILE, measured_val_triplets
 
@@ -62,11 +68,14 @@ def triplet_signals(session: Path, run: Path, model: str) -> dict[str, list[floa
     system = SelfToFSystem(cfg.model, cfg.loss, cfg.objective, cfg.pose_source)
     losses = {"loss": cfg.loss, "masked": masked_photometric(cfg.loss)}
     out: dict[str, list[float]] = {}
-    for end in ("start", "last"):
-        if end == "start":
-            load_init_weights(system, model)
-        else:
-            system.load_state_dict(load_checkpoint(run / LAST_CHECKPOINT)["model"])
+    load_init_weights(system, model)
+    start = {k: v.clone() for k, v in system.state_dict().items()}
+    last = load_checkpoint(run / LAST_CHECKPOINT)["model"]
+    weights = {"start": start, "last": last}
+    if blend:
+        weights["blend"] = blend_states(start, last, blend)
+    for end, state in weights.items():
+        system.load_state_dict(state)
         system.eval()
         for name, loss_cfg in losses.items():
             values = []
@@ -90,7 +99,41 @@ def fall(signals: dict[str, list[float]], name: str) -> tuple[float, float]:
     return photometric_fall(point("start"), point("last"))
 
 
-def session_row(session: Path, work: Path, model: str) -> dict[str, Any]:
+def keeps(falls: dict[str, tuple[float, float]]) -> str:
+    """Which candidate the default rule keeps from the masked falls of `last` and, when
+    measured, `blend`: of those confirmed (the bar and SIGMAS standard errors), the larger
+    fall; none: `start` (selftof.train.selection.BestKeeper.measure_blend)."""
+    confirmed = {
+        end: mean for end, (mean, se) in falls.items() if mean >= BAR and mean >= SIGMAS * se
+    }
+    return max(confirmed, key=lambda end: confirmed[end]) if confirmed else "start"
+
+
+def blend_truth(session: Path, work: Path, model: str, share: float, threads: int) -> float:
+    """The true abs_rel change of the blend of the start and last weights: the study's when it
+    scored it, else scored now into the session's eval-blend (kept for the next time)."""
+    import finetune_study
+
+    folder = work / session.name
+    result = json.loads((folder / "result.json").read_text())
+    before = result["before"]["abs_rel"]
+    if (result.get("selection") or {}).get("kept_weights") == "blend":
+        return float(result["after"]["abs_rel"] / before - 1)
+    if result.get("blend"):
+        return float(result["blend"]["abs_rel"] / before - 1)
+    scores = folder / "eval-blend" / "metrics.json"
+    if not scores.is_file():
+        blend_file = folder / "blend.pt"
+        finetune_study.write_blend(folder / "run", model, share, blend_file)
+        log = folder / "log.txt"
+        finetune_study._score_checkpoint(session, blend_file, folder, "blend", threads, log)
+        blend_file.unlink()
+    return float(finetune_study._scores(scores.parent)["abs_rel"] / before - 1)
+
+
+def session_row(
+    session: Path, work: Path, model: str, blend: float = 0.0, threads: int = 1
+) -> dict[str, Any]:
     """The figures of one studied session (`signals` None when it trained no step)."""
     folder = work / session.name
     result = json.loads((folder / "result.json").read_text())
@@ -98,6 +141,8 @@ def session_row(session: Path, work: Path, model: str) -> dict[str, Any]:
     start, last = selection.get("start") or {}, selection.get("last") or {}
     before = result["before"]["abs_rel"]
     last_scores = result.get("last") or result["after"]
+    if selection.get("kept_weights") == "blend" and not result.get("last"):
+        raise SystemExit(f"{session.name}: the study kept the blend; rerun it with --also-last")
     row: dict[str, Any] = {
         "session": session.name,
         "holdout": (start.get("holdout_abs_rel"), last.get("holdout_abs_rel")),
@@ -106,23 +151,39 @@ def session_row(session: Path, work: Path, model: str) -> dict[str, Any]:
     }
     if last.get("step") == start.get("step"):
         return row
-    signals = triplet_signals(session, folder / "run", model)
+    signals = triplet_signals(session, folder / "run", model, blend)
     row["signals"] = signals
     row["triplets"] = len(signals["start_loss"])
     row["falls"] = {name: fall(signals, name) for name in ("loss", "masked")}
+    if blend:
+        row["blend_fall"] = fall(
+            {"start_b": signals["start_masked"], "last_b": signals["blend_masked"]}, "b"
+        )
+        row["blend_truth"] = blend_truth(session, work, model, blend, threads)
     return row
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
     """The table the module docstring describes."""
+    blended = any("blend_fall" in r for r in rows)
+    extra = (
+        " masked fall of the blend | true abs_rel of the blend | kept with the blend | change |"
+        if blended
+        else ""
+    )
     lines = [
         "| session | val triplets | loss photometric fall | masked fall | hold-out start → end "
-        "| true abs_rel of the last weights | kept: loss + hold-out | masked | masked, 2 SE |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- | --- |",
+        "| true abs_rel of the last weights | kept: loss + hold-out | masked | masked, 2 SE |"
+        + extra,
+        "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- | --- |"
+        + (" ---: | ---: | --- | ---: |" if blended else ""),
     ]
+    changes = []
     for r in rows:
         if r["signals"] is None:
-            lines.append(f"| {r['session']} | | | | | | start (no step) | start | start |")
+            tail = " | | start (no step) | 0.0% |" if blended else ""
+            lines.append(f"| {r['session']} | | | | | | start (no step) | start | start |{tail}")
+            changes.append(0.0)
             continue
         h0, h1 = r["holdout"]
         holdout_ok = h0 is None or h1 is None or h1 <= h0
@@ -131,10 +192,23 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         masked_mean, masked_se = r["falls"]["masked"]
         kept = [holdout_ok and loss, masked, masked and masked_mean >= SIGMAS * masked_se]
         ends = " | ".join("last" if k else "start" for k in kept)
+        tail = ""
+        if "blend_fall" in r:
+            kept_now = keeps({"last": r["falls"]["masked"], "blend": r["blend_fall"]})
+            change = {"start": 0.0, "last": r["truth"], "blend": r["blend_truth"]}[kept_now]
+            changes.append(change)
+            mean_b, se_b = r["blend_fall"]
+            tail = (
+                f" {mean_b:+.2%} ± {se_b:.2%} | {r['blend_truth']:+.1%} | {kept_now} | "
+                f"{change:+.1%} |"
+            )
         lines.append(
             f"| {r['session']} | {r['triplets']} | {cells[0]} | {cells[1]} | {h0:.4f} → {h1:.4f} "
-            f"| {r['truth']:+.1%} | {ends} |"
+            f"| {r['truth']:+.1%} | {ends} |{tail}"
         )
+    if blended and changes:
+        mean = sum(changes) / len(changes)
+        lines.append("| **mean** | | | | | | | | | | | | **" + f"{mean:+.1%}" + "** |")
     return "\n".join(lines)
 
 
@@ -144,7 +218,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model", default="default", help="the --init model the study used")
     parser.add_argument("--session", type=Path, action="append", required=True)
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument(
+        "--blend",
+        type=float,
+        default=0.5,
+        help="the last weights' share of the blend measured as a third candidate (0: none)",
+    )
     args = parser.parse_args(argv)
+    if not 0.0 <= args.blend < 1.0:
+        parser.error(f"--blend must be in [0, 1), got {args.blend}")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))  # finetune_study, beside this
     import torch
 
     torch.set_num_threads(args.threads)
@@ -153,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         if not (args.work / session.name / "result.json").is_file():
             print(f"{session.name}: not studied in {args.work} (run finetune_study.py first)")
             return 1
-        rows.append(session_row(session, args.work, args.model))
+        rows.append(session_row(session, args.work, args.model, args.blend, args.threads))
         print(f"measured {session.name}", file=sys.stderr)
     print(markdown(rows))
     return 0

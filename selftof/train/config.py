@@ -192,6 +192,15 @@ class TrainConfig:
     about, and the photometric confirmation alone decides, because on sessions with enough
     validation triplets the hold-out got worse on fine-tunes that made the true depth 5-18 %
     better and never caught one the photometric rule confirmed (docs/model-card.md)."""
+    keep_blend: float = 0.5
+    """keep_best=start_or_last: also measure, at the end, the blend of the starting and last
+    weights with this share of the last (each weight `(1 - share) x start + share x last`, as
+    WiSE-FT blends a fine-tune with its start), and keep whichever of the last and the blended
+    weights the photometric loss confirms and scores lower (neither: the start). 0: the two
+    ends only. Measured on eighteen simulated sessions (docs/model-card.md, "The blend of start
+    and last"): halfway, the blend kept most of each gain (held-94: -14.4 % against the last
+    weights' -17.0 %) and lost little where the last weights were worse (held-82: +0.6 %
+    against +27.4 %), and the images confirmed it where they did not confirm the last."""
     keep_photometric: Literal["masked", "loss"] = "masked"
     """Which validation photometric loss `keep_photometric_gain` reads: `masked`, the per-pixel
     minimum over the two sources with the pixels that no motion explains as well left out
@@ -259,6 +268,11 @@ class TrainConfig:
             raise UsageError(
                 "keep_photometric_sigmas must be a finite number of standard errors >= 0 (2: "
                 f"two), got {self.keep_photometric_sigmas}"
+            )
+        if not 0.0 <= self.keep_blend < 1.0:
+            raise UsageError(
+                "keep_blend must be the last weights' share of the blend, in [0, 1) (0.5: "
+                f"halfway; 0: no blend), got {self.keep_blend}"
             )
         if self.keep_photometric not in ("masked", "loss"):
             raise UsageError(

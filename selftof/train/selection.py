@@ -17,7 +17,11 @@ with the best weights it passed through, which may be the ones it started from. 
 `start_or_last` it compares only the two ends: the last weights when the validation photometric
 loss fell by at least `min_photometric_gain` and by `photometric_sigmas` standard errors over
 the validation triplets (the images confirm the change), and, with `require_holdout`, the
-hold-out at the end is no worse; else the start's. The minimum of many noisy measurements is
+hold-out at the end is no worse; else the start's. With a blend share (`TrainConfig.keep_blend`)
+it also measures, once at the end, the weights between the two ends (`blend_states`: each
+weight `(1 - share) x start + share x last`, as WiSE-FT interpolates a fine-tune with its start),
+and keeps whichever of the last and the blended weights the images confirm with the lower
+photometric loss. The minimum of many noisy measurements is
 partly noise (on held-out rooms the best-of-every-validation kept earlier, worse weights than
 the last: docs/model-card.md, "Fine-tuning on a session with aligned poses"). The zone hold-out
 does not tell on its own: the fine-tune ties the depth to the zones, and on a clean room the
@@ -49,6 +53,7 @@ __all__ = [
     "KeepRule",
     "Prepare",
     "SignalPoint",
+    "blend_states",
     "holdout_signal",
     "masked_photometric",
     "photometric_fall",
@@ -188,6 +193,29 @@ def photometric_fall(start: SignalPoint, point: SignalPoint) -> tuple[float, flo
     return fall, math.sqrt(variance / pairs)
 
 
+def blend_states(
+    start: dict[str, torch.Tensor], last: dict[str, torch.Tensor], share: float
+) -> dict[str, torch.Tensor]:
+    """Return the weights `(1 - share) x start + share x last` of two state dicts of one network
+    (every floating tensor, BatchNorm's running statistics too; others, such as BatchNorm's
+    batch counts, are the last's). Between a fine-tune's two ends the blend keeps most of a gain
+    and little of a loss (WiSE-FT; measured in docs/model-card.md, "The blend of start and
+    last")."""
+    if not 0.0 < share < 1.0:
+        raise ValueError(f"a blend share must be in (0, 1), got {share}")
+    if start.keys() != last.keys():
+        raise ValueError("blend_states needs two state dicts of the same network")
+    out: dict[str, torch.Tensor] = {}
+    for name, value in last.items():
+        first = start[name]
+        if value.is_floating_point():
+            mixed = first.detach().float().to(value.device) * (1.0 - share)
+            out[name] = (mixed + value.detach().float() * share).to(value.dtype)
+        else:
+            out[name] = value.detach().clone()
+    return out
+
+
 def masked_photometric(loss_cfg: LossConfig) -> LossConfig:
     """Return `loss_cfg` with the per-pixel minimum over the sources and the auto-mask: the
     photometric error a depth change can move (Monodepth2's reasons for both: a pixel occluded
@@ -207,7 +235,9 @@ class BestKeeper:
     the start's (read `best_state` after the last measurement, with the system's weights still
     the last measured). Without a photometric loss (not self-supervised) the hold-out decides.
     With `masked_photometric` the photometric loss is measured masked (`masked_photometric`);
-    without `require_holdout`, start_or_last lets the photometric loss decide alone.
+    without `require_holdout`, start_or_last lets the photometric loss decide alone. After the
+    last measurement, `measure_blend` adds the blend of the start and the last weights as a
+    third candidate.
     """
 
     def __init__(
@@ -252,9 +282,13 @@ class BestKeeper:
         self._best_state: dict[str, torch.Tensor] | None = None
         self._start: SignalPoint | None = None
         """start_or_last: the first measurable point, whose weights `_best_state` holds."""
+        self.blend: SignalPoint | None = None
+        """start_or_last with `measure_blend`: the blended weights' signals."""
+        self.blend_share: float | None = None
+        self._blend_state: dict[str, torch.Tensor] | None = None
 
-    def measure(self, step: int) -> SignalPoint:
-        """Measure both signals now; keep the weights if they are the best so far."""
+    def _signals(self, step: int) -> SignalPoint:
+        """Both signals of the system's weights as they are now."""
         holdout = holdout_signal(
             self.system,
             self.holdout_batches,
@@ -271,13 +305,17 @@ class BestKeeper:
             self.autocast,
             masked=self.masked_photometric,
         )
-        point = SignalPoint(
+        return SignalPoint(
             step,
             holdout["abs_rel"] if holdout else None,
             holdout["mae_m"] if holdout else None,
             None if photometric is None else sum(photometric) / len(photometric),
             tuple(photometric or ()),
         )
+
+    def measure(self, step: int) -> SignalPoint:
+        """Measure both signals now; keep the weights if they are the best so far."""
+        point = self._signals(step)
         self.points.append(point)
         if not self.keep or point.holdout_abs_rel is None:
             return point
@@ -292,6 +330,47 @@ class BestKeeper:
             self.best = point
             self._best_state = copy.deepcopy(self.system.state_dict())
         return point
+
+    def measure_blend(self, share: float) -> SignalPoint | None:
+        """start_or_last, after the last measurement: measure the blend of the starting and the
+        last weights (`blend_states`, `share` of the last) and keep, of the last and the blended
+        weights, the confirmed one with the lower photometric loss (neither: the start). The
+        system's weights stay the last. None (nothing measured) unless the run trained a step
+        since a start measured at step 0 (a resumed run's first measurement is not its start)
+        and the photometric loss is measurable."""
+        start, state = self._start, self._best_state
+        if (
+            self.rule != "start_or_last"
+            or not self.keep
+            or start is None
+            or state is None
+            or start.step != 0
+            or start.photometric is None
+            or self.points[-1] is start
+        ):
+            return None
+        last = self.points[-1]
+        last_state = copy.deepcopy(self.system.state_dict())
+        blended = blend_states(state, last_state, share)
+        self.system.load_state_dict(blended)
+        try:
+            point = self._signals(last.step)
+        finally:
+            self.system.load_state_dict(last_state)
+        if point.photometric is None:
+            return None
+        self.blend, self.blend_share, self._blend_state = point, share, blended
+        confirmed = [p for p in (last, point) if self.confirms(p) and p.photometric is not None]
+        self.best = min(confirmed, key=lambda p: float(p.photometric or 0.0), default=start)
+        return point
+
+    def kept_weights(self) -> Literal["start", "last", "blend"] | None:
+        """start_or_last: which weights `best_state` holds (None for the rule `best`)."""
+        if self.rule != "start_or_last" or self.best is None:
+            return None
+        if self.best is self._start:
+            return "start"
+        return "blend" if self.best is self.blend else "last"
 
     def confirms(self, point: SignalPoint) -> bool:
         """start_or_last: whether `point` may replace the start: its hold-out is not worse
@@ -315,28 +394,40 @@ class BestKeeper:
             return not self.photometric_sigmas or fall >= self.photometric_sigmas * se
         return True
 
-    def _fall_report(self) -> dict[str, float]:
-        """The photometric fall from the first to the last point and its standard error (none
+    def _fall_report(self, point: SignalPoint, prefix: str = "") -> dict[str, float]:
+        """The photometric fall from the first point to `point` and its standard error (none
         when either is unmeasured; a standard error of inf is left out: not JSON)."""
-        first, last = self.points[0], self.points[-1]
-        if first.photometric is None or last.photometric is None or not first.photometric:
+        first = self.points[0]
+        if first.photometric is None or point.photometric is None or not first.photometric:
             return {}
-        fall, se = photometric_fall(first, last)
-        out = {"photometric_fall": fall}
+        fall, se = photometric_fall(first, point)
+        out = {f"{prefix}photometric_fall": fall}
         if math.isfinite(se):
-            out["photometric_fall_se"] = se
+            out[f"{prefix}photometric_fall_se"] = se
         return out
 
     def best_state(self) -> dict[str, torch.Tensor] | None:
         """Return the kept weights (None when not keeping, or nothing was measurable)."""
-        if self.rule == "start_or_last" and self.best is not None and self.best is not self._start:
+        kept = self.kept_weights()
+        if kept == "blend":
+            return self._blend_state
+        if kept == "last":
             return self.system.state_dict()  # the last measured weights, as they are now
         return self._best_state
 
     def report(self) -> dict[str, Any] | None:
-        """Return {"start", "best", "last", "kept"} points (None before any measurement)."""
+        """Return {"start", "best", "last", "kept"} points (None before any measurement), with
+        start_or_last which weights were kept (`kept_weights`) and the blend's point if
+        measured."""
         if not self.points:
             return None
+        blend: dict[str, Any] = {}
+        if self.blend is not None:
+            blend = {
+                "blend": self.blend.to_dict(),
+                "blend_share": self.blend_share,
+                **self._fall_report(self.blend, "blend_"),
+            }
         return {
             "start": self.points[0].to_dict(),
             "best": self.best.to_dict() if self.best is not None else None,
@@ -347,5 +438,7 @@ class BestKeeper:
             "photometric": "masked" if self.masked_photometric else "loss",
             "require_holdout": self.require_holdout,
             "photometric_sigmas": self.photometric_sigmas,
-            **self._fall_report(),
+            "kept_weights": self.kept_weights() if self.keep else None,
+            **self._fall_report(self.points[-1]),
+            **blend,
         }

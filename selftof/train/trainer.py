@@ -606,6 +606,24 @@ class _Trainer:
             if run.interrupted or run.step >= self.total_steps:
                 break
 
+    def _measure_blend(self) -> None:
+        """start_or_last with `keep_blend`: measure the blend of the start and the last weights
+        as the third candidate (`BestKeeper.measure_blend`), and log its signals."""
+        keeper, cfg = self.keeper, self.cfg
+        if keeper is None or not keeper.keep or cfg.keep_best != "start_or_last":
+            return
+        if not cfg.keep_blend:
+            return
+        if keeper.points and keeper.points[-1].step > 0:
+            self.notice(
+                f"measuring the blend of the starting and last weights ({cfg.keep_blend:.0%} of "
+                "the last) on the validation triplets"
+            )
+        point = keeper.measure_blend(cfg.keep_blend)
+        if point is not None and self.metrics is not None:
+            values = {**signal_values(point), "blend_share": cfg.keep_blend}
+            self.metrics.write("blend", self.run.step, self.run.epoch, values)
+
     def finish(self) -> Path | None:
         """Write model.pt (rank 0, a run not interrupted): the best weights a keep-best run
         chose, else the last."""
@@ -650,6 +668,7 @@ class _Trainer:
                         and self.keeper is not None
                     ):
                         self.metrics.write("val", run.step, run.epoch, run.last_val)
+                    self._measure_blend()
         finally:
             if self.metrics is not None:
                 self.metrics.close()

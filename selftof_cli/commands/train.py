@@ -307,7 +307,11 @@ def command(
     elif summary.last_val and "abs_rel" in summary.last_val:
         v = summary.last_val
         sel = summary.selection
-        kept = sel is not None and sel["kept"] and sel["best"]["step"] != summary.steps
+        kept = (
+            sel is not None
+            and sel["kept"]
+            and (sel["best"]["step"] != summary.steps or sel.get("kept_weights") == "blend")
+        )
         which = f" of the last weights, step {summary.steps}" if kept else ""
         click.echo(
             f"validation{which} (MMS-scaled, {int(v['count'])} frames): abs_rel "
@@ -394,17 +398,57 @@ def _start_or_last_reason(selection: dict[str, Any]) -> str:
     )
 
 
+def _fall_text(selection: dict[str, Any], prefix: str) -> str:
+    """How the photometric loss moved from the start to a candidate (`prefix` "" for the last
+    weights, "blend_" for the blend), with its standard error."""
+    fall, se = (
+        selection.get(f"{prefix}photometric_fall"),
+        selection.get(f"{prefix}photometric_fall_se"),
+    )
+    if fall is None:
+        return "was not measured"
+    if fall < 0:
+        return f"rose by {-fall:.1%}"
+    return f"fell by {fall:.1%}" + (f" ± {se:.1%}" if se is not None else "")
+
+
+def _blend_reason(selection: dict[str, Any]) -> str:
+    """Why a start_or_last fine-tune kept the blend of its two ends, as text."""
+    share = float(selection.get("blend_share") or 0.0)
+    need = float(selection.get("min_photometric_gain") or 0.0)
+    sigmas = float(selection.get("photometric_sigmas") or 0.0)
+    bars = [f"the {need:.0%}"] if need else []
+    bars += [f"{sigmas:g} standard errors"] if sigmas else []
+    bar = f", at least {' and '.join(bars)} that confirm a change" if bars else ""
+    return (
+        f"the blend of the starting and last weights ({share:.0%} of the last: "
+        f"{_photometric_name(selection)} {_fall_text(selection, 'blend_')}{bar}, where the last "
+        f"weights' {_fall_text(selection, '')})"
+    )
+
+
 def _echo_selection(selection: dict[str, Any]) -> None:
     """Say what the ground-truth-free signals did over the run, and which weights model.pt has."""
     start, best, last = selection["start"], selection["best"], selection["last"]
     masked = selection.get("photometric") == "masked"
     click.echo(f"start (step {start['step']}): {_signal_text(start, masked)}")
     click.echo(f"end (step {last['step']}): {_signal_text(last, masked)}")
+    blend = selection.get("blend")
+    if blend is not None:
+        share = float(selection.get("blend_share") or 0.0)
+        click.echo(f"blend ({share:.0%} of the last weights): {_signal_text(blend, masked)}")
     if not selection["kept"] or best is None:
         return
     kept = _signal_text(best, masked)
-    if selection.get("rule") == "start_or_last":
-        click.echo(f"kept {_start_or_last_reason(selection)}, step {best['step']}: {kept}")
+    if selection.get("kept_weights") == "blend":
+        click.echo(f"kept {_blend_reason(selection)}: {kept}")
+    elif selection.get("rule") == "start_or_last":
+        also = (
+            f"; the blend's {_fall_text(selection, 'blend_')}"
+            if blend is not None and last["step"] != start["step"]
+            else ""
+        )
+        click.echo(f"kept {_start_or_last_reason(selection)}{also}, step {best['step']}: {kept}")
     else:
         click.echo(f"kept the best by the zone hold-out, step {best['step']}: {kept}")
     first, final = start.get("holdout_abs_rel"), last.get("holdout_abs_rel")
@@ -414,6 +458,9 @@ def _echo_selection(selection: dict[str, Any]) -> None:
             + (
                 "; model.pt holds the starting weights"
                 if best["step"] == start["step"]
+                else "; model.pt holds the blend of the starting and last weights, which the "
+                "images confirm"
+                if selection.get("kept_weights") == "blend"
                 else "; model.pt holds the last weights, which the images confirm"
                 if selection.get("rule") == "start_or_last"
                 else ""

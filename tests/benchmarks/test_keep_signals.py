@@ -53,3 +53,26 @@ def test_each_rule_keeps_the_last_only_with_the_hold_out_and_the_bar() -> None:
     assert rows["d"].endswith("| last | start | start |")
     assert rows["e"].endswith("| last | last | start |")  # 3 % ± 2 %: not two errors
     assert "start (no step)" in rows["c"]
+
+
+@pytest.mark.parametrize(
+    ("last", "blend", "kept"),
+    [
+        ((0.09, 0.02), (0.05, 0.01), "last"),  # both confirmed: the larger fall
+        ((0.025, 0.025), (0.035, 0.006), "blend"),  # the last's triplets disagree
+        ((-0.01, 0.001), (0.004, 0.001), "start"),  # the blend under the 1 % bar
+    ],
+)
+def test_with_the_blend_the_confirmed_candidate_with_the_larger_fall_is_kept(
+    last: tuple[float, float], blend: tuple[float, float], kept: str
+) -> None:
+    assert keep_signals.keeps({"last": last, "blend": blend}) == kept
+    row = {**_row("s", (0.05, 0.06), 0.0, last[0]), "blend_fall": blend, "blend_truth": -0.04}
+    row["falls"]["masked"] = last
+    table = keep_signals.markdown([row, {"session": "c", "holdout": (None, None), "signals": None}])
+    rows = table.splitlines()
+    change = {"last": "-5.0%", "blend": "-4.0%", "start": "+0.0%"}[kept]
+    assert rows[2].endswith(f"| -4.0% | {kept} | {change} |")
+    assert rows[3].endswith("| start (no step) | 0.0% |")
+    mean = {"last": "-2.5%", "blend": "-2.0%", "start": "+0.0%"}[kept]
+    assert rows[4].startswith("| **mean**") and f"**{mean}**" in rows[4]

@@ -263,6 +263,8 @@ CASES: list[tuple[str, int, str]] = [
     (f"train {{ds}} -o r {TRAIN} --set pose_init=imagenet", 2, "not one of 'depth', 'fresh'"),
     (f"train {{ds}} -o r {TRAIN} --set align_from_posenet=perhaps", 2, "align_from_posenet"),
     (f"train {{ds}} -o r {TRAIN} --set align_max_triplets=-5", 2, "align_max_triplets"),
+    (f"train {{ds}} -o r {TRAIN} --set keep_blend=1", 2, "keep_blend"),
+    (f"train {{ds}} -o r {TRAIN} --set keep_blend=half", 2, "keep_blend"),
     (f"train {{ds}} -o r {TRAIN} --max-steps 0", 2, "--max-steps"),
     (f"train {{ds}} -o r {TRAIN} --size 64x", 2, "--size takes N or WxH"),
     (f"train {{ds}} -o r {TRAIN} --size 65", 2, "multiples of 32"),

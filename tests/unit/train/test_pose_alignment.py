@@ -4,6 +4,7 @@ found before the run, kept for a resume, and refused without a model to align on
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -35,6 +36,7 @@ from selftof.train.pose_alignment import (
     align_triplets,
     motion_ambiguity,
 )
+from selftof.train.selection import blend_states
 from selftof.train.system import SelfToFSystem
 from selftof.train.trainer import (
     ALIGNED_POSES_FILE,
@@ -279,6 +281,17 @@ def test_aligned_fine_tune_saves_its_poses_and_resumes_with_them(
     assert saved_model["pose_trained"] is False and not init_pose_trained(run / "model.pt")
     selected = saved_model["selection"]
     assert selected["photometric"] == "masked" and selected["require_holdout"] is False
+    # The blend of the two ends is measured as a third candidate, logged and, if kept, saved.
+    assert selected["blend_share"] == 0.5 and selected["blend"]["step"] == 1
+    assert any(
+        n.startswith("measuring the blend of the starting and last weights") for n in notices
+    )
+    logged = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["blend_share"] for r in logged if r["kind"] == "blend"] == [0.5]
+    last = load_checkpoint(run / "checkpoints" / "last.pt")["model"]
+    kept = {"start": before, "last": last, "blend": blend_states(before, last, 0.5)}
+    want = kept[selected["kept_weights"]]
+    assert all(torch.allclose(after[k].float(), want[k].float()) for k in want)
     # ... so an evaluation gives no pose errors for it, and says why.
     eval_cfg = EvaluateConfig(methods=("selftof",), max_frames=2, figure_frames=0)
     evaluated = run_evaluation(tiny_dataset, eval_cfg, out_dir=tmp_path / "eval", model=run)
@@ -287,6 +300,8 @@ def test_aligned_fine_tune_saves_its_poses_and_resumes_with_them(
     longer = dataclasses.replace(cfg, max_steps=2)
     resumed = train([tiny_dataset], run, longer, resume=True, notice=notices.append)
     assert resumed.steps == 2
+    resumed_selection = load_checkpoint(run / "model.pt")["selection"]
+    assert "blend" not in resumed_selection  # no start measured after a resume: nothing to blend
     splits = [name for name in saved.files if name != TRAIN_AMBIGUITY]
     assert sum(n.startswith("aligned ") for n in notices) == len(splits)  # not aligned again
     (run / ALIGNED_POSES_FILE).unlink()
