@@ -211,10 +211,11 @@ def write_blend(run: Path, model: str, share: float, out: Path) -> None:
 def markdown(results: list[dict[str, Any]], steps: int) -> str:
     """One row per session: abs_rel before/after and change, hold-out, pose errors after (of
     the fine-tuned PoseNet, or of the aligned poses a pose_source=aligned run trained with), the
-    step kept (and the last weights' abs_rel when other weights were kept and scored)."""
+    step kept (a blend of the start and the last: `blend of 0 and N`), and the true abs_rel of
+    the candidates it did not keep, when scored (`--also-last`: the last weights, the blend)."""
     lines = [
         f"| session | abs_rel before | after {steps} steps | change | hold-out before | after "
-        "| rot° after | tr° after | kept step | last weights |",
+        "| rot° after | tr° after | kept step | candidates not kept |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     changes = []
@@ -234,7 +235,8 @@ def markdown(results: list[dict[str, Any]], steps: int) -> str:
         last_text = "-" if last is None else f"{last:.4f} ({last / b['abs_rel'] - 1:+.1%})"
         blend = (r.get("blend") or {}).get("abs_rel")
         if blend is not None:
-            last_text += f"; blend {blend:.4f} ({blend / b['abs_rel'] - 1:+.1%})"
+            blend_text = f"blend {blend:.4f} ({blend / b['abs_rel'] - 1:+.1%})"
+            last_text = blend_text if last is None else f"{last_text}; {blend_text}"
         pose = a if a.get("rot_deg") is not None else r.get("aligned_pose") or {}
         lines.append(
             f"| {r['session']} | {b['abs_rel']:.4f} | {a['abs_rel']:.4f} | {change:+.1%} | "

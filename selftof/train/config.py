@@ -432,9 +432,10 @@ ALIGNED_POSE_FINETUNE: dict[str, str] = {
 what `--init` from a model without a trained PoseNet gets): the DepthNet at the full rate, tied
 to the zones (1.0), the paper's photometric losses (smoothness 0.1, no auto-mask, no per-pixel
 minimum), zones dropped as the bundled model was trained (20 %); the zones the hold-out hides
-are withheld from training, and the last weights are kept only when the images confirm them
-(`start_or_last`: the masked validation photometric loss 1 % and two standard errors lower,
-`keep_photometric_gain`, `keep_photometric_sigmas`; the zone hold-out reported, not
+are withheld from training, and the last weights, or their blend with the starting ones
+(`keep_blend`), are kept only when the images confirm them (`start_or_last`: the masked
+validation photometric loss 1 % and two standard errors lower, `keep_photometric_gain`,
+`keep_photometric_sigmas`, the lower of the two confirmed; the zone hold-out reported, not
 deciding). With `align_max_ambiguity` (a TrainConfig default) only triplets whose motion the
 images pin down are trained on. Measured (benchmarks/finetune_study.py, docs/model-card.md
 "Fine-tuning on a session with aligned poses"; 300 cpu-preset steps from the bundled model):
