@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 import torch
 from torch import nn
@@ -12,6 +14,15 @@ from selftof.train import selection
 from selftof.train.config import TrainConfig
 from selftof.train.selection import BestKeeper, blend_states
 from selftof_cli.commands.train import _echo_selection
+
+
+def _start_or_last(net: nn.Module, **rule: Any) -> BestKeeper:
+    """A start_or_last keeper of `net` with the 1 % bar, the hold-out not deciding."""
+    loader: Any = []
+    return BestKeeper(
+        net, loader, lambda b: b, 0, None, keep=True, rule="start_or_last",  # type: ignore[arg-type]
+        min_photometric_gain=0.01, require_holdout=False, **rule,
+    )  # fmt: skip
 
 
 def _keeper(
@@ -30,19 +41,7 @@ def _keeper(
     )
     monkeypatch.setattr(selection, "photometric_triplets", lambda *_, **__: next(readings))
     net = nn.Sequential(nn.Linear(2, 1), nn.BatchNorm1d(1))
-    keeper = BestKeeper(
-        net,  # type: ignore[arg-type]
-        [],  # type: ignore[arg-type]
-        lambda b: b,
-        0,
-        None,
-        keep=True,
-        rule="start_or_last",
-        min_photometric_gain=0.01,
-        masked_photometric=True,
-        require_holdout=False,
-        photometric_sigmas=sigmas,
-    )
+    keeper = _start_or_last(net, masked_photometric=True, photometric_sigmas=sigmas)
     seen = []
     for step in range(len(photometrics)):
         with torch.no_grad():
@@ -117,16 +116,7 @@ def test_no_blend_without_a_step_or_a_start_at_step_zero(monkeypatch: pytest.Mon
 
     readings = iter([START, _fell(0.05)])
     monkeypatch.setattr(selection, "photometric_triplets", lambda *_, **__: next(readings))
-    resumed = BestKeeper(
-        nn.Linear(2, 1),  # type: ignore[arg-type]
-        [],  # type: ignore[arg-type]
-        lambda b: b,
-        0,
-        None,
-        keep=True,
-        rule="start_or_last",
-        min_photometric_gain=0.01,
-    )
+    resumed = _start_or_last(nn.Linear(2, 1))
     resumed.measure(150)  # a resumed run: its first measurement is not its start
     resumed.measure(300)
     assert resumed.measure_blend(0.5) is None and resumed.kept_weights() == "last"
