@@ -614,13 +614,15 @@ class _Trainer:
             return
         if not cfg.keep_blend:
             return
-        if keeper.points and keeper.points[-1].step > 0:
-            self.notice(
-                f"measuring the blend of the starting and last weights ({cfg.keep_blend:.0%} of "
-                "the last) on the validation triplets"
-            )
+        began = time.monotonic()
         point = keeper.measure_blend(cfg.keep_blend)
-        if point is not None and self.metrics is not None:
+        if point is None:
+            return
+        self.notice(
+            f"measured the blend of the starting and last weights ({cfg.keep_blend:.0%} of the "
+            f"last) on the validation triplets in {time.monotonic() - began:.0f} s"
+        )
+        if self.metrics is not None:
             values = {**signal_values(point), "blend_share": cfg.keep_blend}
             self.metrics.write("blend", self.run.step, self.run.epoch, values)
 

@@ -283,9 +283,7 @@ def test_aligned_fine_tune_saves_its_poses_and_resumes_with_them(
     assert selected["photometric"] == "masked" and selected["require_holdout"] is False
     # The blend of the two ends is measured as a third candidate, logged and, if kept, saved.
     assert selected["blend_share"] == 0.5 and selected["blend"]["step"] == 1
-    assert any(
-        n.startswith("measuring the blend of the starting and last weights") for n in notices
-    )
+    assert any(n.startswith("measured the blend of the starting and last weights") for n in notices)
     logged = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["blend_share"] for r in logged if r["kind"] == "blend"] == [0.5]
     last = load_checkpoint(run / "checkpoints" / "last.pt")["model"]
@@ -302,6 +300,7 @@ def test_aligned_fine_tune_saves_its_poses_and_resumes_with_them(
     assert resumed.steps == 2
     resumed_selection = load_checkpoint(run / "model.pt")["selection"]
     assert "blend" not in resumed_selection  # no start measured after a resume: nothing to blend
+    assert sum(n.startswith("measured the blend") for n in notices) == 1
     splits = [name for name in saved.files if name != TRAIN_AMBIGUITY]
     assert sum(n.startswith("aligned ") for n in notices) == len(splits)  # not aligned again
     (run / ALIGNED_POSES_FILE).unlink()
