@@ -192,15 +192,15 @@ class TrainConfig:
     about, and the photometric confirmation alone decides, because on sessions with enough
     validation triplets the hold-out got worse on fine-tunes that made the true depth 5-18 %
     better and never caught one the photometric rule confirmed (docs/model-card.md)."""
-    keep_blend: float = 0.5
+    keep_blend: float = 0.0
     """keep_best=start_or_last: also measure, at the end, the blend of the starting and last
     weights with this share of the last (each weight `(1 - share) x start + share x last`, as
     WiSE-FT blends a fine-tune with its start), and keep whichever of the last and the blended
-    weights the photometric loss confirms and scores lower (neither: the start). 0: the two
-    ends only. Measured on eighteen simulated sessions (docs/model-card.md, "The blend of start
-    and last"): halfway, the blend kept most of each gain (held-94: -14.4 % against the last
-    weights' -17.0 %) and lost little where the last weights were worse (held-82: +0.6 %
-    against +27.4 %), and the images confirmed it where they did not confirm the last."""
+    weights the photometric loss confirms and scores lower (neither: the start). 0 (the
+    default): the two ends only. Measured (docs/model-card.md, "The blend of start and last"):
+    with 0.5 the issue's six sessions gained 7.98 % on average against 5.9 %, but on a new
+    session the images confirmed a blend that was 7.8 % worse (held-96), which the two ends
+    alone never did on any of the twenty-seven measured; so it is not on by default."""
     keep_photometric: Literal["masked", "loss"] = "masked"
     """Which validation photometric loss `keep_photometric_gain` reads: `masked`, the per-pixel
     minimum over the two sources with the pixels that no motion explains as well left out
@@ -432,12 +432,12 @@ ALIGNED_POSE_FINETUNE: dict[str, str] = {
 what `--init` from a model without a trained PoseNet gets): the DepthNet at the full rate, tied
 to the zones (1.0), the paper's photometric losses (smoothness 0.1, no auto-mask, no per-pixel
 minimum), zones dropped as the bundled model was trained (20 %); the zones the hold-out hides
-are withheld from training, and the last weights, or their blend with the starting ones
-(`keep_blend`), are kept only when the images confirm them (`start_or_last`: the masked
-validation photometric loss 1 % and two standard errors lower, `keep_photometric_gain`,
-`keep_photometric_sigmas`, the lower of the two confirmed; the zone hold-out reported, not
-deciding). With `align_max_ambiguity` (a TrainConfig default) only triplets whose motion the
-images pin down are trained on. Measured (benchmarks/finetune_study.py, docs/model-card.md
+are withheld from training, and the last weights are kept only when the images confirm them
+(`start_or_last`: the masked validation photometric loss 1 % and two standard errors lower,
+`keep_photometric_gain`, `keep_photometric_sigmas`; with `keep_blend` their blend with the
+starting weights is a third candidate; the zone hold-out reported, not deciding). With
+`align_max_ambiguity` (a TrainConfig default) only triplets whose motion the images pin down
+are trained on. Measured (benchmarks/finetune_study.py, docs/model-card.md
 "Fine-tuning on a session with aligned poses"; 300 cpu-preset steps from the bundled model):
 figures there, per session and rule. Before
 the gate, a clean room (`--scene simple`) got 28 % worse and the hold-out did not see it; the

@@ -42,12 +42,12 @@ triplet's frames on the init model's depth: no pose topic, no PoseNet (docs/trai
 fine-tune (--init, e.g. --init default) does this unless pose_source is set (an init with a
 trained PoseNet starts each pair's alignment at its motion where that fits), trains only on the
 triplets whose motion the images pin down (align_max_ambiguity), withholds the zones the zone
-hold-out hides, and keeps the last weights, or their blend with the starting ones (half each),
-only if the images confirm them: the masked validation photometric loss fell by 1 % or more and
-by two standard errors over the validation triplets, the lower of the two confirmed kept
-(reserve_holdout_zones=true keep_best=start_or_last keep_photometric_gain=0.01
-keep_photometric_sigmas=2 keep_blend=0.5): otherwise model.pt is the starting weights, and the
-command says why (a short session: ingest it with --stride 1 for enough validation triplets);
+hold-out hides, and keeps the last weights only if the images confirm them: the masked
+validation photometric loss fell by 1 % or more and by two standard errors over the validation
+triplets (reserve_holdout_zones=true keep_best=start_or_last keep_photometric_gain=0.01
+keep_photometric_sigmas=2): otherwise model.pt is the starting weights, and the command says why
+(a short session: ingest it with --stride 1 for enough validation triplets; --set keep_blend=0.5
+also weighs the blend of the starting and last weights, half each: docs/training.md);
 --set pose_source=posenet trains the PoseNet along (the init's, or a fresh one).
 
 Runs on a GPU when there is one (--device), on the CPU otherwise; under

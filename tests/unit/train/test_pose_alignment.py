@@ -260,7 +260,9 @@ def test_aligned_fine_tune_saves_its_poses_and_resumes_with_them(
     cfg = tiny_train_config(
         max_steps=1, pose_source="aligned", align_steps=5, align_max_ambiguity=0.0
     )
+    assert cfg.keep_blend == 0.0  # the blend is measured only when asked for
     cfg, _ = finetune_settings(cfg, set(), pose_trained=False)
+    cfg = dataclasses.replace(cfg, keep_blend=0.5)
     assert cfg.keep_best == "start_or_last" and cfg.reserve_holdout_zones  # ALIGNED_POSE_FINETUNE
     assert cfg.optim.freeze_depth_steps == 0 and cfg.loss.smoothness_weight == 0.1
     notices: list[str] = []
