@@ -199,8 +199,8 @@ class TrainConfig:
     weights the photometric loss confirms and scores lower (neither: the start). 0 (the
     default): the two ends only. Measured (docs/model-card.md, "The blend of start and last"):
     with 0.5 the issue's six sessions gained 7.98 % on average against 5.9 %, but on a new
-    session the images confirmed a blend that was 7.8 % worse (held-96), which the two ends
-    alone never did on any of the twenty-seven measured; so it is not on by default."""
+    session the images confirmed a blend that was 7.8 % worse (held-96), where the two ends
+    alone kept the start; so it is not on by default."""
     keep_photometric: Literal["masked", "loss"] = "masked"
     """Which validation photometric loss `keep_photometric_gain` reads: `masked`, the per-pixel
     minimum over the two sources with the pixels that no motion explains as well left out
