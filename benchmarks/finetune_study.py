@@ -110,13 +110,7 @@ def study_session(
         return dict(json.loads(done.read_text()))
     folder.mkdir(parents=True, exist_ok=True)
     log = folder / "log.txt"
-    common = ["--methods", "selftof", "--figure-frames", "0"]
-    before = folder / "eval-before"
-    _selftof(
-        ["evaluate", str(session), "--model", model, "-o", str(before), "--force", *common],
-        threads,
-        log,
-    )
+    before = _evaluate(session, model, folder, "before", threads, log)
     run = folder / "run"
     extra = [x for item in sets for x in ("--set", item)]
     seconds = _selftof(
@@ -137,17 +131,12 @@ def study_session(
         threads,
         log,
     )
-    after = folder / "eval-after"
-    _selftof(
-        ["evaluate", str(session), "--model", str(run), "-o", str(after), "--force", *common],
-        threads,
-        log,
-    )
+    after = _evaluate(session, str(run), folder, "after", threads, log)
     selection = load_checkpoint(run / "model.pt").get("selection")
     result = {
         "session": session.name,
-        "before": _scores(before),
-        "after": _scores(after),
+        "before": before,
+        "after": after,
         "train_s": seconds,
         "selection": selection,
     }
@@ -161,27 +150,27 @@ def study_session(
     ).get("step")
     if also_last and selection and selection.get("kept") and trained:
         if best.get("step") != steps or kept_weights == "blend":
-            result["last"] = _score_checkpoint(
-                session, run / LAST_CHECKPOINT, folder, "last", threads, log
-            )
+            last = str(run / LAST_CHECKPOINT)
+            result["last"] = _evaluate(session, last, folder, "last", threads, log)
         share = selection.get("blend_share")
         if share and kept_weights != "blend":
             blend_file = folder / "blend.pt"
             write_blend(run, model, float(share), blend_file)
-            result["blend"] = _score_checkpoint(session, blend_file, folder, "blend", threads, log)
+            result["blend"] = _evaluate(session, str(blend_file), folder, "blend", threads, log)
             blend_file.unlink()
     done.write_text(json.dumps(result, indent=2))
     return result
 
 
-def _score_checkpoint(
-    session: Path, checkpoint: Path, folder: Path, name: str, threads: int, log: Path
+def _evaluate(
+    session: Path, model: str, folder: Path, name: str, threads: int, log: Path
 ) -> dict[str, Any]:
-    """`selftof evaluate` a checkpoint on the session (into folder/eval-NAME); its scores."""
+    """`selftof evaluate` a model (a name, run folder or checkpoint) on the session, into
+    folder/eval-NAME; its scores."""
     out = folder / f"eval-{name}"
     common = ["--methods", "selftof", "--figure-frames", "0"]
     _selftof(
-        ["evaluate", str(session), "--model", str(checkpoint), "-o", str(out), "--force", *common],
+        ["evaluate", str(session), "--model", model, "-o", str(out), "--force", *common],
         threads,
         log,
     )

@@ -87,35 +87,37 @@ def triplet_signals(
     return out
 
 
-def fall(signals: dict[str, list[float]], name: str) -> tuple[float, float]:
-    """The mean fall of a signal as a share of its start, and its standard error over triplets
-    (the keep rule's own `selftof.train.selection.photometric_fall`)."""
+def fall(signals: dict[str, list[float]], name: str, end: str = "last") -> tuple[float, float]:
+    """The mean fall of a signal from the start to `end` (last, blend) as a share of its start,
+    and its standard error over triplets (the keep rule's own
+    `selftof.train.selection.photometric_fall`)."""
     from selftof.train.selection import SignalPoint, photometric_fall
 
     def point(end: str) -> SignalPoint:
         values = signals[f"{end}_{name}"]
         return SignalPoint(0, None, None, sum(values) / len(values), tuple(values))
 
-    return photometric_fall(point("start"), point("last"))
+    return photometric_fall(point("start"), point(end))
 
 
 def keeps(falls: dict[str, tuple[float, float]]) -> str:
-    """Which candidate the default rule keeps from the masked falls of `last` and, when
-    measured, `blend`: of those confirmed (the bar and SIGMAS standard errors), the larger
-    fall; none: `start` (selftof.train.selection.BestKeeper.measure_blend)."""
+    """Which candidate the rule with `keep_blend` keeps from the masked falls of `last` and
+    `blend`: of those confirmed (the bar and SIGMAS standard errors), the larger fall; none:
+    `start` (selftof.train.selection.BestKeeper.measure_blend)."""
     confirmed = {
         end: mean for end, (mean, se) in falls.items() if mean >= BAR and mean >= SIGMAS * se
     }
     return max(confirmed, key=lambda end: confirmed[end]) if confirmed else "start"
 
 
-def blend_truth(session: Path, work: Path, model: str, share: float, threads: int) -> float:
-    """The true abs_rel change of the blend of the start and last weights: the study's when it
-    scored it, else scored now into the session's eval-blend (kept for the next time)."""
+def blend_truth(
+    session: Path, folder: Path, result: dict[str, Any], model: str, share: float, threads: int
+) -> float:
+    """The true abs_rel change of the blend of the start and last weights of the study's
+    session `folder` (its `result`): the study's when it scored it, else scored now into the
+    session's eval-blend (kept for the next time)."""
     import finetune_study
 
-    folder = work / session.name
-    result = json.loads((folder / "result.json").read_text())
     before = result["before"]["abs_rel"]
     if (result.get("selection") or {}).get("kept_weights") == "blend":
         return float(result["after"]["abs_rel"] / before - 1)
@@ -126,7 +128,7 @@ def blend_truth(session: Path, work: Path, model: str, share: float, threads: in
         blend_file = folder / "blend.pt"
         finetune_study.write_blend(folder / "run", model, share, blend_file)
         log = folder / "log.txt"
-        finetune_study._score_checkpoint(session, blend_file, folder, "blend", threads, log)
+        finetune_study._evaluate(session, str(blend_file), folder, "blend", threads, log)
         blend_file.unlink()
     return float(finetune_study._scores(scores.parent)["abs_rel"] / before - 1)
 
@@ -156,10 +158,8 @@ def session_row(
     row["triplets"] = len(signals["start_loss"])
     row["falls"] = {name: fall(signals, name) for name in ("loss", "masked")}
     if blend:
-        row["blend_fall"] = fall(
-            {"start_b": signals["start_masked"], "last_b": signals["blend_masked"]}, "b"
-        )
-        row["blend_truth"] = blend_truth(session, work, model, blend, threads)
+        row["blend_fall"] = fall(signals, "masked", "blend")
+        row["blend_truth"] = blend_truth(session, folder, result, model, blend, threads)
     return row
 
 

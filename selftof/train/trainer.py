@@ -610,9 +610,7 @@ class _Trainer:
         """start_or_last with `keep_blend`: measure the blend of the start and the last weights
         as the third candidate (`BestKeeper.measure_blend`), and log its signals."""
         keeper, cfg = self.keeper, self.cfg
-        if keeper is None or not keeper.keep or cfg.keep_best != "start_or_last":
-            return
-        if not cfg.keep_blend:
+        if not (keeper and keeper.keep and cfg.keep_best == "start_or_last" and cfg.keep_blend):
             return
         began = time.monotonic()
         point = keeper.measure_blend(cfg.keep_blend)
