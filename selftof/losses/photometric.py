@@ -74,6 +74,7 @@ def photometric_loss(
     ssim_weight: float = 0.85,
     auto_mask: bool = False,
     min_reprojection: bool = False,
+    source_used: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Return the scalar photometric loss of the warped sources (each (B, 3, H, W)) vs target.
 
@@ -82,10 +83,25 @@ def photometric_loss(
     (needs the unwarped `sources`), each pixel's error is capped by the unwarped sources' smallest
     error, which removes the gradient wherever not moving explains the pixel better (Monodepth2's
     auto-masking: static camera, objects moving with it, textureless areas).
+
+    `source_used` (B, S) bool leaves out the sources of each sample it marks False (a camera
+    motion the images do not pin down): a sample's sum over sources becomes S times the mean
+    over its used ones, and its per-pixel minimum is taken over them, so a sample with one used
+    source weighs as much as one with all. Every sample needs at least one; None: all used.
     """
     if not warped:
         raise ShapeError("photometric_loss needs at least one warped source")
     errors = torch.cat([photometric_error(w, target, ssim_weight) for w in warped], dim=1)
+    used: torch.Tensor | None = None
+    if source_used is not None:
+        if source_used.shape != errors.shape[:2]:
+            raise ShapeError(
+                f"source_used must be (B, S) = {tuple(errors.shape[:2])}, got "
+                f"{tuple(source_used.shape)}"
+            )
+        used = source_used.to(device=errors.device, dtype=torch.bool)
+        if not bool(used.any(dim=1).all()):
+            raise ShapeError("source_used leaves a sample without any source")
     identity: torch.Tensor | None = None
     if auto_mask:
         if sources is None or len(sources) != len(warped):
@@ -93,13 +109,21 @@ def photometric_loss(
         identity = torch.cat([photometric_error(s, target, ssim_weight) for s in sources], dim=1)
         identity = identity.min(dim=1, keepdim=True).values.detach()
     if min_reprojection:
-        per_pixel = errors.min(dim=1, keepdim=True).values
+        candidates = (
+            errors if used is None else errors.masked_fill(~used[:, :, None, None], torch.inf)
+        )
+        per_pixel = candidates.min(dim=1, keepdim=True).values
         if identity is not None:
             per_pixel = torch.minimum(per_pixel, identity)
         return per_pixel.mean()
     if identity is not None:
         errors = torch.minimum(errors, identity)
-    return errors.mean(dim=(0, 2, 3)).sum()
+    if used is None:
+        return errors.mean(dim=(0, 2, 3)).sum()
+    weight = used.float()
+    per_source = errors.mean(dim=(2, 3)) * weight  # (B, S); a left-out source adds 0
+    count = float(errors.shape[1])
+    return (per_source.sum(dim=1) * count / weight.sum(dim=1)).mean()
 
 
 class PhotometricLoss(nn.Module):
@@ -118,8 +142,15 @@ class PhotometricLoss(nn.Module):
         target: torch.Tensor,
         warped: Sequence[torch.Tensor],
         sources: Sequence[torch.Tensor] | None = None,
+        source_used: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Return the scalar loss (see `photometric_loss`)."""
         return photometric_loss(
-            target, warped, sources, self.ssim_weight, self.auto_mask, self.min_reprojection
+            target,
+            warped,
+            sources,
+            self.ssim_weight,
+            self.auto_mask,
+            self.min_reprojection,
+            source_used,
         )

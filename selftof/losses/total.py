@@ -39,13 +39,15 @@ def self_supervised_loss(
     tof_sigma_m: torch.Tensor | None,
     tof_valid: torch.Tensor | None,
     cfg: LossConfig,
+    source_used: torch.Tensor | None = None,
 ) -> LossTerms:
     """Return SelfToF's loss for one target frame and its sources.
 
     `target` and each source (B, 3, H, W) in [0, 1]; `src_T_tgt` one (B, 4, 4) per source;
     `depth_m` (B, 1, H, W) the MMS-scaled predicted depth (metres); `disp` (B, 1, H, W) the raw
     disparity for the smoothness term; `K` (B, 3, 3) at this resolution; the target's zones
-    (B, R, C) for depth consistency (None, or a zero weight, skips it). Computed in float32 with
+    (B, R, C) for depth consistency (None, or a zero weight, skips it); `source_used` (B, S) bool
+    leaves sources out of the photometric term (`photometric_loss`). Computed in float32 with
     autocast off, whatever precision the networks ran in.
     """
     if len(sources) != len(src_T_tgt) or not sources:
@@ -64,6 +66,7 @@ def self_supervised_loss(
             cfg.ssim_weight,
             cfg.auto_mask,
             cfg.min_reprojection,
+            source_used,
         )
         l_s = smoothness_loss(disp.float(), tgt)
         zero = depth.sum() * 0.0

@@ -158,6 +158,11 @@ class TrainConfig:
     trained on a guessed motion learns the guess: texture-poor or dark sessions, and a robot
     standing still, give such triplets. When fewer than a batch pass, the run trains no step
     and keeps the start weights. 0: keep every triplet."""
+    align_pinned: Literal["both", "either"] = "both"
+    """pose_source=aligned with `align_max_ambiguity` > 0: which triplets train. both: those
+    whose two motions are pinned down; either: those with at least one, each triplet's
+    photometric loss then taken over its pinned sources alone (a triplet with one weighs as much
+    as one with two; `selftof.losses.photometric.photometric_loss`' `source_used`)."""
     samples: Literal["auto", "triplets", "frames"] = "auto"
     """What a training sample is: a triplet (what self-supervision needs), or one frame with
     ground truth (every such frame, not only triplet targets); auto: frames for the supervised
@@ -293,6 +298,8 @@ class TrainConfig:
                 f"align_max_ambiguity must be a number >= 0 (0: keep every triplet), got "
                 f"{self.align_max_ambiguity}"
             )
+        if self.align_pinned not in ("both", "either"):
+            raise UsageError(f"align_pinned must be both or either, got {self.align_pinned!r}")
         if self.pose_init not in ("depth", "fresh"):
             raise UsageError(f"pose_init must be depth or fresh, got {self.pose_init!r}")
         if self.pose_source not in POSE_SOURCES:

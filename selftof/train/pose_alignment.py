@@ -48,6 +48,7 @@ from selftof.losses.photometric import photometric_error
 from selftof.models.depth_net import DepthNet
 from selftof.models.pose_net import PoseNet
 from selftof.models.predict import metric_depth
+from selftof.train.system import SOURCE_USED
 
 __all__ = [
     "ALIGN_LEVELS",
@@ -471,16 +472,29 @@ def _retry_far_pairs(
 
 
 class AlignedPoses(Dataset[dict[str, Any]]):
-    """A triplet dataset whose items carry aligned poses as `world_T_cam` (3, 4, 4)."""
+    """A triplet dataset whose items carry aligned poses as `world_T_cam` (3, 4, 4) and, given
+    `source_used` (N, 2) bool, which of the two sources the photometric term warps
+    (`selftof.train.system.SOURCE_USED`)."""
 
-    def __init__(self, base: Dataset[dict[str, Any]], world_T_cam: npt.NDArray[np.float64]) -> None:
+    def __init__(
+        self,
+        base: Dataset[dict[str, Any]],
+        world_T_cam: npt.NDArray[np.float64],
+        source_used: npt.NDArray[np.bool_] | None = None,
+    ) -> None:
         if world_T_cam.shape != (len(base), 3, 4, 4):  # type: ignore[arg-type]
             raise ShapeError(
                 f"{len(base)} triplets need ({len(base)}, 3, 4, 4) poses, got "  # type: ignore[arg-type]
                 f"{world_T_cam.shape}"
             )
+        if source_used is not None and source_used.shape != (len(world_T_cam), 2):
+            raise ShapeError(
+                f"{len(world_T_cam)} triplets need ({len(world_T_cam)}, 2) source flags, got "
+                f"{source_used.shape}"
+            )
         self.base = base
         self.world_T_cam = world_T_cam
+        self.source_used = source_used
 
     def __len__(self) -> int:
         return len(self.world_T_cam)
@@ -488,4 +502,6 @@ class AlignedPoses(Dataset[dict[str, Any]]):
     def __getitem__(self, index: int) -> dict[str, Any]:
         item = dict(self.base[index])
         item["world_T_cam"] = torch.from_numpy(self.world_T_cam[index].copy())
+        if self.source_used is not None:
+            item[SOURCE_USED] = torch.from_numpy(self.source_used[index].copy())
         return item

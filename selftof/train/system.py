@@ -34,6 +34,7 @@ from selftof.train.config import POSE_SOURCES, PoseSource
 __all__ = [
     "OBJECTIVES",
     "SOURCE_OFFSETS",
+    "SOURCE_USED",
     "Objective",
     "SelfToFSystem",
     "recorded_source_poses",
@@ -44,6 +45,10 @@ OBJECTIVES: tuple[Objective, ...] = ("self_supervised", "supervised", "supervise
 
 SOURCE_OFFSETS: tuple[int, int] = (-1, 1)
 """Offsets of the two source frames in a sample's frame order [t-k, t, t+k], relative to t."""
+SOURCE_USED = "source_used"
+"""The batch key of an optional (B, 2) bool, in SOURCE_OFFSETS order: which sources the
+self-supervised photometric term warps (False: a camera motion the images do not pin down,
+left out; `selftof.losses.photometric.photometric_loss`). Absent: both."""
 
 
 class SelfToFSystem(nn.Module):
@@ -94,8 +99,9 @@ class SelfToFSystem(nn.Module):
         `tof_depth_m`, `tof_sigma_m` (B, 3, R, C), `tof_valid` (B, 3, R, C), `K` (B, 3, 3) and,
         for the supervised objective, `gt_depth_m` (B, 1, H, W) of the target, 0 where invalid;
         for supervised_pose and pose_source="dataset", `world_T_cam` (B, 3, 4, 4) of the three
-        frames (NaN: no pose). `loss_cfg` replaces the system's loss settings for this call
-        (a validation signal measured with other losses than the run trains with).
+        frames (NaN: no pose); optionally `SOURCE_USED`. `loss_cfg` replaces the system's loss
+        settings for this call (a validation signal measured with other losses than the run
+        trains with).
         """
         images = batch["images"]
         tof = batch["tof_depth_m"].unsqueeze(2)  # (B, 3, 1, R, C)
@@ -139,6 +145,7 @@ class SelfToFSystem(nn.Module):
             batch["tof_sigma_m"][:, 1] if uses_tof else None,
             batch["tof_valid"][:, 1] if uses_tof else None,
             self.loss_cfg if loss_cfg is None else loss_cfg,
+            batch.get(SOURCE_USED),
         )
         return {
             "total": terms.total,

@@ -232,12 +232,12 @@ class _Trainer:
             if val_set is not None:
                 val_set = measured_val_triplets(val_set, cfg, self.per_rank_batch)
             aligned = self._aligned_poses({"train": train_set, "val": val_set})
-            train_set = AlignedPoses(train_set, aligned["train"])
+            pinned = self._pinned_sources(aligned.get(TRAIN_AMBIGUITY), len(train_set))  # type: ignore[arg-type]
+            used = pinned if pinned is not None and cfg.align_pinned == "either" else None
+            train_set = AlignedPoses(train_set, aligned["train"], used)
             if val_set is not None:
                 val_set = AlignedPoses(val_set, aligned["val"])
-            train_set, trains_nothing = self._pinned_triplets(
-                train_set, aligned.get(TRAIN_AMBIGUITY)
-            )
+            train_set, trains_nothing = self._pinned_triplets(train_set, pinned)
         self._make_loaders(train_set, val_set)
         if trains_nothing:
             self.total_steps = self.run.step
@@ -359,35 +359,58 @@ class _Trainer:
 
         return news
 
-    def _pinned_triplets(
-        self, train_set: Dataset[dict[str, Any]], ambiguity: npt.NDArray[np.float64] | None
-    ) -> tuple[Dataset[dict[str, Any]], bool]:
-        """Return the training triplets whose aligned motions the images pin down
-        (`align_max_ambiguity`), and whether fewer than a batch are (then the run trains no
-        step: like a dataset of fewer, which training refuses, but the start weights are a
-        result). Every triplet with the gate off or a resumed run's poses without it."""
+    def _pinned_sources(
+        self, ambiguity: npt.NDArray[np.float64] | None, total: int
+    ) -> npt.NDArray[np.bool_] | None:
+        """(N, 2): whether the images pin down each training source's aligned motion
+        (`align_max_ambiguity`); None with the gate off or a resumed run's poses without it."""
         bar = self.cfg.align_max_ambiguity
-        total = len(train_set)  # type: ignore[arg-type]
         if bar == 0 or ambiguity is None or ambiguity.shape != (total, 2):
+            return None
+        return np.asarray(np.nan_to_num(ambiguity, nan=np.inf) <= bar)
+
+    def _pinned_triplets(
+        self, train_set: Dataset[dict[str, Any]], pinned_sources: npt.NDArray[np.bool_] | None
+    ) -> tuple[Dataset[dict[str, Any]], bool]:
+        """Return the training triplets whose aligned motions the images pin down (both
+        sources', or with `align_pinned=either` at least one's), and whether fewer than a batch
+        are (then the run trains no step: like a dataset of fewer, which training refuses, but
+        the start weights are a result). Every triplet with the gate off or a resumed run's
+        poses without it."""
+        if pinned_sources is None:
             return train_set, False
-        pinned = np.flatnonzero(np.nan_to_num(ambiguity, nan=np.inf).max(axis=1) <= bar)
-        if len(pinned) == total:
+        bar, either = self.cfg.align_max_ambiguity, self.cfg.align_pinned == "either"
+        total = len(pinned_sources)
+        pinned = np.flatnonzero(
+            pinned_sources.any(axis=1) if either else pinned_sources.all(axis=1)
+        )
+        which = "with a source whose" if either else "whose"
+        sources = ""
+        if either:
+            sources = (
+                f"; {int(pinned_sources[pinned].sum())} of their {2 * len(pinned)} sources warp "
+                "in the photometric loss"
+            )
+        if len(pinned) == total and bool(pinned_sources.all()):
             self.notice(f"all {total} training triplets' motions are pinned down by their images")
             return train_set, False
         if len(pinned) < self.cfg.batch_size:
+            hint = "" if either else "; --set align_pinned=either trains on the triplets with one"
             self.notice(
-                f"warning: {len(pinned)} of the {total} training triplets have a camera motion "
-                f"their images pin down (motion ambiguity <= {bar:g}; median here "
-                f"{float(np.median(ambiguity.max(axis=1))):.2f}), fewer than one batch of "
+                f"warning: {len(pinned)} of the {total} training triplets have "
+                f"{'a camera motion' if either else 'both camera motions'} pinned down by "
+                f"their images (motion ambiguity <= {bar:g}), fewer than one batch of "
                 f"{self.cfg.batch_size}: texture-poor or dark frames, or a camera standing still. "
                 "A photometric fine-tune would learn guessed motion or a few frames by heart, so "
                 "this run trains no step and keeps the start weights (ingest with a smaller "
-                "--stride for more triplets; --set align_max_ambiguity=0 trains on every one)"
+                "--stride for more triplets; --set align_max_ambiguity=0 trains on every "
+                f"one{hint})"
             )
             return train_set, True
         self.notice(
-            f"training on the {len(pinned)} of {total} triplets whose camera motion the images "
-            f"pin down (motion ambiguity <= {bar:g}); {total - len(pinned)} left out"
+            f"training on the {len(pinned)} of {total} triplets {which} camera motion the "
+            f"images pin down (motion ambiguity <= {bar:g}); {total - len(pinned)} left out"
+            f"{sources}"
         )
         return Subset(train_set, pinned.tolist()), False
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from selftof.geometry import ShapeError
 from selftof.losses import PhotometricLoss, dssim, photometric_error, photometric_loss, ssim
 
 C1, C2 = 0.01**2, 0.03**2
@@ -64,3 +65,46 @@ def test_reductions_sum_min_and_auto_mask() -> None:
     )
     module = PhotometricLoss(ssim_weight=0.0, min_reprojection=True)
     assert module(target, [a, b]).item() == pytest.approx(0.0, abs=1e-6)
+
+
+def test_sources_left_out_per_sample() -> None:
+    """`source_used`: a sample's sum over sources is S times the mean over its used ones."""
+    target = torch.full((2, 3, 2, 4), 0.5)
+    a = target.clone()
+    a[..., 2:] = 0.1  # sample errors per source (L1): a 0.2, b 0.2 on both samples
+    b = target.clone()
+    b[..., :2] = 0.1
+    b[1] = 0.9  # sample 1's source b errs by 0.4 everywhere
+    both = torch.ones(2, 2, dtype=torch.bool)
+    plain = photometric_loss(target, [a, b], ssim_weight=0.0)
+    assert plain.item() == pytest.approx((0.4 + 0.6) / 2)
+    assert photometric_loss(target, [a, b], ssim_weight=0.0, source_used=both).item() == (
+        pytest.approx(plain.item())
+    )
+    # Sample 1 without its bad source b: 2 x a's 0.2, as sample 0's 0.2 + 0.2.
+    used = torch.tensor([[True, True], [True, False]])
+    assert photometric_loss(target, [a, b], ssim_weight=0.0, source_used=used).item() == (
+        pytest.approx(0.4)
+    )
+    # The per-pixel minimum over used sources only: sample 1 keeps a's wrong half (0.4 there).
+    best = photometric_loss(
+        target, [a, b], ssim_weight=0.0, min_reprojection=True, source_used=used
+    )
+    assert best.item() == pytest.approx((0.0 + 0.2) / 2)
+    # The dropped source carries no gradient.
+    b_grad = b.clone().requires_grad_(True)
+    photometric_loss(target, [a, b_grad], ssim_weight=0.0, source_used=used).backward()
+    assert b_grad.grad is not None
+    assert b_grad.grad[1].abs().sum().item() == 0.0 and b_grad.grad[0].abs().sum().item() > 0
+    module = PhotometricLoss(ssim_weight=0.0)
+    assert module(target, [a, b], source_used=used).item() == pytest.approx(0.4)
+
+
+def test_sources_left_out_need_one_per_sample_and_the_right_shape() -> None:
+    target = torch.full((2, 3, 2, 4), 0.5)
+    with pytest.raises(ShapeError, match="without any source"):
+        photometric_loss(
+            target, [target, target], source_used=torch.tensor([[True, True], [False, False]])
+        )
+    with pytest.raises(ShapeError, match=r"\(B, S\)"):
+        photometric_loss(target, [target, target], source_used=torch.ones(2, 3, dtype=torch.bool))

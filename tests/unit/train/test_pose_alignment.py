@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 import torch
 import torch.nn.functional as F
@@ -25,6 +26,7 @@ from selftof.geometry.warp import inverse_warp
 from selftof.inference.evaluate import EvaluateConfig
 from selftof.inference.evaluate_run import run_evaluation
 from selftof.io.checkpoint import load_checkpoint
+from selftof.losses import total as total_loss_module
 from selftof.models.loading import init_pose_trained
 from selftof.train import pose_alignment
 from selftof.train import trainer as trainer_module
@@ -393,10 +395,11 @@ def test_a_fine_tune_says_when_few_validation_triplets_confirm_it(
 
 
 def _scripted_ambiguity(
-    monkeypatch: pytest.MonkeyPatch, per_triplet: list[float]
+    monkeypatch: pytest.MonkeyPatch, per_triplet: list[float] | npt.NDArray[np.float64]
 ) -> Callable[..., AlignedTriplets]:
     """Make the trainer's alignment quick (2 steps) and its training triplets' motion
-    ambiguities `per_triplet` (the validation split's stay as aligned)."""
+    ambiguities `per_triplet` (one per triplet for both sources, or (N, 2); the validation
+    split's stay as aligned)."""
     real = trainer_module.align_triplets
 
     def scripted(net: Any, triplets: Any, *args: Any, **kwargs: Any) -> AlignedTriplets:
@@ -404,7 +407,9 @@ def _scripted_ambiguity(
         result = real(net, triplets, *args, **kwargs)
         if len(result.ambiguity) != len(per_triplet):
             return result
-        ambiguity = np.repeat(np.asarray(per_triplet, np.float64)[:, None], 2, axis=1)
+        ambiguity = np.asarray(per_triplet, np.float64)
+        if ambiguity.ndim == 1:
+            ambiguity = np.repeat(ambiguity[:, None], 2, axis=1)
         return dataclasses.replace(result, ambiguity=ambiguity)
 
     monkeypatch.setattr(trainer_module, "align_triplets", scripted)
@@ -459,6 +464,58 @@ def test_fine_tune_leaves_out_triplets_whose_motion_the_images_do_not_pin(
     for nonsense in (-0.1, math.inf, math.nan):
         with pytest.raises(UsageError, match="align_max_ambiguity"):
             tiny_train_config(pose_source="aligned", align_max_ambiguity=nonsense)
+
+
+def test_either_trains_the_triplets_with_one_pinned_source_on_that_source_alone(
+    tiny_dataset: Path, init_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    total = len(TripletDataset(tiny_dataset, "train"))
+    # Triplet i: both sources pinned (i % 3 == 0), only the later one (1), neither (2).
+    rows = {0: (0.1, 0.1), 1: (math.inf, 0.2), 2: (math.inf, 0.5)}
+    ambiguity = np.array([rows[i % 3] for i in range(total)], np.float64)
+    seen: list[torch.Tensor | None] = []
+    real_loss = total_loss_module.photometric_loss
+
+    def spy(*args: Any, **kwargs: Any) -> torch.Tensor:
+        seen.append(args[6] if len(args) > 6 else kwargs.get("source_used"))
+        return real_loss(*args, **kwargs)
+
+    monkeypatch.setattr(total_loss_module, "photometric_loss", spy)
+    base = tiny_train_config(
+        max_steps=2, batch_size=2, pose_source="aligned", keep_best="off", val_every_steps=0
+    )
+    both_count = sum(i % 3 == 0 for i in range(total))
+    either_count = sum(i % 3 != 2 for i in range(total))
+    assert both_count >= 2 and either_count > both_count
+    notices: list[str] = []
+    _scripted_ambiguity(monkeypatch, ambiguity)
+    train([tiny_dataset], tmp_path / "both", base, init=init_run, notice=notices.append)
+    assert any(f"training on the {both_count} of {total} triplets whose" in n for n in notices)
+    assert seen and all(flags is None for flags in seen)
+    notices.clear()
+    seen.clear()
+    either = dataclasses.replace(base, align_pinned="either")
+    result = train(
+        [tiny_dataset], tmp_path / "either", either, init=init_run, notice=notices.append
+    )
+    assert result.steps == 2
+    pinned_sources = 2 * both_count + (either_count - both_count)
+    assert any(
+        f"training on the {either_count} of {total} triplets with a source whose" in n
+        and f"{pinned_sources} of their {2 * either_count} sources warp" in n
+        for n in notices
+    )
+    # Only the later sources pinned: every trained triplet warps that one alone.
+    seen.clear()
+    _scripted_ambiguity(monkeypatch, np.array([rows[1 + i % 2] for i in range(total)]))
+    train([tiny_dataset], tmp_path / "later", either, init=init_run)
+    flags = [f for f in seen if f is not None]
+    assert len(flags) == 2  # one per step
+    for batch_flags in flags:
+        assert batch_flags.tolist() == [[False, True], [False, True]]
+    for nonsense in ("all", "", "Both"):
+        with pytest.raises(UsageError, match="align_pinned must be both or either"):
+            tiny_train_config(pose_source="aligned", align_pinned=nonsense)
 
 
 def test_aligned_poses_need_a_model_to_align_on(tiny_dataset: Path, tmp_path: Path) -> None:
