@@ -102,6 +102,8 @@ def photometric_loss(
         used = source_used.to(device=errors.device, dtype=torch.bool)
         if not bool(used.any(dim=1).all()):
             raise ShapeError("source_used leaves a sample without any source")
+        if bool(used.all()):
+            used = None  # the same loss as without, to the bit
     identity: torch.Tensor | None = None
     if auto_mask:
         if sources is None or len(sources) != len(warped):

@@ -78,9 +78,7 @@ def test_sources_left_out_per_sample() -> None:
     both = torch.ones(2, 2, dtype=torch.bool)
     plain = photometric_loss(target, [a, b], ssim_weight=0.0)
     assert plain.item() == pytest.approx((0.4 + 0.6) / 2)
-    assert photometric_loss(target, [a, b], ssim_weight=0.0, source_used=both).item() == (
-        pytest.approx(plain.item())
-    )
+    assert photometric_loss(target, [a, b], ssim_weight=0.0, source_used=both).equal(plain)
     # Sample 1 without its bad source b: 2 x a's 0.2, as sample 0's 0.2 + 0.2.
     used = torch.tensor([[True, True], [True, False]])
     assert photometric_loss(target, [a, b], ssim_weight=0.0, source_used=used).item() == (
