@@ -265,6 +265,7 @@ CASES: list[tuple[str, int, str]] = [
     (f"train {{ds}} -o r {TRAIN} --set align_max_triplets=-5", 2, "align_max_triplets"),
     (f"train {{ds}} -o r {TRAIN} --set keep_blend=1", 2, "keep_blend"),
     (f"train {{ds}} -o r {TRAIN} --set keep_blend=half", 2, "keep_blend"),
+    (f"train {{ds}} -o r {TRAIN} --set align_pinned=all", 2, "align_pinned"),
     (f"train {{ds}} -o r {TRAIN} --max-steps 0", 2, "--max-steps"),
     (f"train {{ds}} -o r {TRAIN} --size 64x", 2, "--size takes N or WxH"),
     (f"train {{ds}} -o r {TRAIN} --size 65", 2, "multiples of 32"),
