@@ -41,7 +41,8 @@ camera: motion capture, visual-inertial odometry, the simulator) instead of the 
 triplet's frames on the init model's depth: no pose topic, no PoseNet (docs/training.md). A
 fine-tune (--init, e.g. --init default) does this unless pose_source is set (an init with a
 trained PoseNet starts each pair's alignment at its motion where that fits), trains only on the
-triplets whose motion the images pin down (align_max_ambiguity), withholds the zones the zone
+triplets with a motion the images pin down, each over its pinned sources (align_max_ambiguity,
+align_pinned=either; both: only triplets with two), withholds the zones the zone
 hold-out hides, and keeps the last weights only if the images confirm them: the masked
 validation photometric loss fell by 1 % or more and by two standard errors over the validation
 triplets (reserve_holdout_zones=true keep_best=start_or_last keep_photometric_gain=0.01
@@ -471,6 +472,7 @@ def _echo_selection(selection: dict[str, Any]) -> None:
     photo_first, photo_last = start.get("photometric"), last.get("photometric")
     if photo_first is not None and photo_last is not None and photo_last > photo_first:
         click.echo(
-            f"warning: {_photometric_name(selection)} rose ({photo_first:.4f} -> {photo_last:.4f})",
+            f"warning: {_photometric_name(selection)} rose by "
+            f"{photo_last / photo_first - 1:.1%} ({photo_first:.5f} -> {photo_last:.5f})",
             err=True,
         )

@@ -307,3 +307,20 @@ def test_the_command_says_which_end_it_kept(
 def test_an_unknown_rule_is_refused() -> None:
     with pytest.raises(ValueError, match="unknown keep rule"):
         BestKeeper(nn.Linear(1, 1), [], lambda b: b, 0, None, keep=True, rule="median")  # type: ignore[arg-type]
+
+
+def test_a_rise_of_the_photometric_loss_is_stated_as_a_share(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # A rise under the 4 digits of the signals' lines: the warning says how much.
+    keeper, _ = _scripted_keeper(
+        monkeypatch,
+        [0.10, 0.09],
+        "start_or_last",
+        [0.01461, 0.01462],
+        0.01,
+        masked_photometric=True,
+    )
+    _echo_selection(keeper.report())  # type: ignore[arg-type]
+    err = capsys.readouterr().err
+    assert "the masked validation photometric loss rose by 0.1% (0.01461 -> 0.01462)" in err
