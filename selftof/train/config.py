@@ -152,17 +152,19 @@ class TrainConfig:
     pair's alignment starts at the PoseNet's motion where that explains the images better than
     no motion, else at the identity (false: always the identity)."""
     align_max_ambiguity: float = 0.3
-    """pose_source=aligned: train only on the triplets whose two aligned motions the images pin
-    down, each with a `motion_ambiguity` at most this (0.3: known to about a third of the
-    translation along the least certain direction; selftof.train.pose_alignment). A depth
-    trained on a guessed motion learns the guess: texture-poor or dark sessions, and a robot
-    standing still, give such triplets. When fewer than a batch pass, the run trains no step
-    and keeps the start weights. 0: keep every triplet."""
-    align_pinned: Literal["both", "either"] = "both"
-    """pose_source=aligned with `align_max_ambiguity` > 0: which triplets train. both: those
-    whose two motions are pinned down; either: those with at least one, each triplet's
-    photometric loss then taken over its pinned sources alone (a triplet with one weighs as much
-    as one with two; `selftof.losses.photometric.photometric_loss`' `source_used`)."""
+    """pose_source=aligned: train only on the aligned motions the images pin down, each with a
+    `motion_ambiguity` at most this (0.3: known to about a third of the translation along the
+    least certain direction; selftof.train.pose_alignment; which triplets: `align_pinned`). A
+    depth trained on a guessed motion learns the guess: texture-poor or dark sessions, and a
+    robot standing still, give such triplets. When fewer than a batch pass, the run trains no
+    step and keeps the start weights. 0: keep every triplet."""
+    align_pinned: Literal["both", "either"] = "either"
+    """pose_source=aligned with `align_max_ambiguity` > 0: which triplets train. either: those
+    with at least one pinned motion, each triplet's photometric loss taken over its pinned
+    sources alone (a triplet with one weighs as much as one with two;
+    `selftof.losses.photometric.photometric_loss`' `source_used`); both: only those whose two
+    motions are pinned (the default until 2026-12-24; measured in docs/model-card.md, "Training
+    on every pinned motion")."""
     samples: Literal["auto", "triplets", "frames"] = "auto"
     """What a training sample is: a triplet (what self-supervision needs), or one frame with
     ground truth (every such frame, not only triplet targets); auto: frames for the supervised

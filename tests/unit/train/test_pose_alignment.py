@@ -487,9 +487,11 @@ def test_either_trains_the_triplets_with_one_pinned_source_on_that_source_alone(
     both_count = sum(i % 3 == 0 for i in range(total))
     either_count = sum(i % 3 != 2 for i in range(total))
     assert both_count >= 2 and either_count > both_count
+    assert base.align_pinned == "either"  # the default
     notices: list[str] = []
     _scripted_ambiguity(monkeypatch, ambiguity)
-    train([tiny_dataset], tmp_path / "both", base, init=init_run, notice=notices.append)
+    both = dataclasses.replace(base, align_pinned="both")
+    train([tiny_dataset], tmp_path / "both", both, init=init_run, notice=notices.append)
     assert any(f"training on the {both_count} of {total} triplets whose" in n for n in notices)
     assert seen and all(flags is None for flags in seen)
     notices.clear()
