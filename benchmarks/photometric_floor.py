@@ -4,10 +4,11 @@ A self-supervised fine-tune lowers the photometric error of the source frames wa
 target. How far that can improve the depth depends on how far the start's error is above the
 error the **true** depth gives (the floor the images allow: noise, occlusion, lighting). For each
 session that `benchmarks/finetune_study.py` fine-tuned (its `--work` folder, the session's
-`run/` in it), on every triplet of the session (train and val splits) and with the session's
-**true** relative poses (a simulated session has them), this measures the mean photometric error
-(0.85 DSSIM + 0.15 L1 of each source warped into its target, over the pixels that every depth's
-warp keeps in view and the true depth covers, the mean over both sources) at the true depth, at
+`run/` in it; one that trained no step shows the start alone), on every triplet of the session
+(train and val splits) and with the session's **true** relative poses (a simulated session has
+them), this measures the mean photometric error (0.85 DSSIM + 0.15 L1 of each source warped
+into its target, over the pixels that every depth's warp keeps in view and the true depth
+covers, the mean over both sources) at the true depth, at
 the `--init` model's MMS-scaled depth and at the fine-tune's last weights' (`checkpoints/
 last.pt`), the gap of each over the true depth's, and each depth's abs_rel on those targets.
 
@@ -121,12 +122,13 @@ def floor_row(session: Path, run: Path, model: str) -> dict[str, Any]:
     K = torch.stack([it["K"] for it in items])
     truth = torch.stack([it["gt_depth_m"] for it in items])
     poses = torch.stack([it["world_T_cam"] for it in items])
+    last = load_depth_model(run / "checkpoints" / "last.pt")
     depths = {
         "start": model_depth(load_depth_model(model).net.float(), items),
-        "last": model_depth(load_depth_model(run / "checkpoints" / "last.pt").net.float(), items),
+        "last": model_depth(last.net.float(), items),
     }
     errors = photometric_errors(images, K, poses, truth, depths)
-    row: dict[str, Any] = {"session": session.name, "triplets": len(items)}
+    row: dict[str, Any] = {"session": session.name, "triplets": len(items), "steps": last.step}
     for name, error in errors.items():
         row[f"photometric_{name}"] = float(error.mean())
     for name, depth in depths.items():
@@ -213,6 +215,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
             f"{row['abs_rel_start']:.4f}",
             f"{row['abs_rel_last']:.4f} ({row['abs_rel_last'] / row['abs_rel_start'] - 1:+.1%})",
         ]
+        if row.get("steps") == 0:  # a run that trained no step: its last weights are the start's
+            cells[4] = cells[6] = "(no step)"
         if falls:
             measured = row.get("val_falls") or {}
             for key in ("run_poses", "realigned", "true_poses"):

@@ -50,6 +50,10 @@ def test_the_table_states_each_gap_and_the_abs_rel_change() -> None:
     assert plain[2] == (
         "| held-x | 60 | 0.01000 | 0.01500 (+50.0%) | 0.01100 (+10.0%) | 0.0500 | 0.0400 (-20.0%) |"
     )
+    unmoved = photometric_floor.markdown([{**row, "steps": 0}]).splitlines()
+    assert unmoved[2] == (
+        "| held-x | 60 | 0.01000 | 0.01500 (+50.0%) | (no step) | 0.0500 | (no step) |"
+    )
     falls = {
         "run_poses": (0.0077, 0.003),
         "realigned": (0.0108, 0.0025),
