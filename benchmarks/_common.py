@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import os
 import platform
@@ -14,6 +15,17 @@ from typing import Any
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import torch
+
+
+def study_parser(description: str) -> argparse.ArgumentParser:
+    """The options of a tool that reads a `finetune_study.py` folder: --work, --model (the --init
+    model the study used), --session (repeated) and --threads."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--work", type=Path, required=True, help="a finetune_study --work folder")
+    parser.add_argument("--model", default="default", help="the --init model the study used")
+    parser.add_argument("--session", type=Path, action="append", required=True)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    return parser
 
 
 def machine() -> str:

@@ -25,7 +25,6 @@ Sessions that trained no step are listed without signals.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -213,11 +212,10 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--work", type=Path, required=True, help="a finetune_study --work folder")
-    parser.add_argument("--model", default="default", help="the --init model the study used")
-    parser.add_argument("--session", type=Path, action="append", required=True)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))  # _common, finetune_study
+    from _common import study_parser
+
+    parser = study_parser(__doc__.split("\n\n")[0])
     parser.add_argument(
         "--blend",
         type=float,
@@ -227,7 +225,6 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not 0.0 <= args.blend < 1.0:
         parser.error(f"--blend must be in [0, 1), got {args.blend}")
-    sys.path.insert(0, str(Path(__file__).resolve().parent))  # finetune_study, beside this
     import torch
 
     torch.set_num_threads(args.threads)

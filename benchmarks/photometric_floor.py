@@ -27,7 +27,6 @@ Needs ground truth: sessions from `selftof simulate`, ingested with poses.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -36,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from _common import study_parser
 
 from selftof.data.dataset import TripletDataset
 from selftof.geometry.warp import inverse_warp
@@ -227,12 +227,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--work", type=Path, required=True, help="a finetune_study --work folder")
-    parser.add_argument("--model", default="default", help="the --init model the study used")
-    parser.add_argument("--session", type=Path, action="append", required=True)
+    parser = study_parser(__doc__.split("\n\n")[0])
     parser.add_argument("--val-poses", action="store_true", help="also the keep rule's fall")
-    parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     rows = []
