@@ -232,12 +232,16 @@ class _Trainer:
             if val_set is not None:
                 val_set = measured_val_triplets(val_set, cfg, self.per_rank_batch)
             aligned = self._aligned_poses({"train": train_set, "val": val_set})
-            pinned = self._pinned_sources(aligned.get(TRAIN_AMBIGUITY), len(train_set))  # type: ignore[arg-type]
-            used = pinned if pinned is not None and cfg.align_pinned == "either" else None
+            pinned_sources = self._pinned_sources(
+                aligned.get(TRAIN_AMBIGUITY),
+                len(train_set),  # type: ignore[arg-type]
+            )
+            either = pinned_sources is not None and cfg.align_pinned == "either"
+            used = pinned_sources if either else None
             train_set = AlignedPoses(train_set, aligned["train"], used)
             if val_set is not None:
                 val_set = AlignedPoses(val_set, aligned["val"])
-            train_set, trains_nothing = self._pinned_triplets(train_set, pinned)
+            train_set, trains_nothing = self._pinned_triplets(train_set, pinned_sources)
         self._make_loaders(train_set, val_set)
         if trains_nothing:
             self.total_steps = self.run.step
