@@ -28,7 +28,6 @@ Needs ground truth: sessions from `selftof simulate`, ingested with poses.
 from __future__ import annotations
 
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -182,14 +181,13 @@ def val_falls(session: Path, run: Path, model: str) -> dict[str, tuple[float, fl
 
 def fall(start: list[float], last: list[float]) -> tuple[float, float]:
     """The share by which the mean fell from `start` to `last`, and its standard error over the
-    paired triplets (as `selftof.train.selection.photometric_fall`)."""
-    mean = sum(start) / len(start)
-    per = [(a - b) / mean for a, b in zip(start, last, strict=True)]
-    if len(per) < 2:
-        return 1.0 - sum(last) / sum(start), math.inf
-    average = sum(per) / len(per)
-    variance = sum((x - average) ** 2 for x in per) / (len(per) - 1)
-    return 1.0 - sum(last) / sum(start), math.sqrt(variance / len(per))
+    paired triplets (`selftof.train.selection.photometric_fall`)."""
+    from selftof.train.selection import SignalPoint, photometric_fall
+
+    def point(values: list[float]) -> SignalPoint:
+        return SignalPoint(0, None, None, sum(values) / len(values), tuple(values))
+
+    return photometric_fall(point(start), point(last))
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
